@@ -1,0 +1,49 @@
+# bodyx: two commands on a fresh machine.
+#   make demo   set up .venv from pyproject.toml, generate the small paper dataset,
+#               run the ablation, write the report and a rerun recording
+#   make test   set up .venv and run the test suite
+VENV   ?= .venv
+PY     := $(VENV)/bin/python
+SEEDS  ?= 0 1 2
+DEMO_OUT ?= reports/paper
+
+.PHONY: demo test test-all setup sysdeps bench clean
+
+setup: $(VENV)/.installed sysdeps
+
+# System libraries: open3d needs libusb-1.0-0; PyBullet's EGL renderer needs Mesa's EGL.
+sysdeps:
+	@missing=""; for p in libusb-1.0-0 libegl1 libegl-mesa0 libgl1-mesa-dri; do \
+	  dpkg -s $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \
+	if [ -n "$$missing" ]; then \
+	  echo "installing system packages:$$missing"; \
+	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
+	  $$SUDO apt-get update -qq && $$SUDO apt-get install -y -qq $$missing >/dev/null; \
+	fi
+
+$(VENV)/.installed: pyproject.toml
+	python3 -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[test]'
+	touch $@
+
+demo: setup
+	@for s in $(SEEDS); do \
+	  $(VENV)/bin/bodyx-generate --preset paper --out datasets/paper-seed$$s --seed $$s --resume || exit $$?; \
+	done
+	$(VENV)/bin/bodyx-eval ablate $(foreach s,$(SEEDS),datasets/paper-seed$(s)) --out $(DEMO_OUT)
+	$(VENV)/bin/bodyx-eval view datasets/paper-seed0 --results $(DEMO_OUT) --out $(DEMO_OUT)/paper-seed0.rrd
+	@echo "report: $(DEMO_OUT)/ablation.md  claims: $(DEMO_OUT)/claims.md  recording: rerun $(DEMO_OUT)/paper-seed0.rrd"
+
+test: setup
+	$(PY) -m pytest -q -m "not slow"
+
+test-all: setup
+	$(PY) -m pytest -q
+
+bench: setup
+	$(PY) benchmarks/generate_overhead.py
+	$(PY) benchmarks/eval_throughput.py
+
+clean:
+	rm -rf $(VENV) build *.egg-info
