@@ -1,0 +1,183 @@
+"""The paper's disparity: stereo matching of the rectified pair at the centre region."""
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import cv2
+import numpy as np
+
+from bodyx_eval.attributes import register
+from bodyx_eval.attributes.base import Attribute, CentreRegion, grey
+from bodyx_eval.errors import BodyxError
+
+MATCHERS = ("sgbm", "bm")
+
+
+@register
+class Disparity(Attribute):
+    """Disparity: OpenCV block matching (SGBM or BM) of the left/right pair, median over the centre patch, px (M = 1).
+
+    Computed from the images only, never from the simulator's depth. The matcher runs on
+    a region of interest around the centre patch, extended to the left by the disparity
+    range (OpenCV leaves the leftmost `num_disparities` columns of its input invalid).
+
+    A pixel's match is valid when OpenCV returns one (SGBM: uniqueness ratio and
+    left-right consistency `disp12MaxDiff`; BM: uniqueness ratio) AND the pixel's
+    matching window has texture: mean |dI/dx| (central difference, grey levels) over the
+    block >= `texture_threshold`. The texture test is BM's `textureThreshold` idea
+    applied to both matchers in one unit, so an untextured surface (a uniform block of
+    the coarse texture, a plain robot part, a blank wall) FAILS instead of receiving a
+    disparity hallucinated by SGBM's smoothness term. The default 2.0 is about twice
+    the mean |dI/dx| that sensor noise of sigma = 2 grey levels produces on its own.
+
+    A visit is a **failed match** when fewer than `min_valid_fraction` of the patch
+    pixels have a valid match (a median of a minority is not robust). It is never
+    dropped: it enters the observing variance with `failed_value` = 0 px, "no
+    measurable parallax" (the disparity of a point at infinity), and the builder counts
+    it, so every cell reports its failed-match share. Why a sentinel and not
+    exclusion: the robot observes "no match" as surely as it observes a disparity; a
+    surface on which matching always fails is perceived identically on every visit
+    (variance 0), while one on which it fails on some visits and not on others is
+    perceived inconsistently (large variance) -- which is the paper's own explanation of
+    why the coarse texture is missed by disparity (C1). Excluding failures would
+    instead leave cells with too few or no values and silently change what is compared.
+
+    `num_disparities` (a multiple of 16) defaults to the range needed for depths down to
+    `min_depth` metres, f * B / min_depth from the manifest's K and baseline, capped so
+    the region of interest fits the image.
+    """
+
+    name = "disparity"
+    columns = ("left_rgb", "right_rgb")
+    can_fail = True
+
+    def __init__(
+        self,
+        matcher: str = "sgbm",
+        num_disparities: int | None = None,
+        min_depth: float = 0.2,
+        block_size: int = 5,
+        uniqueness_ratio: int = 10,
+        texture_threshold: float = 2.0,
+        min_valid_fraction: float = 0.5,
+        failed_value: float = 0.0,
+    ) -> None:
+        super().__init__()
+        if matcher not in MATCHERS:
+            raise ValueError(f"matcher must be one of {', '.join(MATCHERS)}, got {matcher!r}")
+        if num_disparities is not None and (num_disparities < 16 or num_disparities % 16):
+            raise ValueError(f"num_disparities must be a positive multiple of 16, got {num_disparities}")
+        if block_size < 3 or block_size % 2 == 0:
+            raise ValueError(f"block_size must be odd and >= 3, got {block_size}")
+        if not 0.0 < min_valid_fraction <= 1.0:
+            raise ValueError(f"min_valid_fraction must be in (0, 1], got {min_valid_fraction}")
+        if min_depth <= 0:
+            raise ValueError(f"min_depth must be > 0 m, got {min_depth}")
+        self.matcher = matcher
+        self.num_disparities = num_disparities
+        self.min_depth = min_depth
+        self.block_size = block_size
+        self.uniqueness_ratio = uniqueness_ratio
+        self.texture_threshold = texture_threshold
+        self.min_valid_fraction = min_valid_fraction
+        self.failed_value = failed_value
+        self._stereo: Any = None
+        self._stereo_range: int | None = None
+
+    @property
+    def params(self) -> dict[str, Any]:
+        return {
+            "matcher": self.matcher,
+            "num_disparities": self.num_disparities,
+            "min_depth": self.min_depth,
+            "block_size": self.block_size,
+            "uniqueness_ratio": self.uniqueness_ratio,
+            "texture_threshold": self.texture_threshold,
+            "min_valid_fraction": self.min_valid_fraction,
+            "failed_value": self.failed_value,
+        }
+
+    def prepare(self, cameras: dict[str, Any], region: CentreRegion) -> None:
+        super().prepare(cameras, region)
+        if self.num_disparities is None:
+            fx = float(np.asarray(cameras["K"], dtype=np.float64).reshape(3, 3)[0, 0])
+            needed = fx * float(cameras["baseline"]) / self.min_depth
+            room = region.x0 - self._pad  # columns available left of the patch
+            fits = 16 * (room // 16)
+            if fits < 16:
+                raise BodyxError(
+                    f"disparity: a {int(cameras['width'])} px wide image leaves no room for a 16 px disparity "
+                    f"range left of the centre region"
+                )
+            self.num_disparities = int(min(16 * math.ceil(needed / 16), fits))
+
+    @property
+    def _pad(self) -> int:
+        # Margin around the region of interest: the matching window plus SGBM's
+        # aggregation context, so the patch pixels are not at the ROI border.
+        return self.block_size
+
+    def _matcher(self, num_disparities: int) -> Any:
+        if self._stereo is None or self._stereo_range != num_disparities:
+            bs = self.block_size
+            if self.matcher == "sgbm":
+                self._stereo = cv2.StereoSGBM.create(
+                    minDisparity=0,
+                    numDisparities=num_disparities,
+                    blockSize=bs,
+                    P1=8 * bs * bs,
+                    P2=32 * bs * bs,
+                    disp12MaxDiff=1,
+                    preFilterCap=63,
+                    uniquenessRatio=self.uniqueness_ratio,
+                    speckleWindowSize=0,
+                    speckleRange=0,
+                    mode=cv2.StereoSGBM_MODE_SGBM,
+                )
+            else:
+                self._stereo = cv2.StereoBM.create(numDisparities=num_disparities, blockSize=bs)
+                self._stereo.setUniquenessRatio(self.uniqueness_ratio)
+                self._stereo.setTextureThreshold(0)  # the texture test below applies to both matchers
+                self._stereo.setSpeckleWindowSize(0)
+            self._stereo_range = num_disparities
+        return self._stereo
+
+    def patch_disparity(self, frame: dict[str, Any], region: CentreRegion) -> tuple[np.ndarray, np.ndarray]:
+        """(disparity px, valid mask) for every pixel of the centre patch."""
+        if self.num_disparities is None:
+            raise RuntimeError("disparity: call prepare(cameras, region) first or pass num_disparities")
+        nd, pad = self.num_disparities, self._pad
+        left, right = frame["left_rgb"], frame["right_rgb"]
+        x0, x1 = region.x0 - nd - pad, region.x0 + region.width + pad
+        y0, y1 = region.y0 - pad, region.y0 + region.height + pad
+        if x0 < 0 or y0 < 0 or x1 > left.shape[1] or y1 > left.shape[0]:
+            raise BodyxError(
+                f"disparity: the region of interest ({nd} px range + {pad} px margin) does not fit a "
+                f"{left.shape[1]}x{left.shape[0]} image; lower num_disparities or min_depth"
+            )
+        gl = grey(left[y0:y1, x0:x1])
+        gr = grey(right[y0:y1, x0:x1])
+        raw = self._matcher(nd).compute(_to_u8(gl), _to_u8(gr))
+        disparity = raw.astype(np.float64) / 16.0
+        # Texture: mean |central difference| over the matching window.
+        dx = np.zeros_like(gl)
+        dx[:, 1:-1] = 0.5 * np.abs(gl[:, 2:] - gl[:, :-2])
+        texture = cv2.blur(dx, (self.block_size, self.block_size), borderType=cv2.BORDER_REPLICATE)
+        valid = (raw >= 0) & (texture >= self.texture_threshold)
+        rows = slice(pad, pad + region.height)
+        cols = slice(nd + pad, nd + pad + region.width)
+        return disparity[rows, cols], valid[rows, cols]
+
+    def evaluate(self, frame: dict[str, Any], region: CentreRegion) -> tuple[np.ndarray, bool]:
+        disparity, valid = self.patch_disparity(frame, region)
+        if valid.mean() < self.min_valid_fraction:
+            return np.array([self.failed_value]), True
+        return np.array([float(np.median(disparity[valid]))]), False
+
+    def measure(self, frame: dict[str, Any], region: CentreRegion) -> np.ndarray:
+        return self.evaluate(frame, region)[0]
+
+
+def _to_u8(g: np.ndarray) -> np.ndarray:
+    return np.clip(np.rint(g), 0, 255).astype(np.uint8)

@@ -1,0 +1,30 @@
+"""Beyond the paper: how much texture the centre patch shows."""
+from __future__ import annotations
+
+from typing import Any
+
+import cv2
+import numpy as np
+
+from bodyx_eval.attributes import register
+from bodyx_eval.attributes.base import Attribute, CentreRegion, grey
+
+
+@register
+class GradientEnergy(Attribute):
+    """Gradient energy: the RMS grey-level gradient magnitude over the centre patch, grey levels / px (M = 1).
+
+    A scalar measure of texture strength: Sobel 3x3 gradients divided by 8 (so a ramp of
+    one grey level per pixel gives 1), root of the mean of gx^2 + gy^2 over the patch.
+    It depends on how much texture is seen, not on where the texture lies, so a surface
+    with a statistically uniform texture keeps it under small gaze shifts.
+    """
+
+    name = "gradient_energy"
+    columns = ("left_rgb",)
+
+    def measure(self, frame: dict[str, Any], region: CentreRegion) -> np.ndarray:
+        g = grey(region.crop(frame["left_rgb"], pad=1))
+        gx = cv2.Sobel(g, cv2.CV_64F, 1, 0, ksize=3)[1:-1, 1:-1] / 8.0
+        gy = cv2.Sobel(g, cv2.CV_64F, 0, 1, ksize=3)[1:-1, 1:-1] / 8.0
+        return np.array([np.sqrt(np.mean(gx * gx + gy * gy))])

@@ -1,0 +1,58 @@
+"""`paper`: the seed paper's method (Yoshikawa et al. 2004; METHOD.md eq. 2-8).
+
+EM fits a two-component Gaussian mixture to the cells' observing-variance vectors;
+the component with the lower mean variance is the body; Fisher's linear discriminant
+through the midpoint of the two means decides:
+
+    g(z) = (μ_b − μ_e)ᵀ (w_b Σ_b + w_e Σ_e)⁻¹ (z − (μ_b + μ_e)/2),   body where g > 0.
+
+As κ ∝ (μ_b − μ_e) points towards the body mean, g is positive near μ_b.
+(w_b Σ_b + w_e Σ_e is symmetric, so the paper's inverse-transpose is the inverse.)
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from bodyx_eval.classifiers._base import UnsupervisedBodyClassifier
+from bodyx_eval.classifiers._mixture import fit_body_world_mixture
+from bodyx_eval.classifiers.registry import ClassifierSpec, register
+
+
+class PaperClassifier(UnsupervisedBodyClassifier):
+    """Gaussian mixture by EM + Fisher discriminant through the midpoint of the means.
+
+    Fitted attributes: `mixture_` (sklearn GaussianMixture), `body_component_`,
+    `world_component_`, and g(z) = z·`coef_` + `intercept_` (eq. 6: κ and κ₀).
+    """
+
+    def __init__(self, n_init: int = 5, max_iter: int = 500, tol: float = 1e-4,
+                 reg_covar: float = 1e-6, random_state=None):
+        self.n_init = n_init
+        self.max_iter = max_iter
+        self.tol = tol
+        self.reg_covar = reg_covar
+        self.random_state = random_state
+
+    def _fit_cells(self, X: np.ndarray) -> None:
+        self.mixture_, self.body_component_, self.world_component_ = fit_body_world_mixture(
+            X, n_init=self.n_init, max_iter=self.max_iter, tol=self.tol,
+            reg_covar=self.reg_covar, random_state=self.random_state,
+        )
+        self.n_iter_ = self.mixture_.n_iter_
+        w, mu, cov = self.mixture_.weights_, self.mixture_.means_, self.mixture_.covariances_
+        b, e = self.body_component_, self.world_component_
+        pooled = w[b] * cov[b] + w[e] * cov[e]
+        self.coef_ = np.linalg.solve(pooled, mu[b] - mu[e])   # κ, eq. (7)
+        self.intercept_ = float(-self.coef_ @ (mu[b] + mu[e]) / 2)  # κ₀: the midpoint, eq. (8)
+
+    def _score(self, X: np.ndarray) -> np.ndarray:
+        return X @ self.coef_ + self.intercept_
+
+
+register(ClassifierSpec(
+    name="paper",
+    factory=lambda random_state: PaperClassifier(random_state=random_state),
+    summary="2-component Gaussian mixture by EM; Fisher discriminant through the midpoint "
+            "of the means (the paper, eq. 8)",
+    rank=0,
+))

@@ -1,0 +1,74 @@
+"""How a classifier is scored on one cell table: the evaluation protocol.
+
+Unsupervised classifiers work as the robot does: fit on all cells of a dataset, judge
+those same cells (nothing is held out because no label is used). A classifier that
+uses labels is fitted on some cells and scored on the others (out-of-fold). Folds are
+groups of spatially contiguous posture cells (blocks of the quantizer grid), because
+neighbouring cells look at nearly the same thing: random folds would let the oracle
+read the answer off a neighbour.
+"""
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+from sklearn.model_selection import StratifiedGroupKFold
+
+from bodyx_eval.classifiers.registry import get_classifier
+
+BLOCKS_PER_AXIS = 4   # the grid is cut into about 4 × 4 blocks of cells (for 2 joints)
+MAX_FOLDS = 5
+
+
+@dataclass(frozen=True)
+class CellScores:
+    """Decision scores (> 0 = body) for every cell, or NaN with the reason in `note`."""
+
+    score: np.ndarray
+    note: str = ""
+
+    @property
+    def predicted(self) -> np.ndarray:
+        return self.score > 0
+
+
+def spatial_groups(cell_coords: np.ndarray, blocks_per_axis: int = BLOCKS_PER_AXIS) -> np.ndarray:
+    """Group id per cell: its block when each grid axis is cut into `blocks_per_axis`
+    runs of consecutive indices. A table without grid coordinates (J = 0) gives one
+    group per cell, i.e. ordinary stratified folds."""
+    coords = np.asarray(cell_coords)
+    if coords.ndim != 2 or coords.shape[1] == 0:
+        return np.arange(len(coords))
+    span = coords.max(axis=0) - coords.min(axis=0) + 1
+    size = np.maximum(1, np.ceil(span / blocks_per_axis)).astype(int)
+    blocks = (coords - coords.min(axis=0)) // size
+    return np.unique(blocks, axis=0, return_inverse=True)[1].reshape(-1)
+
+
+def score_cells(name: str, z: np.ndarray, is_body: np.ndarray, cell_coords: np.ndarray,
+                random_state: int = 0) -> CellScores:
+    """Decision scores of classifier `name` on the cells (rows of z)."""
+    spec = get_classifier(name)
+    if not spec.uses_labels:
+        estimator = spec.factory(random_state).fit(z)
+        return CellScores(estimator.decision_function(z))
+    return _out_of_fold(spec.factory, z, np.asarray(is_body, dtype=int),
+                        spatial_groups(cell_coords), random_state)
+
+
+def _out_of_fold(factory, z, y, groups, random_state) -> CellScores:
+    nan = np.full(len(y), np.nan)
+    n_folds = min(MAX_FOLDS, len(np.unique(groups)))
+    if n_folds < 2 or len(np.unique(y)) < 2:
+        return CellScores(nan, "needs body and world cells in at least 2 spatial blocks")
+    score = nan.copy()
+    folds = StratifiedGroupKFold(n_splits=n_folds, shuffle=True, random_state=random_state)
+    with warnings.catch_warnings():  # "least populated class has fewer members than n_splits"
+        warnings.simplefilter("ignore", UserWarning)
+        splits = list(folds.split(z, y, groups))
+    for train, test in splits:
+        if len(np.unique(y[train])) < 2:
+            return CellScores(nan, "a training fold has only one class (too few body blocks)")
+        score[test] = factory(random_state).fit(z[train], y[train]).decision_function(z[test])
+    return CellScores(score)

@@ -1,0 +1,39 @@
+"""`bodyx-eval`: one sub-command per module in `bodyx_eval.commands`.
+
+Each command module exposes `register(subparsers)` (adds its parser and sets
+`func=run`) and `run(args) -> int`. Input errors raise `BodyxError` and become one
+line on stderr with exit code 2.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from bodyx_eval.errors import BodyxError
+
+COMMANDS = ("verify", "ablate", "view")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="bodyx-eval", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    for name in COMMANDS:
+        importlib.import_module(f"bodyx_eval.commands.{name}").register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except BodyxError as exc:
+        print(f"bodyx-eval {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("bodyx-eval: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

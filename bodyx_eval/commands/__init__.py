@@ -1,0 +1,1 @@
+"""Sub-commands of `bodyx-eval` (see `bodyx_eval.cli`)."""

@@ -1,0 +1,213 @@
+"""MCAP shards as a frame source: the same frames, decoded exactly as from Parquet.
+
+The shard layout (topics, Foxglove schemas, the `/bodyx/frame` JSON record) is part of
+the dataset contract (docs/DATASET.md); the evaluator never imports the generator, so
+the names are restated here. Colour images are the Parquet PNG bytes (decoded by the
+same `decode_image`); depth and masks are raw 16-bit images; joint angles come from
+`JointStates` (float64 holds every float32 exactly); the float64 camera pose and the
+base pose come from the JSON record. So every decoded array equals the Parquet one.
+
+A damaged file is an input error, never a short read: CRCs are validated, the message
+count of every topic must equal the manifest's rows, every frame must carry every topic
+it was asked for, and a file cut short (no footer, a torn chunk) raises `BodyxError`.
+"""
+from __future__ import annotations
+
+import json
+import struct
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+from foxglove_schemas_protobuf.JointStates_pb2 import JointStates
+from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
+from google.protobuf.message import DecodeError
+from mcap.exceptions import McapError
+from mcap.reader import McapReader, make_reader
+from mcap.stream_reader import CRCValidationError
+from zstandard import ZstdError
+
+from bodyx_eval.dataset import IMAGE_COLUMNS, FrameSource, decode_image, register_frame_source
+from bodyx_eval.errors import BodyxError
+
+# Column -> (topic, Foxglove schema name).
+IMAGE_TOPICS: dict[str, tuple[str, str]] = {
+    "left_rgb": ("/camera/left/image", "foxglove.CompressedImage"),
+    "right_rgb": ("/camera/right/image", "foxglove.CompressedImage"),
+    "left_depth": ("/camera/left/depth", "foxglove.RawImage"),
+    "left_mask": ("/camera/left/mask", "foxglove.RawImage"),
+    "right_mask": ("/camera/right/mask", "foxglove.RawImage"),
+}
+CALIBRATION_TOPICS = ("/camera/left/calibration", "/camera/right/calibration")
+JOINTS_TOPIC = "/joint_states"
+FRAME_TOPIC = "/bodyx/frame"
+TF_TOPIC = "/tf"
+SCHEMAS = {
+    **{topic: schema for topic, schema in IMAGE_TOPICS.values()},
+    **{topic: "foxglove.CameraCalibration" for topic in CALIBRATION_TOPICS},
+    TF_TOPIC: "foxglove.FrameTransforms",
+    JOINTS_TOPIC: "foxglove.JointStates",
+    FRAME_TOPIC: "bodyx.Frame",
+}
+RECORD_COLUMNS = ("episode", "frame", "t_ns", "base_pose", "T_world_left")
+MANIFEST_METADATA = "bodyx.manifest"
+URDF_ATTACHMENT = "robot.urdf"
+
+# What a damaged MCAP raises inside the mcap library: its own errors, struct errors from
+# a record cut in half, CRC mismatches, torn zstd chunks, torn protobuf messages.
+_DAMAGE = (McapError, struct.error, CRCValidationError, ZstdError, DecodeError, EOFError)
+
+
+@register_frame_source
+class McapFrameSource(FrameSource):
+    """One MCAP shard; reads only the topics of the requested columns."""
+
+    format = "mcap"
+
+    def iter_frames(self, columns: Sequence[str]) -> Iterator[dict[str, Any]]:
+        wanted = list(dict.fromkeys(["episode", "frame", *columns]))
+        topics = {FRAME_TOPIC: "_record"}
+        if "joints" in wanted:
+            topics[JOINTS_TOPIC] = "joints"
+        topics.update({IMAGE_TOPICS[c][0]: c for c in wanted if c in IMAGE_TOPICS})
+        for parts in self._messages(topics):
+            record = parts.pop("_record")
+            frame = {name: _record_value(name, record) for name in wanted if name in RECORD_COLUMNS}
+            frame.update(parts)
+            yield {name: frame[name] for name in wanted}
+
+    def joints(self) -> np.ndarray:
+        rows = [parts["joints"] for parts in self._messages({JOINTS_TOPIC: "joints"})]
+        return np.stack(rows).astype(np.float64) if rows else np.zeros((0, self.n_joints))
+
+    @classmethod
+    def check(cls, path: Path, shard: dict[str, Any], manifest: dict[str, Any]) -> list[str]:
+        """Decode every message of every topic (CRCs on) and compare with the manifest."""
+        n_joints = len(manifest["robot"]["joints"])
+        source = cls(path, shard, n_joints)
+        problems: list[str] = []
+        try:
+            header = read_shard_manifest(path)
+            for key in ("schema_version", "robot", "cameras"):
+                if header.get(key) != manifest.get(key):
+                    problems.append(f"{path}: metadata {MANIFEST_METADATA!r} {key} differs from manifest.json")
+            if int(header.get("episode", -1)) != int(shard["episode"]):
+                problems.append(f"{path}: metadata episode {header.get('episode')}, the manifest says {shard['episode']}")
+            size = (int(manifest["cameras"]["height"]), int(manifest["cameras"]["width"]))
+            for i, frame in enumerate(source.iter_frames(["t_ns", "joints", *IMAGE_COLUMNS])):
+                if frame["frame"] != i or frame["episode"] != int(shard["episode"]):
+                    problems.append(f"{path}: message {i} is episode {frame['episode']} frame {frame['frame']}")
+                    break
+                bad = [c for c in IMAGE_COLUMNS if frame[c].shape[:2] != size]
+                if bad:
+                    problems.append(f"{path}: frame {i} {bad[0]} is {frame[bad[0]].shape[:2]}, expected {size}")
+                    break
+            with open(path, "rb") as f:
+                reader = make_reader(f, validate_crcs=True)
+                _check_channels(path, reader, SCHEMAS, int(shard["rows"]))
+                if URDF_ATTACHMENT not in {a.name for a in reader.iter_attachments()}:
+                    problems.append(f"{path}: no {URDF_ATTACHMENT!r} attachment")
+        except BodyxError as exc:
+            problems.append(str(exc))
+        except _DAMAGE as exc:
+            problems.append(str(_damaged(path, exc)))
+        return problems
+
+    def _messages(self, topics: dict[str, str]) -> Iterator[dict[str, Any]]:
+        """Per frame, the decoded message of each topic (keyed by its column name).
+
+        Messages are grouped by `sequence` (the frame index the writer stamps on every
+        message); all messages of a frame share its timestamp, so frames complete in
+        order and only a couple are pending at a time.
+        """
+        try:
+            with open(self.path, "rb") as f:
+                reader = make_reader(f, validate_crcs=True)
+                _check_channels(self.path, reader, {t: SCHEMAS[t] for t in topics}, int(self.shard["rows"]))
+                pending: dict[int, dict[str, Any]] = {}
+                for _schema, channel, message in reader.iter_messages(topics=list(topics)):
+                    column = topics[channel.topic]
+                    parts = pending.setdefault(message.sequence, {})
+                    if column in parts:
+                        raise BodyxError(f"{self.path}: frame {message.sequence} has two {channel.topic!r} messages")
+                    parts[column] = self._decode(column, message.data, message.sequence)
+                    if len(parts) == len(topics):
+                        yield pending.pop(message.sequence)
+        except _DAMAGE as exc:
+            raise _damaged(self.path, exc) from None
+        except FileNotFoundError:
+            raise BodyxError(f"{self.path}: missing (listed in the manifest's shards)") from None
+        if pending:
+            sequence, parts = next(iter(pending.items()))
+            missing = sorted(t for t, c in topics.items() if c not in parts)
+            raise BodyxError(f"{self.path}: frame {sequence} lacks {', '.join(missing)}")
+
+    def _decode(self, column: str, data: bytes, sequence: int) -> Any:
+        where = f"{self.path} frame {sequence}"
+        if column == "_record":
+            return json.loads(data)
+        if column == "joints":
+            joints = JointStates.FromString(data).joints
+            if len(joints) != self.n_joints:
+                raise BodyxError(f"{where}: {JOINTS_TOPIC} has {len(joints)} joints, the manifest lists {self.n_joints}")
+            return np.array([j.position for j in joints], dtype=np.float32)
+        if IMAGE_TOPICS[column][1] == "foxglove.CompressedImage":
+            image = CompressedImage.FromString(data)
+            if image.format != "png":
+                raise BodyxError(f"{where}: {column} is {image.format!r}, expected 'png'")
+            return decode_image(column, image.data, where)
+        return _decode_raw(where, column, RawImage.FromString(data))
+
+
+def read_shard_manifest(path: Path) -> dict[str, Any]:
+    """The manifest header a shard was written with (its `bodyx.manifest` metadata record)."""
+    try:
+        with open(path, "rb") as f:
+            for record in make_reader(f, validate_crcs=True).iter_metadata():
+                if record.name == MANIFEST_METADATA:
+                    return json.loads(record.metadata["manifest.json"])
+    except _DAMAGE as exc:
+        raise _damaged(path, exc) from None
+    raise BodyxError(f"{path}: no {MANIFEST_METADATA!r} metadata record (not a bodyx MCAP shard?)")
+
+
+def _check_channels(path: Path, reader: McapReader, schemas: dict[str, str], rows: int) -> None:
+    """Every topic exists with its schema and exactly one message per manifest row."""
+    summary = reader.get_summary()
+    if summary is None or summary.statistics is None:
+        raise BodyxError(f"{path}: MCAP file has no summary statistics (cut short or not written by bodyx)")
+    by_topic = {channel.topic: channel for channel in summary.channels.values()}
+    for topic, schema_name in schemas.items():
+        channel = by_topic.get(topic)
+        if channel is None:
+            raise BodyxError(f"{path}: no {topic!r} channel (docs/DATASET.md)")
+        schema = summary.schemas.get(channel.schema_id)
+        if schema is None or schema.name != schema_name:
+            found = schema.name if schema else "no schema"
+            raise BodyxError(f"{path}: channel {topic!r} has schema {found!r}, expected {schema_name!r}")
+        count = summary.statistics.channel_message_counts.get(channel.id, 0)
+        if count != rows:
+            raise BodyxError(f"{path}: channel {topic!r} has {count} messages, the manifest says {rows} rows")
+
+
+def _record_value(name: str, record: dict[str, Any]) -> Any:
+    if name == "base_pose":
+        return np.asarray(record[name], dtype=np.float32)
+    if name == "T_world_left":
+        return np.asarray(record[name], dtype=np.float64)
+    return int(record[name])
+
+
+def _decode_raw(where: str, column: str, image: RawImage) -> np.ndarray:
+    if image.encoding not in ("16UC1", "mono16") or image.step != 2 * image.width:
+        raise BodyxError(f"{where}: {column} is {image.encoding!r} with step {image.step}, expected 16-bit single channel")
+    if len(image.data) != image.step * image.height:
+        raise BodyxError(f"{where}: {column} has {len(image.data)} bytes, expected {image.step * image.height}")
+    return np.frombuffer(image.data, dtype="<u2").reshape(image.height, image.width).astype(np.uint16)
+
+
+def _damaged(path: Path, exc: BaseException) -> BodyxError:
+    detail = str(exc).strip().splitlines()[0] if str(exc).strip() else "unexpected end of file"
+    return BodyxError(f"{path}: damaged or cut-short MCAP file ({type(exc).__name__}: {detail})")

@@ -1,0 +1,199 @@
+"""The dataset's frames as a rerun recording: world, cameras, images, masks, joints.
+
+Layout (world frame z up, cameras with OpenCV axes, as the dataset contract has them):
+
+    world                      ViewCoordinates, AnnotationContext (mask value -> part name)
+    world/base                 Transform3D of the mobile base (from `base_pose`)
+    world/left_camera          Transform3D (T_world_left) + Pinhole
+    world/left_camera/rgb      EncodedImage (PNG)
+    world/left_camera/depth    DepthImage (mm, meter=1000)
+    world/left_camera/mask     SegmentationImage
+    world/right_camera         Transform3D (T_world_left @ left_to_right) + Pinhole
+    world/right_camera/rgb, world/right_camera/mask
+    world/left_depth_points    Points3D: the left depth in the world, coloured by RGB
+    joints/<name>              Scalars, one series per joint, named
+
+Timelines: `frame` (the frame's index over the whole dataset, so it is the same number
+whatever subset is viewed) and `episode`. Everything per-frame is sent with
+`send_columns` in batches: one call per entity per batch instead of one `log` per
+entity per frame, which is what makes thousands of frames cheap.
+"""
+from __future__ import annotations
+
+from collections.abc import Iterable, Iterator
+from typing import Any
+
+import cv2
+import numpy as np
+import rerun as rr
+from scipy.spatial.transform import Rotation
+from tqdm import tqdm
+
+from bodyx_eval.dataset import Dataset
+from bodyx_eval.view.pointcloud import depth_cloud
+
+WORLD = "world"
+BASE = "world/base"
+CAMERAS = {"left": "world/left_camera", "right": "world/right_camera"}
+POINTS = "world/left_depth_points"
+JOINTS = "joints"
+COLUMNS = ("joints", "base_pose", "T_world_left", "left_rgb", "right_rgb", "left_depth", "left_mask", "right_mask")
+
+BATCH_FRAMES = 64  # rows per send_columns call: large enough to amortise, small enough for memory
+PART_COLOURS = [(230, 25, 75), (60, 180, 75), (0, 130, 200), (245, 130, 48), (145, 30, 180), (70, 240, 240)]
+# Huffman-only deflate: about half the time of the default PNG settings, and smaller on noisy renders.
+_PNG_FAST = [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_HUFFMAN_ONLY]
+
+
+def joint_entity(name: str) -> str:
+    return f"{JOINTS}/{rr.escape_entity_path_part(name)}"
+
+
+def log_static(rec: rr.RecordingStream, dataset: Dataset) -> None:
+    """What does not change over time: axes, the mask legend, intrinsics, series names."""
+    cameras = dataset.cameras
+    rec.log(WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+    rec.log(WORLD, rr.AnnotationContext(annotation_classes(dataset.parts)), static=True)
+    rec.log(BASE, rr.TransformAxes3D(0.3), static=True)
+    for side, entity in CAMERAS.items():
+        rec.log(
+            entity,
+            rr.Pinhole(
+                image_from_camera=cameras["K"],
+                resolution=[cameras["width"], cameras["height"]],
+                camera_xyz=rr.ViewCoordinates.RDF,
+                image_plane_distance=0.25,
+            ),
+            static=True,
+        )
+    width, height = int(cameras["width"]), int(cameras["height"])
+    rec.log(f"{CAMERAS['left']}/depth", rr.DepthImage.from_fields(
+        format=rr.components.ImageFormat(width=width, height=height, channel_datatype="U16"),
+        meter=1000.0,
+    ), static=True)
+    mask_type = "U8" if max(dataset.parts, default=0) < 256 else "U16"
+    for side in CAMERAS:
+        rec.log(f"{CAMERAS[side]}/mask", rr.SegmentationImage.from_fields(
+            format=rr.components.ImageFormat(width=width, height=height, channel_datatype=mask_type),
+        ), static=True)
+    for name in dataset.joint_names:
+        rec.log(joint_entity(name), rr.SeriesLines(names=[name]), static=True)
+
+
+def annotation_classes(parts: dict[int, dict[str, Any]]) -> list[rr.AnnotationInfo]:
+    """Mask value 0 = the world, k = robot part k, named and coloured for the legend."""
+    classes = [rr.AnnotationInfo(id=0, label="world", color=(0, 0, 0, 0))]
+    for k, part in sorted(parts.items()):
+        label = f"{part['name']} ({part.get('texture', '?')})"
+        classes.append(rr.AnnotationInfo(id=k, label=label, color=PART_COLOURS[(k - 1) % len(PART_COLOURS)]))
+    return classes
+
+
+def log_frames(
+    rec: rr.RecordingStream,
+    dataset: Dataset,
+    episodes: Iterable[int] | None = None,
+    max_frames: int | None = None,
+    voxel_m: float = 0.05,
+    progress: bool = True,
+) -> int:
+    """Send every selected frame; returns the number of frames sent."""
+    offsets = _global_offsets(dataset)
+    episodes = None if episodes is None else list(episodes)
+    total = sum(int(s["rows"]) for s in dataset.shards if episodes is None or int(s["episode"]) in episodes)
+    total = total if max_frames is None else min(total, max_frames)
+    cameras = dataset.cameras
+    left_to_right = np.eye(4)
+    left_to_right[:3, 3] = cameras.get("left_to_right", [float(cameras["baseline"]), 0.0, 0.0])
+    frames = dataset.iter_frames(COLUMNS, episodes=episodes, max_frames=max_frames)
+    sent = 0
+    with tqdm(total=total, desc="recording", unit="frame", disable=not progress) as bar:
+        for batch in _batches(frames, BATCH_FRAMES):
+            _send_batch(rec, batch, offsets, cameras, left_to_right, dataset, voxel_m)
+            sent += len(batch)
+            bar.update(len(batch))
+    return sent
+
+
+def _send_batch(
+    rec: rr.RecordingStream,
+    batch: list[dict[str, Any]],
+    offsets: dict[int, int],
+    cameras: dict[str, Any],
+    left_to_right: np.ndarray,
+    dataset: Dataset,
+    voxel_m: float,
+) -> None:
+    episode = np.array([f["episode"] for f in batch], dtype=np.int64)
+    index = np.array([offsets[f["episode"]] + f["frame"] for f in batch], dtype=np.int64)
+    times = [rr.TimeColumn("frame", sequence=index), rr.TimeColumn("episode", sequence=episode)]
+
+    T_left = np.stack([np.asarray(f["T_world_left"], dtype=np.float64).reshape(4, 4) for f in batch])
+    T_right = T_left @ left_to_right
+    for entity, T in ((CAMERAS["left"], T_left), (CAMERAS["right"], T_right)):
+        rec.send_columns(entity, times, rr.Transform3D.columns(translation=T[:, :3, 3], quaternion=_quaternions(T)))
+    base = np.stack([np.asarray(f["base_pose"], dtype=np.float64) for f in batch])
+    yaw = Rotation.from_euler("z", base[:, 2:3]).as_quat()
+    translation = np.column_stack([base[:, 0], base[:, 1], np.zeros(len(batch))])
+    rec.send_columns(BASE, times, rr.Transform3D.columns(translation=translation, quaternion=yaw))
+
+    for side in CAMERAS:
+        blobs = [_png(f[f"{side}_rgb"]) for f in batch]
+        rec.send_columns(f"{CAMERAS[side]}/rgb", times, rr.EncodedImage.columns(blob=blobs, media_type=["image/png"] * len(blobs)))
+        masks = np.stack([f[f"{side}_mask"] for f in batch])
+        if max(dataset.parts, default=0) < 256:
+            masks = masks.astype(np.uint8)
+        rec.send_columns(f"{CAMERAS[side]}/mask", times, rr.SegmentationImage.columns(buffer=masks.reshape(len(batch), -1).view(np.uint8)))
+    depth = np.stack([f["left_depth"] for f in batch]).astype("<u2")
+    rec.send_columns(f"{CAMERAS['left']}/depth", times, rr.DepthImage.columns(buffer=depth.reshape(len(batch), -1).view(np.uint8)))
+
+    clouds = [
+        depth_cloud(f["left_depth"], f["left_rgb"], cameras["K"], T, float(cameras["far"]), voxel_m)
+        for f, T in zip(batch, T_left)
+    ]
+    lengths = [len(p) for p, _ in clouds]
+    rec.send_columns(
+        POINTS,
+        times,
+        rr.Points3D.columns(
+            positions=np.concatenate([p for p, _ in clouds]), colors=np.concatenate([c for _, c in clouds])
+        ).partition(lengths),
+    )
+
+    joints = np.stack([np.asarray(f["joints"], dtype=np.float64) for f in batch])
+    for j, name in enumerate(dataset.joint_names):
+        rec.send_columns(joint_entity(name), times, rr.Scalars.columns(scalars=joints[:, j]))
+
+
+def _quaternions(T: np.ndarray) -> np.ndarray:
+    return Rotation.from_matrix(T[:, :3, :3]).as_quat()  # x, y, z, w: rerun's order
+
+
+def _png(image: bytes | np.ndarray) -> bytes:
+    """The PNG of a colour image (RGB array), or the bytes themselves if already PNG."""
+    if isinstance(image, (bytes, bytearray)):
+        return bytes(image)
+    ok, png = cv2.imencode(".png", cv2.cvtColor(image, cv2.COLOR_RGB2BGR), _PNG_FAST)
+    if not ok:
+        raise RuntimeError("cv2.imencode failed on an RGB frame")
+    return png.tobytes()
+
+
+def _global_offsets(dataset: Dataset) -> dict[int, int]:
+    """Episode -> global index of its first frame, over the whole dataset."""
+    offsets, start = {}, 0
+    for shard in sorted(dataset.shards, key=lambda s: int(s["episode"])):
+        offsets[int(shard["episode"])] = start
+        start += int(shard["rows"])
+    return offsets
+
+
+def _batches(frames: Iterator[dict[str, Any]], size: int) -> Iterator[list[dict[str, Any]]]:
+    batch: list[dict[str, Any]] = []
+    for frame in frames:
+        batch.append(frame)
+        if len(batch) == size:
+            yield batch
+            batch = []
+    if batch:
+        yield batch

@@ -1,0 +1,40 @@
+"""The left camera's depth as a coloured point cloud in the world frame (open3d).
+
+Depth is the simulator's ground truth, shown only so a person can see the scene in 3D;
+the evaluator's disparity attribute never uses it. The cloud is voxel-downsampled so a
+recording of thousands of frames stays small enough to scrub through.
+"""
+from __future__ import annotations
+
+import numpy as np
+import open3d as o3d
+
+
+def depth_cloud(
+    depth_mm: np.ndarray,
+    rgb: np.ndarray,
+    K: np.ndarray,
+    T_world_camera: np.ndarray,
+    far_m: float,
+    voxel_m: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(positions (n, 3) float32 in the world, colours (n, 3) uint8) of the valid depth pixels.
+
+    Depth 0 means nothing within `far`; pixels at or beyond `far_m` are dropped too.
+    """
+    height, width = depth_mm.shape
+    intrinsic = o3d.camera.PinholeCameraIntrinsic(width, height, K[0, 0], K[1, 1], K[0, 2], K[1, 2])
+    rgbd = o3d.geometry.RGBDImage.create_from_color_and_depth(
+        o3d.geometry.Image(np.ascontiguousarray(rgb)),
+        o3d.geometry.Image(np.ascontiguousarray(depth_mm)),
+        depth_scale=1000.0,
+        depth_trunc=far_m,
+        convert_rgb_to_intensity=False,
+    )
+    # open3d takes the extrinsic as world -> camera.
+    cloud = o3d.geometry.PointCloud.create_from_rgbd_image(rgbd, intrinsic, np.linalg.inv(T_world_camera))
+    if voxel_m > 0:
+        cloud = cloud.voxel_down_sample(voxel_m)
+    positions = np.asarray(cloud.points, dtype=np.float32)
+    colours = np.clip(np.asarray(cloud.colors) * 255.0 + 0.5, 0, 255).astype(np.uint8)
+    return positions, colours
