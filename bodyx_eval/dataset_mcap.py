@@ -56,8 +56,9 @@ MANIFEST_METADATA = "bodyx.manifest"
 URDF_ATTACHMENT = "robot.urdf"
 
 # What a damaged MCAP raises inside the mcap library: its own errors, struct errors from
-# a record cut in half, CRC mismatches, torn zstd chunks, torn protobuf messages.
-_DAMAGE = (McapError, struct.error, CRCValidationError, ZstdError, DecodeError, EOFError)
+# a record cut in half, CRC mismatches, torn zstd chunks, torn protobuf messages, and
+# OSError from seeking to a footer before the start of a file shorter than one.
+_DAMAGE = (McapError, struct.error, CRCValidationError, ZstdError, DecodeError, EOFError, OSError)
 
 
 @register_frame_source
@@ -84,31 +85,35 @@ class McapFrameSource(FrameSource):
 
     @classmethod
     def check(cls, path: Path, shard: dict[str, Any], manifest: dict[str, Any]) -> list[str]:
-        """Decode every message of every topic (CRCs on) and compare with the manifest."""
-        n_joints = len(manifest["robot"]["joints"])
-        source = cls(path, shard, n_joints)
+        """Channels and schemas, the embedded manifest and URDF, every chunk's CRC (by
+        reading every frame record), frame order, and the first frame's images."""
+        source = cls(path, shard, len(manifest.get("robot", {}).get("joints", [])))
         problems: list[str] = []
         try:
-            header = read_shard_manifest(path)
-            for key in ("schema_version", "robot", "cameras"):
-                if header.get(key) != manifest.get(key):
-                    problems.append(f"{path}: metadata {MANIFEST_METADATA!r} {key} differs from manifest.json")
-            if int(header.get("episode", -1)) != int(shard["episode"]):
-                problems.append(f"{path}: metadata episode {header.get('episode')}, the manifest says {shard['episode']}")
-            size = (int(manifest["cameras"]["height"]), int(manifest["cameras"]["width"]))
-            for i, frame in enumerate(source.iter_frames(["t_ns", "joints", *IMAGE_COLUMNS])):
-                if frame["frame"] != i or frame["episode"] != int(shard["episode"]):
-                    problems.append(f"{path}: message {i} is episode {frame['episode']} frame {frame['frame']}")
-                    break
-                bad = [c for c in IMAGE_COLUMNS if frame[c].shape[:2] != size]
-                if bad:
-                    problems.append(f"{path}: frame {i} {bad[0]} is {frame[bad[0]].shape[:2]}, expected {size}")
-                    break
             with open(path, "rb") as f:
                 reader = make_reader(f, validate_crcs=True)
                 _check_channels(path, reader, SCHEMAS, int(shard["rows"]))
                 if URDF_ATTACHMENT not in {a.name for a in reader.iter_attachments()}:
                     problems.append(f"{path}: no {URDF_ATTACHMENT!r} attachment")
+            header = read_shard_manifest(path)
+            for key in ("schema_version", "robot", "cameras"):
+                if header.get(key) != manifest.get(key):
+                    problems.append(f"{path}: metadata {MANIFEST_METADATA!r} {key} differs from manifest.json")
+            previous_frame, previous_t = -1, -1
+            for frame in source.iter_frames(["t_ns", "joints"]):
+                if frame["episode"] != int(shard["episode"]) or frame["frame"] <= previous_frame or frame["t_ns"] < previous_t:
+                    problems.append(
+                        f"{path}: episode {frame['episode']} frame {frame['frame']} (t_ns {frame['t_ns']}) out of "
+                        f"order after frame {previous_frame}; the manifest says episode {shard['episode']}"
+                    )
+                    break
+                previous_frame, previous_t = frame["frame"], frame["t_ns"]
+            size = (manifest.get("cameras", {}).get("height"), manifest.get("cameras", {}).get("width"))
+            first = next(source.iter_frames(list(IMAGE_COLUMNS)), None)
+            for column in IMAGE_COLUMNS if first is not None else ():
+                if first[column].shape[:2] != size:
+                    shape = first[column].shape
+                    problems.append(f"{path} frame 0: {column} is {shape[1]}x{shape[0]}, the manifest's cameras say {size[1]}x{size[0]}")
         except BodyxError as exc:
             problems.append(str(exc))
         except _DAMAGE as exc:
@@ -135,10 +140,10 @@ class McapFrameSource(FrameSource):
                     parts[column] = self._decode(column, message.data, message.sequence)
                     if len(parts) == len(topics):
                         yield pending.pop(message.sequence)
-        except _DAMAGE as exc:
-            raise _damaged(self.path, exc) from None
         except FileNotFoundError:
             raise BodyxError(f"{self.path}: missing (listed in the manifest's shards)") from None
+        except _DAMAGE as exc:
+            raise _damaged(self.path, exc) from None
         if pending:
             sequence, parts = next(iter(pending.items()))
             missing = sorted(t for t, c in topics.items() if c not in parts)

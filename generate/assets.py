@@ -10,7 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import pybullet as p
+from generate.bullet import p
 
 from generate import camera
 from generate.config import GeneratorConfig

@@ -7,7 +7,7 @@ import os
 from pathlib import Path
 from typing import Any
 
-import pybullet as p
+from generate.bullet import p
 
 import generate
 from generate import camera

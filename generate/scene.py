@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import pybullet as p
+from generate.bullet import p
 
 from generate import camera
 from generate.config import GeneratorConfig

@@ -1,0 +1,68 @@
+"""`bodyx-eval ablate DIR [DIR ...] --out reports/NAME`: every attribute subset × every
+classifier × every dataset, written as tables, claims and figures."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from bodyx_eval.ablation import AblationSettings, attribute_subsets, run_ablation
+from bodyx_eval.attributes import ATTRIBUTES, PAPER_ATTRIBUTES
+from bodyx_eval.classifiers import classifier_names
+from bodyx_eval.errors import BodyxError
+from bodyx_eval.report import write_report
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "ablate", help="every attribute subset x classifier x dataset -> ablation.csv/.md, claims.md, figures",
+        description=__doc__.splitlines()[0] + " " + __doc__.splitlines()[1],
+    )
+    p.add_argument("datasets", nargs="+", metavar="DIR", help="dataset directories (e.g. one per seed)")
+    p.add_argument("--out", required=True, type=Path, help="report directory, e.g. reports/paper")
+    p.add_argument("--attributes", nargs="+", default=list(PAPER_ATTRIBUTES), metavar="NAME",
+                   help=f"attributes to combine (default: the paper's {' '.join(PAPER_ATTRIBUTES)}); "
+                        f"valid: {', '.join(sorted(ATTRIBUTES))}")
+    p.add_argument("--classifiers", nargs="+", default=None, metavar="NAME",
+                   help=f"classifiers (default: all): {', '.join(classifier_names())}")
+    p.add_argument("--quantizer", default="grid",
+                   help="posture quantizer: a name (grid, kmeans) or a JSON object, "
+                        "e.g. '{\"name\": \"grid\", \"bins\": [16, 10]}'")
+    p.add_argument("--seed", type=int, default=0, help="classifiers' random_state, CV folds, bootstrap")
+    p.add_argument("--max-frames", type=int, default=None, help="use only the first N frames of each dataset")
+    p.add_argument("--workers", type=int, default=None, help="parallel datasets (default: one per core)")
+    p.add_argument("--rebuild", action="store_true", help="recompute cached cell tables")
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.set_defaults(func=run)
+
+
+def _quantizer(text: str) -> str | dict:
+    if not text.lstrip().startswith("{"):
+        return text
+    try:
+        spec = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise BodyxError(f"--quantizer: not valid JSON ({exc})") from None
+    if not isinstance(spec, dict):
+        raise BodyxError("--quantizer: expected a name or a JSON object")
+    return spec
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.workers is not None and args.workers < 1:
+        raise BodyxError(f"--workers must be >= 1, got {args.workers}")
+    if args.max_frames is not None and args.max_frames < 1:
+        raise BodyxError(f"--max-frames must be >= 1, got {args.max_frames}")
+    settings = AblationSettings(
+        attributes=tuple(args.attributes), classifiers=tuple(args.classifiers or ()),
+        quantizer=_quantizer(args.quantizer), seed=args.seed, max_frames=args.max_frames,
+    )
+    n_subsets = len(attribute_subsets(settings.attributes))
+    print(f"ablate: {len(args.datasets)} dataset(s) x {n_subsets} attribute subsets x "
+          f"{len(settings.classifiers)} classifiers -> {args.out}", file=sys.stderr)
+    result = run_ablation(args.datasets, args.out, settings, workers=args.workers, rebuild=args.rebuild)
+    write_report(result, args.out, figures=not args.no_figures)
+    print(f"ablate: wrote {args.out / 'ablation.md'}, {args.out / 'ablation.csv'}, "
+          f"{args.out / 'claims.md'}", file=sys.stderr)
+    return 0

@@ -1,0 +1,36 @@
+"""`bodyx-eval verify DIR`: check a dataset against its contract and list every problem."""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from bodyx_eval.dataset import read_manifest
+from bodyx_eval.errors import BodyxError
+from bodyx_eval.verify import verify_dataset
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "verify",
+        help="check a dataset: manifest, schema, shard checksums, row counts, Parquet columns",
+        description="Check a dataset directory against docs/DATASET.md. Exit 0 when sound, "
+        "1 with one line per problem otherwise, 2 when DIR is not a directory.",
+    )
+    parser.add_argument("dir", type=Path, metavar="DIR", help="dataset directory (holds manifest.json)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    root: Path = args.dir
+    if not root.is_dir():
+        raise BodyxError(f"{root}: not a directory (expected a bodyx dataset directory)")
+    problems = verify_dataset(root, progress=not args.no_progress)
+    if problems:
+        for line in problems:
+            print(line)
+        print(f"{root}: {len(problems)} problem(s)")
+        return 1
+    totals = read_manifest(root).get("totals", {})
+    print(f"{root}: OK ({totals.get('episodes')} episodes, {totals.get('frames')} frames)")
+    return 0

@@ -1,0 +1,39 @@
+"""The ablation report: ablation.csv, ablation.md, claims.md, figures/ and run.json.
+
+    result = run_ablation(dirs, out, settings)
+    write_report(result, out)
+"""
+from __future__ import annotations
+
+import json
+import warnings
+from pathlib import Path
+
+from sklearn.exceptions import ConvergenceWarning
+
+from bodyx_eval.ablation import AblationResult, settings_record
+from bodyx_eval.classifiers._base import DegenerateInputWarning
+from bodyx_eval.report.claims import write_claims
+from bodyx_eval.report.figures import write_figures
+from bodyx_eval.report.io import write_text
+from bodyx_eval.report.tables import write_csv_table, write_markdown
+
+
+def write_report(result: AblationResult, out: str | Path, figures: bool = True) -> list[Path]:
+    """Write every report file under `out`; returns their paths."""
+    out = Path(out)
+    tables = result.tables()
+    with warnings.catch_warnings():   # already recorded in the rows' notes
+        warnings.simplefilter("ignore", DegenerateInputWarning)
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        drawn = write_figures(result, tables, out) if figures else {}
+    paths = [
+        write_csv_table(result, out / "ablation.csv"),
+        write_markdown(result, tables, drawn, out / "ablation.md"),
+        write_claims(result, out / "claims.md"),
+        write_text(out / "run.json", json.dumps(settings_record(result, out), indent=2, default=str) + "\n"),
+    ]
+    return paths + [p for ps in drawn.values() for p in ps]
+
+
+__all__ = ["write_report"]

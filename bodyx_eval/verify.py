@@ -1,0 +1,179 @@
+"""Check a dataset directory against its contract (docs/DATASET.md), collecting every problem.
+
+`Dataset.open` stops at the first problem because a run cannot continue; `verify_dataset`
+goes on and lists them all, because someone repairing a dataset wants the whole list.
+"""
+from __future__ import annotations
+
+import sys
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+from tqdm import tqdm
+
+from bodyx_eval.dataset import (
+    IMAGE_COLUMNS,
+    MANIFEST_KEYS,
+    SCHEMA_MAJOR,
+    decode_image,
+    get_frame_source,
+    manifest_problems,
+    read_manifest,
+    sha256_file,
+)
+from bodyx_eval.errors import BodyxError
+
+SCHEMA_METADATA_KEY = b"bodyx.schema_version"
+
+
+def parquet_schema(n_joints: int) -> dict[str, pa.DataType]:
+    """The contract's Parquet columns and types (docs/DATASET.md), in order."""
+    return {
+        "episode": pa.int32(),
+        "frame": pa.int32(),
+        "t_ns": pa.int64(),
+        "joints": pa.list_(pa.float32(), n_joints),
+        "base_pose": pa.list_(pa.float32(), 3),
+        **{name: pa.binary() for name in ("left_rgb", "right_rgb", "left_depth", "left_mask", "right_mask")},
+        "T_world_left": pa.list_(pa.float64(), 16),
+    }
+
+
+def verify_dataset(path: str | Path, progress: bool = False) -> list[str]:
+    """Every problem found (one line each, naming the file); an empty list means the dataset is sound."""
+    root = Path(path)
+    try:
+        manifest = read_manifest(root)
+    except BodyxError as exc:
+        return [str(exc)]
+    manifest_path = root / "manifest.json"
+    problems = manifest_problems(manifest, manifest_path, MANIFEST_KEYS)
+    version = manifest.get("schema_version")
+    if not isinstance(version, str) or not version.partition(".")[0].isdigit() or int(version.partition(".")[0]) != SCHEMA_MAJOR:
+        return problems  # nothing else can be interpreted under an unknown schema
+    shards = manifest.get("shards")
+    if isinstance(shards, list):
+        shards = [s for s in shards if isinstance(s, dict) and all(k in s for k in ("path", "format", "episode"))]
+        problems += _check_shard_list(shards, manifest, manifest_path)
+        for shard in tqdm(shards, desc="verify", unit="shard", file=sys.stderr, disable=not progress):
+            problems += _check_shard(root, shard, manifest)
+    problems += _check_robot_files(root, manifest, manifest_path)
+    return problems
+
+
+def _check_shard_list(shards: list[dict[str, Any]], manifest: dict[str, Any], where: Path) -> list[str]:
+    problems = []
+    for p, n in Counter(s["path"] for s in shards).items():
+        if n > 1:
+            problems.append(f"{where}: shard path {p} is listed {n} times")
+    for (episode, fmt), n in Counter((s["episode"], s["format"]) for s in shards).items():
+        if n > 1:
+            problems.append(f"{where}: episode {episode} has {n} shards in format {fmt}")
+    totals = manifest.get("totals")
+    if isinstance(totals, dict):
+        episodes = {s["episode"] for s in shards}
+        if totals.get("episodes") != len(episodes):
+            problems.append(f"{where}: totals.episodes is {totals.get('episodes')}, the shards cover {len(episodes)}")
+        for fmt in sorted({s["format"] for s in shards}):
+            rows = sum(int(s.get("rows", 0)) for s in shards if s["format"] == fmt)
+            if totals.get("frames") != rows:
+                problems.append(f"{where}: totals.frames is {totals.get('frames')}, the {fmt} shards hold {rows} rows")
+    return problems
+
+
+def _check_shard(root: Path, shard: dict[str, Any], manifest: dict[str, Any]) -> list[str]:
+    file = root / shard["path"]
+    if not file.is_file():
+        return [f"{file}: missing (listed in the manifest's shards)"]
+    problems = []
+    if "bytes" in shard and file.stat().st_size != shard["bytes"]:
+        problems.append(f"{file}: {file.stat().st_size} bytes, the manifest says {shard['bytes']}")
+    if "sha256" in shard and sha256_file(file) != shard["sha256"]:
+        problems.append(f"{file}: sha256 differs from the manifest (the file was changed or is corrupt)")
+    source = get_frame_source(str(shard["format"]))
+    if source is None:
+        problems.append(f"{file}: no reader for shard format '{shard['format']}'")
+    else:
+        problems += source.check(file, shard, manifest)
+    return problems
+
+
+def _check_robot_files(root: Path, manifest: dict[str, Any], where: Path) -> list[str]:
+    robot = manifest.get("robot")
+    if not isinstance(robot, dict) or "urdf" not in robot:
+        return [f"{where}: robot.urdf is missing"]
+    urdf = root / str(robot["urdf"])
+    if not urdf.is_file():
+        return [f"{urdf}: missing (robot.urdf in the manifest)"]
+    if robot.get("urdf_sha256") != sha256_file(urdf):
+        return [f"{urdf}: sha256 differs from robot.urdf_sha256 in the manifest"]
+    return []
+
+
+def check_parquet_shard(path: Path, shard: dict[str, Any], manifest: dict[str, Any]) -> list[str]:
+    """Schema, schema-version metadata, row count, episode/frame order and the first row's images."""
+    try:
+        pf = pq.ParquetFile(path, pre_buffer=False, page_checksum_verification=True)
+    except (OSError, pa.ArrowException) as exc:
+        return [f"{path}: not a readable Parquet file ({str(exc).splitlines()[0] if str(exc) else type(exc).__name__})"]
+    problems = []
+    n_joints = len(manifest.get("robot", {}).get("joints", []))
+    expected = parquet_schema(n_joints)
+    schema = pf.schema_arrow
+    for name, typ in expected.items():
+        if name not in schema.names:
+            problems.append(f"{path}: missing column {name} ({typ})")
+        elif not schema.field(name).type.equals(typ):
+            problems.append(f"{path}: column {name} is {schema.field(name).type}, expected {typ}")
+    extra = [n for n in schema.names if n not in expected]
+    if extra:
+        problems.append(f"{path}: column(s) not in the contract: {', '.join(extra)}")
+    version = (schema.metadata or {}).get(SCHEMA_METADATA_KEY)
+    if version is None:
+        problems.append(f"{path}: no {SCHEMA_METADATA_KEY.decode()} in the Parquet schema metadata")
+    elif version.decode() != manifest.get("schema_version"):
+        problems.append(
+            f"{path}: {SCHEMA_METADATA_KEY.decode()} is {version.decode()}, the manifest says {manifest.get('schema_version')}"
+        )
+    rows = pf.metadata.num_rows
+    if rows != shard.get("rows"):
+        problems.append(f"{path}: {rows} rows, the manifest says {shard.get('rows')}")
+    if problems:
+        return problems
+    try:
+        table = pf.read(columns=["episode", "frame", "t_ns"])
+    except (OSError, pa.ArrowException) as exc:
+        return [f"{path}: unreadable ({str(exc).splitlines()[0]})"]
+    episode = table.column("episode").to_numpy()
+    frame = table.column("frame").to_numpy()
+    t_ns = table.column("t_ns").to_numpy()
+    if (episode != shard["episode"]).any():
+        problems.append(f"{path}: episode column holds {sorted(set(episode.tolist()))}, the manifest says {shard['episode']}")
+    if rows > 1 and (np.diff(frame) <= 0).any():
+        problems.append(f"{path}: rows are not in increasing frame order")
+    if rows > 1 and (np.diff(t_ns) < 0).any():
+        problems.append(f"{path}: t_ns decreases between rows")
+    if rows:
+        problems += _check_first_images(pf, path, manifest.get("cameras", {}))
+    return problems
+
+
+def _check_first_images(pf: pq.ParquetFile, path: Path, cameras: dict[str, Any]) -> list[str]:
+    problems = []
+    first = next(pf.iter_batches(batch_size=1, columns=list(IMAGE_COLUMNS)))
+    size = (cameras.get("height"), cameras.get("width"))
+    for name in IMAGE_COLUMNS:
+        try:
+            image = decode_image(name, first.column(name)[0].as_py(), f"{path} row 0")
+        except BodyxError as exc:
+            problems.append(str(exc))
+            continue
+        if image.shape[:2] != size:
+            problems.append(
+                f"{path} row 0: {name} is {image.shape[1]}x{image.shape[0]}, the manifest's cameras say {size[1]}x{size[0]}"
+            )
+    return problems

@@ -1,0 +1,28 @@
+"""Shared fixtures: small datasets generated for real with the bodyx-generate CLI."""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def run_generate(*args: str, check: bool = True, **kw) -> subprocess.CompletedProcess:
+    """Run the generator CLI as a user would (a subprocess of this interpreter)."""
+    cmd = [sys.executable, "-m", "generate.cli", "--quiet", *args]
+    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, env={**os.environ}, **kw)
+    if check and proc.returncode != 0:
+        raise AssertionError(f"bodyx-generate failed ({proc.returncode}):\n{proc.stderr[-3000:]}")
+    return proc
+
+
+@pytest.fixture(scope="session")
+def tiny_dataset(tmp_path_factory) -> Path:
+    """The `tiny` preset, seed 0: 3 episodes x 40 frames of 96x72 stereo (read-only: don't modify)."""
+    out = tmp_path_factory.mktemp("datasets") / "tiny"
+    run_generate("--preset", "tiny", "--seed", "0", "--out", str(out))
+    return out

@@ -1,0 +1,459 @@
+"""MCAP shards: the writer (Foxglove schemas, CRCs, atomic), the evaluator's MCAP frame
+source (identical arrays and cell tables to Parquet), rerun's MCAP importer, bad input.
+
+Unit tests use synthetic frames with real PNG bytes; the end-to-end ones generate a tiny
+dataset with `bodyx-generate --format parquet,mcap`.
+"""
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from collections import Counter
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
+from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
+from foxglove_schemas_protobuf.JointStates_pb2 import JointStates
+from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
+from mcap.reader import make_reader
+from mcap.records import DataEnd
+from mcap.stream_reader import StreamReader
+from scipy.spatial.transform import Rotation
+
+from bodyx_eval.dataset import COLUMNS, Dataset, sha256_file
+from bodyx_eval.dataset_mcap import McapFrameSource
+from bodyx_eval.errors import BodyxError
+from bodyx_eval.verify import verify_dataset
+from generate.writers.base import EncodedFrame, ShardContext
+from generate.writers.mcap import McapShardWriter
+
+FOXGLOVE = {
+    "/camera/left/image": "foxglove.CompressedImage",
+    "/camera/right/image": "foxglove.CompressedImage",
+    "/camera/left/depth": "foxglove.RawImage",
+    "/camera/left/mask": "foxglove.RawImage",
+    "/camera/right/mask": "foxglove.RawImage",
+    "/camera/left/calibration": "foxglove.CameraCalibration",
+    "/camera/right/calibration": "foxglove.CameraCalibration",
+    "/tf": "foxglove.FrameTransforms",
+    "/joint_states": "foxglove.JointStates",
+}
+IMAGE_TOPIC = {
+    "left_rgb": "/camera/left/image",
+    "right_rgb": "/camera/right/image",
+    "left_depth": "/camera/left/depth",
+    "left_mask": "/camera/left/mask",
+    "right_mask": "/camera/right/mask",
+}
+DATA_COLUMNS = [c for c in COLUMNS if c not in ("episode", "frame")]
+
+# ----------------------------------------------------------------- synthetic frames
+W, H, F, BASELINE = 40, 30, 36.0, 0.07
+K = [[F, 0.0, W / 2 - 0.5], [0.0, F, H / 2 - 0.5], [0.0, 0.0, 1.0]]
+JOINT_NAMES = ["head_pan", "head_tilt", "shoulder", "elbow"]
+LINK_PARENTS = {
+    "base": "world",
+    "head_pan": "base",
+    "head_tilt": "head_pan",
+    "left_camera": "head_tilt",
+    "right_camera": "head_tilt",
+    "upper_arm": "base",
+}
+HEADER = {
+    "schema_version": "1.0",
+    "cameras": {"width": W, "height": H, "K": K, "baseline": BASELINE, "near": 0.05, "far": 10.0,
+                "depth_unit": "mm", "convention": "OpenCV", "left_to_right": [BASELINE, 0.0, 0.0]},
+    "robot": {"joints": [{"name": n, "lower": -1.0, "upper": 1.0} for n in JOINT_NAMES],
+              "parts": {"1": {"name": "fine", "texture": "fine"}, "2": {"name": "coarse", "texture": "coarse"}}},
+}  # fmt: skip
+URDF = '<robot name="synthetic"><link name="base"/></robot>'
+
+
+def _png(image: np.ndarray) -> bytes:
+    if image.ndim == 3:
+        image = cv2.cvtColor(image, cv2.COLOR_RGB2BGR)
+    ok, data = cv2.imencode(".png", image)
+    assert ok
+    return data.tobytes()
+
+
+def _pose(yaw: float = 0.0, pitch: float = 0.0, xyz=(0.0, 0.0, 0.0)) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_euler("zy", [yaw, pitch]).as_matrix()
+    T[:3, 3] = xyz
+    return T
+
+
+OPTICAL = np.array([[0, 0, 1, 0], [-1, 0, 0, 0], [0, -1, 0, 0], [0, 0, 0, 1]], dtype=np.float64)
+
+
+def synthetic_frames(episode: int, n: int, seed: int = 0) -> list[EncodedFrame]:
+    """Random but well-formed frames: a kinematic chain and real PNGs of every kind."""
+    rng = np.random.default_rng(seed)
+    frames = []
+    for i in range(n):
+        joints = rng.uniform(-1, 1, len(JOINT_NAMES)).astype(np.float32)
+        base_pose = np.array([rng.uniform(-2, 2), rng.uniform(-2, 2), rng.uniform(-3, 3)], dtype=np.float32)
+        base = _pose(yaw=float(base_pose[2]), xyz=(float(base_pose[0]), float(base_pose[1]), 0.0))
+        pan = base @ _pose(yaw=float(joints[0]), xyz=(0, 0, 1.0))
+        tilt = pan @ _pose(pitch=float(joints[1]), xyz=(0, 0, 0.1))
+        left = tilt @ _pose(xyz=(0.05, BASELINE / 2, 0)) @ OPTICAL
+        right = left @ _pose(xyz=(BASELINE, 0, 0))
+        frames.append(
+            EncodedFrame(
+                episode=episode,
+                frame=i,
+                t_ns=i * 100_000_000,
+                joints=joints,
+                base_pose=base_pose,
+                left_rgb=_png(rng.integers(0, 256, (H, W, 3), dtype=np.uint8)),
+                right_rgb=_png(rng.integers(0, 256, (H, W, 3), dtype=np.uint8)),
+                left_depth=_png(rng.integers(0, 20000, (H, W), dtype=np.uint16)),
+                left_mask=_png(rng.integers(0, 3, (H, W), dtype=np.uint16)),
+                right_mask=_png(rng.integers(0, 3, (H, W), dtype=np.uint16)),
+                T_world_left=left.ravel(),
+                link_poses={"base": base, "head_pan": pan, "head_tilt": tilt, "left_camera": left,
+                            "right_camera": right, "upper_arm": base @ _pose(xyz=(0.2, 0, 0.6))},
+            )  # fmt: skip
+        )
+    return frames
+
+
+def write_shard(root: Path, frames: list[EncodedFrame], episode: int = 0):
+    context = ShardContext(episode, HEADER, URDF, JOINT_NAMES, LINK_PARENTS)
+    writer = McapShardWriter(root, context)
+    for frame in frames:
+        writer.write(frame)
+    return writer.close()
+
+
+@pytest.fixture
+def shard(tmp_path):
+    frames = synthetic_frames(episode=0, n=6)
+    info = write_shard(tmp_path, frames)
+    return tmp_path / info.path, frames, info
+
+
+def _messages(path: Path) -> list[tuple[str, str, object]]:
+    with open(path, "rb") as f:
+        return [(c.topic, s.name, m) for s, c, m in make_reader(f, validate_crcs=True).iter_messages()]
+
+
+def _decode(png: bytes) -> np.ndarray:
+    return cv2.imdecode(np.frombuffer(png, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
+
+
+# ------------------------------------------------------------------------- writer
+def test_every_topic_has_one_foxglove_message_per_frame(shard):
+    path, frames, info = shard
+    with open(path, "rb") as f:
+        reader = make_reader(f, validate_crcs=True)
+        summary = reader.get_summary()
+        schemas = {c.topic: summary.schemas[c.schema_id] for c in summary.channels.values()}
+        assert {i.compression for i in summary.chunk_indexes} == {"zstd"}
+        messages = list(reader.iter_messages())  # CRC of every chunk checked on the way
+    for topic, name in FOXGLOVE.items():
+        assert schemas[topic].name == name and schemas[topic].encoding == "protobuf"
+    assert schemas["/bodyx/frame"].encoding == "jsonschema"
+    counts = Counter(c.topic for _, c, _ in messages)
+    assert counts == {topic: len(frames) for topic in schemas}
+    assert info.rows == len(frames) and info.format == "mcap" and info.path == "mcap/episode-000000.mcap"
+    assert info.sha256 == sha256_file(path) and info.bytes == path.stat().st_size
+
+
+def test_data_section_crc_is_written(shard):
+    path, _, _ = shard
+    with open(path, "rb") as f:
+        ends = [r for r in StreamReader(f, validate_crcs=True).records if isinstance(r, DataEnd)]
+    assert len(ends) == 1 and ends[0].data_section_crc != 0
+
+
+def test_images_are_the_frames_pngs_and_raw_images_decode_identically(shard):
+    path, frames, _ = shard
+    by_topic: dict[str, list] = {}
+    for topic, _, message in _messages(path):
+        by_topic.setdefault(topic, []).append(message)
+    for column, topic in IMAGE_TOPIC.items():
+        for frame, message in zip(frames, by_topic[topic], strict=True):
+            assert message.sequence == frame.frame and message.log_time == frame.t_ns
+            png = getattr(frame, column)
+            if FOXGLOVE[topic] == "foxglove.CompressedImage":
+                image = CompressedImage.FromString(message.data)
+                assert image.format == "png" and image.data == png
+            else:
+                image = RawImage.FromString(message.data)
+                decoded = np.frombuffer(image.data, dtype="<u2").reshape(image.height, image.width)
+                assert image.encoding in ("16UC1", "mono16")
+                np.testing.assert_array_equal(decoded, _decode(png))
+
+
+def test_calibrations_follow_the_stereo_convention(shard):
+    path, _, _ = shard
+    calibrations = {t: CameraCalibration.FromString(m.data) for t, _, m in _messages(path) if "calibration" in t}
+    left, right = calibrations["/camera/left/calibration"], calibrations["/camera/right/calibration"]
+    np.testing.assert_allclose(np.reshape(left.K, (3, 3)), K)
+    assert (left.width, left.height, left.frame_id, right.frame_id) == (W, H, "left_camera", "right_camera")
+    assert left.P[3] == 0.0
+    assert right.P[3] == pytest.approx(-F * BASELINE)  # Tx = -fx * B
+    assert list(right.P[:3]) == [F, 0.0, W / 2 - 0.5]
+
+
+def test_transform_tree_composes_to_the_world_poses(shard):
+    path, frames, _ = shard
+    trees = [FrameTransforms.FromString(m.data) for t, _, m in _messages(path) if t == "/tf"]
+    for frame, tree in zip(frames, trees, strict=True):
+        local = {}
+        for tf in tree.transforms:
+            T = np.eye(4)
+            q = tf.rotation
+            T[:3, :3] = Rotation.from_quat([q.x, q.y, q.z, q.w]).as_matrix()
+            T[:3, 3] = [tf.translation.x, tf.translation.y, tf.translation.z]
+            local[tf.child_frame_id] = (tf.parent_frame_id, T)
+        assert {c: p for c, (p, _) in local.items()} == LINK_PARENTS
+
+        def world(name: str) -> np.ndarray:
+            if name == "world":
+                return np.eye(4)
+            parent, T = local[name]
+            return world(parent) @ T
+
+        for link, pose in frame.link_poses.items():
+            np.testing.assert_allclose(world(link), pose, atol=1e-9)
+
+
+def test_joint_states_carry_names_and_exact_angles(shard):
+    path, frames, _ = shard
+    states = [JointStates.FromString(m.data) for t, _, m in _messages(path) if t == "/joint_states"]
+    for frame, state in zip(frames, states, strict=True):
+        assert [j.name for j in state.joints] == JOINT_NAMES
+        np.testing.assert_array_equal(np.array([j.position for j in state.joints], dtype=np.float32), frame.joints)
+
+
+def test_manifest_metadata_and_urdf_attachment(shard):
+    path, _, _ = shard
+    with open(path, "rb") as f:
+        reader = make_reader(f, validate_crcs=True)
+        metadata = {m.name: m.metadata for m in reader.iter_metadata()}
+        attachments = {a.name: a for a in reader.iter_attachments()}
+    header = json.loads(metadata["bodyx.manifest"]["manifest.json"])
+    assert header == dict(HEADER, episode=0)
+    assert attachments["robot.urdf"].data.decode() == URDF
+    assert attachments["robot.urdf"].media_type == "application/xml"
+
+
+def test_shard_appears_only_when_closed_and_abort_leaves_nothing(tmp_path):
+    frames = synthetic_frames(episode=3, n=2)
+    writer = McapShardWriter(tmp_path, ShardContext(3, HEADER, URDF, JOINT_NAMES, LINK_PARENTS))
+    writer.write(frames[0])
+    assert not writer.final_path.exists() and writer.tmp_path.exists()
+    writer.abort()
+    assert list((tmp_path / "mcap").iterdir()) == []
+
+
+def test_a_link_without_a_world_pose_is_refused(tmp_path):
+    frame = synthetic_frames(episode=0, n=1)[0]
+    del frame.link_poses["upper_arm"]
+    writer = McapShardWriter(tmp_path, ShardContext(0, HEADER, URDF, JOINT_NAMES, LINK_PARENTS))
+    with pytest.raises(ValueError, match="upper_arm"):
+        writer.write(frame)
+    writer.abort()
+
+
+# ------------------------------------------------------------------- frame source
+def test_frame_source_returns_the_written_values_exactly(shard):
+    path, frames, info = shard
+    source = McapFrameSource(path, {"rows": info.rows, "episode": 0}, len(JOINT_NAMES))
+    decoded = list(source.iter_frames(DATA_COLUMNS))
+    assert len(decoded) == len(frames)
+    for got, frame in zip(decoded, frames):
+        assert list(got) == ["episode", "frame", *DATA_COLUMNS]
+        assert (got["episode"], got["frame"], got["t_ns"]) == (frame.episode, frame.frame, frame.t_ns)
+        for name in ("joints", "base_pose", "T_world_left"):
+            assert got[name].dtype == np.asarray(getattr(frame, name)).dtype
+            np.testing.assert_array_equal(got[name], getattr(frame, name))
+        for name in ("left_rgb", "right_rgb"):
+            np.testing.assert_array_equal(got[name], cv2.cvtColor(_decode(getattr(frame, name)), cv2.COLOR_BGR2RGB))
+        for name in ("left_depth", "left_mask", "right_mask"):
+            assert got[name].dtype == np.uint16
+            np.testing.assert_array_equal(got[name], _decode(getattr(frame, name)))
+    np.testing.assert_array_equal(source.joints(), np.stack([f.joints for f in frames]).astype(np.float64))
+    only_mask = next(source.iter_frames(["left_mask"]))
+    assert list(only_mask) == ["episode", "frame", "left_mask"]
+
+
+@pytest.mark.parametrize("keep", [0.999, 0.75, 0.5, 0.1, 16])
+def test_a_truncated_shard_is_reported_not_half_read(shard, tmp_path, keep):
+    path, frames, info = shard
+    data = path.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: int(len(data) * keep) if keep < 1 else keep])
+    source = McapFrameSource(cut, {"rows": info.rows, "episode": 0}, len(JOINT_NAMES))
+    with pytest.raises(BodyxError, match=r"cut\.mcap: damaged or cut-short MCAP file"):
+        list(source.iter_frames(DATA_COLUMNS))
+    problems = McapFrameSource.check(cut, {"rows": info.rows, "episode": 0}, HEADER)
+    assert len(problems) == 1 and "cut.mcap" in problems[0]
+
+
+def test_a_flipped_byte_fails_the_crc(shard, tmp_path):
+    path, _, info = shard
+    data = bytearray(path.read_bytes())
+    data[len(data) // 3] ^= 0xFF  # inside the (single) chunk of PNG data
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    with pytest.raises(BodyxError, match="bad.mcap: damaged"):
+        list(McapFrameSource(bad, {"rows": info.rows, "episode": 0}, len(JOINT_NAMES)).iter_frames(["left_rgb"]))
+
+
+def test_a_row_count_other_than_the_manifests_is_refused(shard):
+    path, frames, _ = shard
+    source = McapFrameSource(path, {"rows": len(frames) + 1, "episode": 0}, len(JOINT_NAMES))
+    with pytest.raises(BodyxError, match="has 6 messages, the manifest says 7 rows"):
+        list(source.iter_frames(["joints"]))
+
+
+# ------------------------------------------------------------- generated datasets
+def _generate(out: Path, *args: str) -> Path:
+    cmd = [sys.executable, "-m", "generate.cli", "--preset", "tiny", "--out", str(out), "--seed", "0", "--quiet", *args]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    return out
+
+
+@pytest.fixture(scope="module")
+def both_formats(tmp_path_factory) -> Path:
+    """A tiny dataset with every episode as Parquet and as MCAP."""
+    return _generate(tmp_path_factory.mktemp("mcap") / "tiny", "--format", "parquet,mcap")
+
+
+def test_generator_lists_each_mcap_shard_with_its_checksum(both_formats):
+    manifest = json.loads((both_formats / "manifest.json").read_text())
+    mcap = [s for s in manifest["shards"] if s["format"] == "mcap"]
+    parquet = [s for s in manifest["shards"] if s["format"] == "parquet"]
+    assert [s["episode"] for s in mcap] == [s["episode"] for s in parquet] and mcap
+    for shard in mcap:
+        path = both_formats / shard["path"]
+        assert path.parent.name == "mcap" and path.suffix == ".mcap"
+        assert sha256_file(path) == shard["sha256"] and path.stat().st_size == shard["bytes"]
+    assert not list(both_formats.rglob("*.tmp"))
+    assert verify_dataset(both_formats) == []
+
+
+def test_mcap_images_are_the_parquet_images(both_formats):
+    manifest = json.loads((both_formats / "manifest.json").read_text())
+    shards = {s["format"]: s for s in manifest["shards"] if s["episode"] == 0}
+    table = pq.read_table(both_formats / shards["parquet"]["path"], columns=list(IMAGE_TOPIC))
+    by_topic: dict[str, list] = {}
+    for topic, _, message in _messages(both_formats / shards["mcap"]["path"]):
+        by_topic.setdefault(topic, []).append(message.data)
+    for column, topic in IMAGE_TOPIC.items():
+        pngs = table.column(column).to_pylist()
+        assert len(by_topic[topic]) == len(pngs) == shards["parquet"]["rows"]
+        for png, data in zip(pngs, by_topic[topic]):
+            if FOXGLOVE[topic] == "foxglove.CompressedImage":
+                assert CompressedImage.FromString(data).data == png
+            else:
+                image = RawImage.FromString(data)
+                raw = np.frombuffer(image.data, dtype="<u2").reshape(image.height, image.width)
+                np.testing.assert_array_equal(raw, _decode(png))
+
+
+def test_the_evaluator_reads_mcap_exactly_as_parquet(both_formats):
+    parquet = Dataset.open(both_formats, prefer_format="parquet")
+    mcap = Dataset.open(both_formats, prefer_format="mcap")
+    assert {s["format"] for s in parquet.shards} == {"parquet"} and {s["format"] for s in mcap.shards} == {"mcap"}
+    n = 0
+    for a, b in zip(parquet.iter_frames(DATA_COLUMNS), mcap.iter_frames(DATA_COLUMNS), strict=True):
+        assert list(a) == list(b)
+        for name, value in a.items():
+            if isinstance(value, np.ndarray):
+                assert value.dtype == b[name].dtype and value.shape == b[name].shape, name
+                np.testing.assert_array_equal(value, b[name], err_msg=name)
+            else:
+                assert value == b[name], name
+        n += 1
+    assert n == parquet.n_frames
+    np.testing.assert_array_equal(parquet.joints(), mcap.joints())
+
+
+def test_the_evaluation_gives_identical_cell_tables_and_classifications(both_formats):
+    from bodyx_eval.cells import build_cell_table
+    from bodyx_eval.classifiers import make_classifier
+
+    attributes = ["disparity", "luminance", "chroma", "edge"]
+    tables = [
+        build_cell_table(Dataset.open(both_formats, prefer_format=fmt), attributes, quantizer={"name": "grid", "bins": 4},
+                         min_visits=1, progress=False)
+        for fmt in ("parquet", "mcap")
+    ]  # fmt: skip
+    a, b = tables
+    for name in ("cell_ids", "counts", "variance", "z", "is_body", "dominant_part", "mean_patch"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    predictions = [make_classifier("paper", random_state=0).fit(t.z).predict(t.z) for t in tables]
+    np.testing.assert_array_equal(*predictions)
+
+
+def test_rerun_imports_the_shard_as_images_pinholes_and_transforms(both_formats):
+    import rerun.chunk as rc
+
+    manifest = json.loads((both_formats / "manifest.json").read_text())
+    shard = next(s for s in manifest["shards"] if s["format"] == "mcap")
+    frames = shard["rows"]
+    columns: dict[str, dict[str, list]] = {}
+    for chunk in rc.McapReader(both_formats / shard["path"]).stream():
+        if chunk.is_static:
+            continue
+        batch = chunk.to_record_batch()
+        entity = columns.setdefault(chunk.entity_path, {})
+        for name in batch.schema.names:
+            entity.setdefault(name, []).extend(batch.column(name).to_pylist())
+    for side in ("left", "right"):
+        image = columns[f"/camera/{side}/image"]
+        assert len(image["EncodedImage:blob"]) == frames and image["EncodedImage:media_type"][0] == ["image/png"]
+        pinhole = columns[f"/camera/{side}/calibration"]
+        assert len(pinhole["Pinhole:image_from_camera"]) == frames
+        assert pinhole["Pinhole:parent_frame"][0] == [f"{side}_camera"]
+        # rerun stores the 3x3 intrinsics column-major
+        K_rerun = np.reshape(pinhole["Pinhole:image_from_camera"][0][0], (3, 3)).T
+        np.testing.assert_allclose(K_rerun, manifest["cameras"]["K"], rtol=1e-6)
+        assert columns[f"/camera/{side}/image"]["CoordinateFrame:frame"][0] == pinhole["Pinhole:child_frame"][0]
+    tf = columns["/tf"]
+    links = len(FrameTransforms.FromString(next(m.data for t, _, m in _messages(both_formats / shard["path"]) if t == "/tf")).transforms)
+    assert len(tf["Transform3D:translation"]) == frames * links
+    assert {"world", "left_camera", "right_camera"} <= {f for row in tf["Transform3D:parent_frame"] + tf["Transform3D:child_frame"] for f in row}
+    first = next(Dataset.open(both_formats, prefer_format="parquet").iter_frames(["left_rgb"]))
+    blob = bytes(columns["/camera/left/image"]["EncodedImage:blob"][0][0])
+    np.testing.assert_array_equal(cv2.cvtColor(_decode(blob), cv2.COLOR_BGR2RGB), first["left_rgb"])
+
+
+def test_verify_and_open_report_a_truncated_mcap_shard(both_formats, tmp_path):
+    copy = tmp_path / "copy"
+    shutil.copytree(both_formats, copy)
+    manifest = json.loads((copy / "manifest.json").read_text())
+    shard = next(s for s in manifest["shards"] if s["format"] == "mcap")
+    path = copy / shard["path"]
+    path.write_bytes(path.read_bytes()[: shard["bytes"] // 2])
+    problems = verify_dataset(copy)
+    assert any(str(path) in p and "cut-short" in p for p in problems)
+    with pytest.raises(BodyxError, match="sha256 differs"):
+        Dataset.open(copy, prefer_format="mcap")
+    # without the checksum gate the frame source itself refuses the file
+    dataset = Dataset.open(copy, prefer_format="mcap", verify_checksums=False)
+    with pytest.raises(BodyxError, match="damaged or cut-short MCAP"):
+        list(dataset.iter_frames(["left_rgb"], episodes=[shard["episode"]]))
+
+
+def test_mcap_alone_is_a_complete_dataset(tmp_path):
+    out = _generate(tmp_path / "only", "--format", "mcap", "--episodes", "1", "--frames-per-episode", "6")
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert {s["format"] for s in manifest["shards"]} == {"mcap"} and not (out / "frames").exists()
+    dataset = Dataset.open(out)  # prefers Parquet, falls back to the MCAP reader
+    frames = list(dataset.iter_frames(["left_rgb", "left_mask", "joints"]))
+    assert len(frames) == 6 and frames[0]["left_rgb"].shape == (manifest["cameras"]["height"], manifest["cameras"]["width"], 3)
+    assert verify_dataset(out) == []

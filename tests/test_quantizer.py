@@ -1,0 +1,92 @@
+"""Posture cells from an uninterpreted joint matrix."""
+from __future__ import annotations
+
+import inspect
+
+import numpy as np
+import pytest
+
+import bodyx_eval.quantizer as quantizer_module
+from bodyx_eval.errors import BodyxError
+from bodyx_eval.quantizer import QUANTIZERS, GridQuantizer, detect_varying, get_quantizer
+
+
+def joints_with(varying_at: list[int], n_joints: int = 6, n: int = 500, seed: int = 0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    joints = np.tile(rng.uniform(-1, 1, n_joints), (n, 1))  # held still ...
+    joints += rng.normal(0, 1e-4, joints.shape)  # ... up to encoder noise
+    for j in varying_at:
+        joints[:, j] = rng.uniform(-0.9, 0.9, n)
+    return joints
+
+
+@pytest.mark.parametrize("varying_at", [[0, 1], [2, 5], [1, 3, 4]])
+def test_varying_joints_are_found_from_the_data_wherever_they_are(varying_at):
+    joints = joints_with(varying_at)
+    assert detect_varying(joints) == varying_at
+    perm = np.random.default_rng(1).permutation(joints.shape[1])
+    assert detect_varying(joints[:, perm]) == sorted(int(np.flatnonzero(perm == j)[0]) for j in varying_at)
+    assert get_quantizer("grid").fit(joints).varying_joints == varying_at
+
+
+def test_the_quantizer_never_sees_joint_names():
+    # Its whole input is a numeric matrix: no parameter, attribute or code path for names.
+    for cls in QUANTIZERS.values():
+        for method in (cls.__init__, cls.fit, cls.transform):
+            assert not any("name" in p for p in inspect.signature(method).parameters)
+    assert "joint_names" not in inspect.getsource(quantizer_module)
+
+
+def test_grid_bins_every_varying_joint_uniformly_over_its_range():
+    joints = np.zeros((4, 3))
+    joints[:, 1] = [-1.0, -0.49, 0.51, 1.0]
+    joints[:, 2] = [0.0, 0.0, 2.0, 1.99]
+    q = GridQuantizer(bins=[4, 2]).fit(joints)
+    assert q.varying_joints == [1, 2] and q.grid_shape == (4, 2)
+    ids = q.transform(joints)
+    coords = q.cell_coords(ids)
+    np.testing.assert_array_equal(coords, [[0, 0], [1, 0], [3, 1], [3, 1]])
+    np.testing.assert_array_equal(ids, np.ravel_multi_index(tuple(coords.T), (4, 2)))
+    centres = q.cell_centres(ids)
+    np.testing.assert_allclose(centres[0], [-0.75, 0.5])
+    # outside the learned range: the edge cells
+    np.testing.assert_array_equal(q.cell_coords(q.transform(np.array([[0.0, 5.0, -5.0]]))), [[3, 0]])
+
+
+def test_grid_cell_width_and_bad_bins():
+    joints = joints_with([0, 1])  # both span about 1.8 rad
+    q = GridQuantizer(bins=12, cell_width=0.3).fit(joints)
+    assert q.grid_shape == (6, 6)
+    with pytest.raises(BodyxError, match="2 joints vary"):
+        GridQuantizer(bins=[4, 4, 4]).fit(joints)
+    with pytest.raises(BodyxError):
+        GridQuantizer(bins=0)
+
+
+def test_grid_config_round_trips_through_get_quantizer():
+    joints = joints_with([0, 1])
+    q = get_quantizer({"name": "grid", "bins": [5, 3]}).fit(joints)
+    again = get_quantizer(q.config()).fit(joints)
+    np.testing.assert_array_equal(q.transform(joints), again.transform(joints))
+
+
+def test_kmeans_learns_k_cells_reproducibly_without_a_grid():
+    joints = joints_with([0, 3], n=400)
+    a = get_quantizer({"name": "kmeans", "k": 10, "seed": 3})
+    ids = a.fit_transform(joints)
+    assert set(ids.tolist()) == set(range(10))
+    b = get_quantizer({"name": "kmeans", "k": 10, "seed": 3})
+    np.testing.assert_array_equal(ids, b.fit_transform(joints))
+    assert a.grid_shape is None and a.cell_coords(np.arange(10)).shape == (10, 0)
+    assert a.cell_centres(np.arange(10)).shape == (10, 2)
+
+
+def test_quantizer_input_errors_are_one_line():
+    with pytest.raises(BodyxError, match="no joint varies"):
+        get_quantizer("grid").fit(np.ones((10, 4)))
+    with pytest.raises(BodyxError, match="NaN"):
+        get_quantizer("grid").fit(np.full((3, 2), np.nan))
+    with pytest.raises(BodyxError, match="unknown quantizer"):
+        get_quantizer("voronoi")
+    with pytest.raises(BodyxError, match="frames"):
+        get_quantizer({"name": "kmeans", "k": 50}).fit(joints_with([0], n=10))
