@@ -43,12 +43,16 @@ def synthetic_table(seed: int = 0, story: bool = True, drop: tuple[int, int] | N
     q = len(coords)
     part = np.array([1 if c in FINE else 2 if c in COARSE else 0 for c in coords])
     low = lambda n: rng.normal(0.15, 0.05, n)   # noqa: E731 - invariant
-    high = lambda n: rng.normal(0.72, 0.07, n)  # noqa: E731 - varies like the world
+    mid = lambda n: rng.normal(0.60, 0.05, n)   # noqa: E731 - varies, less than the world
+    high = lambda n: rng.normal(0.75, 0.06, n)  # noqa: E731 - the world's variation
     z = high((q, 4))
     fine, coarse = part == 1, part == 2
     z[fine, 0] = low(fine.sum()) if story else high(fine.sum())       # disparity
+    z[coarse, 0] = mid(coarse.sum())
     z[coarse, 1] = low(coarse.sum())                                   # luminance
+    z[fine, 1] = mid(fine.sum())
     z[coarse, 2] = low(coarse.sum())                                   # chroma: fine part lost
+    z[fine, 2] = mid(fine.sum())
     z[fine | coarse, 3] = low((fine | coarse).sum())                   # edge: the body ...
     edge_fp = np.array([c in WORLD_EDGE_FP for c in coords])
     z[edge_fp, 3] = low(edge_fp.sum())                                 # ... and some world
@@ -82,6 +86,12 @@ def synthetic_result(tmp_path, seeds=(0, 1, 2), story=True, classifiers=()) -> A
     return AblationResult(settings, [f"synthetic-seed{s}" for s in seeds], paths, rows, aggregate(rows))
 
 
+@pytest.fixture(scope="module")
+def story(tmp_path_factory) -> AblationResult:
+    """Three synthetic datasets that tell the paper's story, every classifier."""
+    return synthetic_result(tmp_path_factory.mktemp("story"))
+
+
 def test_rows_cover_every_subset_and_classifier_once(tmp_path):
     result = synthetic_result(tmp_path, seeds=(0,))
     # 15 subsets × 6 classifiers, + hebbian on the 4 single attributes only
@@ -92,8 +102,8 @@ def test_rows_cover_every_subset_and_classifier_once(tmp_path):
     assert len(result.aggregates) == len(result.rows)
 
 
-def test_the_paper_story_is_measured(tmp_path):
-    result = synthetic_result(tmp_path)
+def test_the_paper_story_is_measured(story):
+    result = story
     agg = {(r["attributes"], r["classifier"]): r for r in result.aggregates}
     d, lum = agg[("disparity", "paper")], agg[("luminance", "paper")]
     assert d["recall_fine"] > 0.9 and d["recall_coarse"] < 0.2
@@ -107,8 +117,8 @@ def test_the_paper_story_is_measured(tmp_path):
     assert d["n_datasets"] == 3
 
 
-def test_claims_hold_when_the_data_tell_the_story(tmp_path):
-    result = synthetic_result(tmp_path)
+def test_claims_hold_when_the_data_tell_the_story(story):
+    result = story
     for claim in CLAIMS:
         judged = [judge(result, c) for c in claim.conditions]
         assert verdict(judged).startswith("holds"), (claim.key, judged)
@@ -117,7 +127,7 @@ def test_claims_hold_when_the_data_tell_the_story(tmp_path):
 
 
 def test_claim_c1_fails_when_disparity_does_not_find_the_fine_part(tmp_path):
-    result = synthetic_result(tmp_path, story=False)
+    result = synthetic_result(tmp_path, story=False, classifiers=("paper",))
     c1 = next(c for c in CLAIMS if c.key == "C1")
     judged = [judge(result, c) for c in c1.conditions]
     assert verdict(judged).startswith("does not hold")
@@ -135,8 +145,8 @@ def test_claim_needing_a_missing_attribute_is_undetermined(tmp_path):
     assert "not in this run" in claims_markdown(result)
 
 
-def test_an_interval_containing_the_threshold_is_flagged_not_robust(tmp_path):
-    result = synthetic_result(tmp_path)
+def test_an_interval_containing_the_threshold_is_flagged_not_robust(story):
+    result = story
     per_dataset = [r["recall_fine"] for r in result.rows
                    if r["attributes"] == "disparity" and r["classifier"] == "paper"]
     threshold = float(np.mean(per_dataset))
@@ -158,15 +168,15 @@ def test_mosaic_puts_each_patch_on_its_grid_cell():
     assert (image[0:PATCH, 15 * PATCH:16 * PATCH] == EMPTY_CELL).all()   # the dropped cell
 
 
-def test_report_writes_every_file_and_they_read_back(tmp_path):
-    result = synthetic_result(tmp_path, seeds=(0, 1))
+def test_report_writes_every_file_and_they_read_back(story, tmp_path):
+    result = story
     out = tmp_path / "report"
     paths = write_report(result, out)
     assert all(p.is_file() for p in paths)
     for name in ("ablation.csv", "ablation.md", "claims.md", "run.json"):
         assert (out / name).is_file()
     frame = pd.read_csv(out / "ablation.csv")
-    assert len(frame) == 2 * 94 + 94
+    assert len(frame) == 3 * 94 + 94
     assert (frame["dataset"] == AGGREGATE).sum() == 94
     assert {"recall_fine_ci_low", "auroc_ci_high", "note"} <= set(frame.columns)
     figures = out / "figures" / "synthetic-seed0"

@@ -6,6 +6,10 @@ uses labels is fitted on some cells and scored on the others (out-of-fold). Fold
 groups of spatially contiguous posture cells (blocks of the quantizer grid), because
 neighbouring cells look at nearly the same thing: random folds would let the oracle
 read the answer off a neighbour.
+
+Fits run with one BLAS/OpenMP thread: on a few hundred cells thread start-up costs far
+more than the arithmetic (measured ~25x slower EM with the default pool on 2 cores),
+and the ablation parallelizes across datasets instead.
 """
 from __future__ import annotations
 
@@ -14,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from sklearn.model_selection import StratifiedGroupKFold
+from threadpoolctl import threadpool_limits
 
 from bodyx_eval.classifiers.registry import get_classifier
 
@@ -50,11 +55,12 @@ def score_cells(name: str, z: np.ndarray, is_body: np.ndarray, cell_coords: np.n
                 random_state: int = 0) -> CellScores:
     """Decision scores of classifier `name` on the cells (rows of z)."""
     spec = get_classifier(name)
-    if not spec.uses_labels:
-        estimator = spec.factory(random_state).fit(z)
-        return CellScores(estimator.decision_function(z))
-    return _out_of_fold(spec.factory, z, np.asarray(is_body, dtype=int),
-                        spatial_groups(cell_coords), random_state)
+    with threadpool_limits(limits=1):
+        if not spec.uses_labels:
+            estimator = spec.factory(random_state).fit(z)
+            return CellScores(estimator.decision_function(z))
+        return _out_of_fold(spec.factory, z, np.asarray(is_body, dtype=int),
+                            spatial_groups(cell_coords), random_state)
 
 
 def _out_of_fold(factory, z, y, groups, random_state) -> CellScores:

@@ -33,7 +33,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--max-frames", type=int, default=None, help="use only the first N frames of each dataset")
     p.add_argument("--workers", type=int, default=None, help="parallel datasets (default: one per core)")
     p.add_argument("--rebuild", action="store_true", help="recompute cached cell tables")
-    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.add_argument("--figures", choices=("first", "all", "none"), default="first",
+                   help="draw the figures of the first dataset (default), of every dataset, or none")
     p.set_defaults(func=run)
 
 
@@ -62,7 +63,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"ablate: {len(args.datasets)} dataset(s) x {n_subsets} attribute subsets x "
           f"{len(settings.classifiers)} classifiers -> {args.out}", file=sys.stderr)
     result = run_ablation(args.datasets, args.out, settings, workers=args.workers, rebuild=args.rebuild)
-    write_report(result, args.out, figures=not args.no_figures)
+    write_report(result, args.out, figures=args.figures)
     print(f"ablate: wrote {args.out / 'ablation.md'}, {args.out / 'ablation.csv'}, "
           f"{args.out / 'claims.md'}", file=sys.stderr)
     return 0

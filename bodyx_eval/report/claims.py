@@ -11,8 +11,11 @@ thresholds encode the paper's words:
   attribute clearly favours one part, whatever the absolute level);
 - "almost fully extracted" = recall of at least 0.8;
 - "still finds the body" = body recall and balanced accuracy of at least 0.8;
-- "wrongly extracts some of the world" / "loses some of the fine part" = at least 0.1
-  worse precision / fine-part recall than the four attributes together.
+- "wrongly extracts some of the world" / "loses some of the fine part" = more than
+  a tenth of what it extracts is world (precision ≤ 0.9) / more than a tenth of the
+  fine part is lost (fine-part recall ≤ 0.9). These two are absolute, not relative to
+  the four attributes, because the paper says the four together also extract some
+  world; C4 itself is the claim that the four still find the body.
 
 A claim holds when every one of its conditions holds on the mean. When a condition's
 bootstrap 95 % interval contains its threshold, the verdict stands but is flagged as
@@ -90,10 +93,10 @@ CLAIMS: tuple[Claim, ...] = (
         Condition(Term(ALL4, "balanced_accuracy"), ">=", FINDS_BODY),
     )),
     Claim("C4a", "edge direction alone wrongly extracts some of the world", (
-        Condition(Term(("edge",), "precision"), "<=", -SOME_LOSS, Term(ALL4, "precision")),
+        Condition(Term(("edge",), "precision"), "<=", 1 - SOME_LOSS),
     )),
     Claim("C4b", "chroma alone loses some of the fine part", (
-        Condition(Term(("chroma",), "recall_fine"), "<=", -SOME_LOSS, Term(ALL4, "recall_fine")),
+        Condition(Term(("chroma",), "recall_fine"), "<=", 1 - SOME_LOSS),
     )),
 )
 
@@ -166,8 +169,9 @@ def claims_markdown(result: AblationResult) -> str:
         f"\"extracts\" a part = its recall ≥ {EXTRACTED}; \"misses\" it = recall at least "
         f"{MISSED_GAP} below the extracted part; \"almost fully\" = recall ≥ {ALMOST_FULLY}; "
         f"\"finds the body\" = body recall and balanced accuracy ≥ {FINDS_BODY}; "
-        f"\"some\" wrong extraction / loss = at least {SOME_LOSS} worse than all four "
-        "attributes together. A claim holds when all its conditions hold on the mean; "
+        f"\"some\" wrong extraction / loss = more than {SOME_LOSS:g} of the extracted cells are "
+        f"world (precision ≤ {1 - SOME_LOSS:g}) / of the fine part is lost (fine recall ≤ "
+        f"{1 - SOME_LOSS:g}). A claim holds when all its conditions hold on the mean; "
         "\"not robust\" = a deciding interval contains its threshold.",
         "",
         "| claim | statement | verdict |",

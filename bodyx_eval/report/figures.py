@@ -32,6 +32,7 @@ from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import Patch, Rectangle  # noqa: E402
 from scipy.stats import norm  # noqa: E402
+from threadpoolctl import threadpool_limits  # noqa: E402
 
 from bodyx_eval.ablation import PAPER_SETS, AblationResult, dataset_label, subset_label  # noqa: E402
 from bodyx_eval.cells import CellTable  # noqa: E402
@@ -233,6 +234,11 @@ def extraction_figure(table: CellTable, predicted: np.ndarray, label: str) -> Fi
 # ------------------------------------------------------------------------- all of it
 def write_figures(result: AblationResult, tables: Sequence[CellTable], out: Path) -> dict[str, list[Path]]:
     """Every figure for every dataset, under out/figures/<dataset>/; returns the paths."""
+    with threadpool_limits(limits=1):   # tiny fits: threads only cost (see classifiers.protocol)
+        return _write_figures(result, tables, out)
+
+
+def _write_figures(result: AblationResult, tables: Sequence[CellTable], out: Path) -> dict[str, list[Path]]:
     seed = result.settings.seed
     written: dict[str, list[Path]] = {}
     for table in tables:

@@ -10,14 +10,13 @@ from __future__ import annotations
 
 import rerun.blueprint as rrb
 
-from bodyx_eval.dataset import Dataset
-from bodyx_eval.view import frames
+from bodyx_eval.view import evaluation, frames
 from bodyx_eval.view.evaluation import Report
 
 LEFT, RIGHT = frames.CAMERAS["left"], frames.CAMERAS["right"]
 
 
-def layout(dataset: Dataset, report: Report | None) -> rrb.Blueprint:
+def layout(report: Report | None) -> rrb.Blueprint:
     cameras = rrb.Vertical(
         rrb.Horizontal(
             rrb.Spatial2DView(name="left camera", origin=LEFT, contents=[f"{LEFT}/rgb"]),
@@ -29,19 +28,27 @@ def layout(dataset: Dataset, report: Report | None) -> rrb.Blueprint:
             rrb.Spatial2DView(name="left depth", origin=LEFT, contents=[f"{LEFT}/depth"]),
         ),
     )
-    world = rrb.Spatial3DView(name="3D world", origin=frames.WORLD)
+    # In 3D the cameras show only their colour images: the depth is already the point
+    # cloud, and masks over the frusta would hide the images.
+    world = rrb.Spatial3DView(
+        name="3D world",
+        origin=frames.WORLD,
+        contents=["+ $origin/**", f"- {LEFT}/depth", f"- {LEFT}/mask", f"- {RIGHT}/mask"],
+    )
     top = rrb.Horizontal(world, cameras, column_shares=[2, 3])
     joints = rrb.TimeSeriesView(name="joints (rad)", origin=frames.JOINTS)
     bottom = rrb.Horizontal(joints, *([_evaluation_tabs(report)] if report is not None else []))
     return rrb.Blueprint(
         rrb.Vertical(top, bottom, row_shares=[3, 2]),
-        rrb.TimePanel(state="expanded"),
+        rrb.TimePanel(state="expanded", timeline="frame"),
         collapse_panels=False,
     )
 
 
 def _evaluation_tabs(report: Report) -> rrb.Tabs:
-    return rrb.Tabs(
-        *(rrb.Grid(*views, name=title) for title, views in report.views()),
-        name="evaluation",
-    )
+    tabs = [
+        rrb.Grid(*(rrb.Spatial2DView(name=name, origin=entity) for entity, name in views), name=title)
+        for title, views in report.panels()
+    ]
+    tabs.append(rrb.TextDocumentView(name="summary", origin=f"{evaluation.ROOT}/summary"))
+    return rrb.Tabs(*tabs, name="evaluation")

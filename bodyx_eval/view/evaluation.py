@@ -1,6 +1,277 @@
-"""TEMPORARY (being written): evaluation results."""
+"""An ablation report's results for one dataset, as rerun entities beside its frames.
+
+Read from a report directory written by `bodyx-eval ablate` (`run.json` names each
+dataset's cached `CellTable`); the `paper` classifier is re-fitted on the cached table
+with the run's seed, exactly as the report's figures do, so the recording shows the
+same judgement as `figures/<dataset>/extracted-*.png`. Entities (all static):
+
+    evaluation/variance/<attribute>    per-cell observing variance z over the posture grid
+    evaluation/correction_mosaic       the mean centre patch of every cell (paper Fig. 4a)
+    evaluation/truth                   true body cells by the texture of their part
+    evaluation/extracted/<set>         `paper` on each of the paper's attribute sets (a-b-c):
+                                       found / false alarm / missed / world, per cell
+    evaluation/mixture/<a>-<b>         z of a two-attribute set, coloured by truth, with
+                                       the fitted mixture's means, 2σ ellipses and g = 0
+    evaluation/summary                 the paper classifier's rows of ablation.csv
+
+Grid layout as in the report's mosaics: the first varying joint runs left to right,
+the second top to bottom (the quantizer's grid indices).
+"""
 from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+import numpy as np
+import pandas as pd
+import rerun as rr
+
+from bodyx_eval.ablation import PAPER_SETS, subset_label
+from bodyx_eval.cells import CellTable
+from bodyx_eval.classifiers import make_classifier
+from bodyx_eval.classifiers.protocol import score_cells
+from bodyx_eval.dataset import Dataset
+from bodyx_eval.errors import BodyxError
+from bodyx_eval.metrics import texture_of_cells
+from bodyx_eval.report.figures import mosaic, mosaic_layout
+
+ROOT = "evaluation"
+SCATTER_SCALE = 100.0  # z in [0, 1] -> 2D view units; y is flipped so larger variance is up
+SUMMARY_METRICS = ("recall_fine", "recall_coarse", "precision", "recall", "iou", "balanced_accuracy")
+
+# One annotation context for every evaluation image: class id -> (label, colour).
+NO_CELL, WORLD = 0, 1
+TRUTH = {"fine": 2, "coarse": 3, "plain": 4}
+FOUND, FALSE_ALARM, MISSED, WORLD_JUDGED_WORLD = 5, 6, 7, 8
+CLASSES = {
+    NO_CELL: ("no cell (too few visits)", (0, 0, 0, 0)),
+    WORLD: ("world", (158, 158, 158, 255)),
+    TRUTH["fine"]: ("body: fine texture", (31, 119, 180, 255)),
+    TRUTH["coarse"]: ("body: coarse texture", (255, 127, 14, 255)),
+    TRUTH["plain"]: ("body: plain", (44, 160, 44, 255)),
+    FOUND: ("body, found", (26, 152, 80, 255)),
+    FALSE_ALARM: ("world judged body", (215, 48, 39, 255)),
+    MISSED: ("body missed", (253, 174, 97, 255)),
+    WORLD_JUDGED_WORLD: ("world judged world", (224, 224, 224, 255)),
+}
+
+
+@dataclass
 class Report:
-    def views(self): return []
-def load_report(path, dataset): raise NotImplementedError
-def log_report(rec, report): raise NotImplementedError
+    """What a recording shows of one dataset's evaluation."""
+
+    root: Path
+    table: CellTable
+    seed: int
+    extracted: dict[str, np.ndarray]  # attribute-set label -> (q,) bool, `paper` says body
+    summary: str
+    scatter_sets: list[tuple[str, str]] = field(default_factory=list)
+
+    @property
+    def has_grid(self) -> bool:
+        return mosaic_layout(self.table) is not None
+
+    def panels(self) -> list[tuple[str, list[tuple[str, str]]]]:
+        """(tab title, [(entity, view name)]) in the order a reader goes through them."""
+        panels = []
+        if self.has_grid:
+            panels.append(("observing variance", [(variance_entity(a), f"z of {a}") for a in self.table.attributes]))
+            panels.append(("correction mosaic", [(f"{ROOT}/correction_mosaic", "mean centre patch per cell"),
+                                                 (f"{ROOT}/truth", "true body cells")]))
+            panels.append(("extracted cells", [(f"{ROOT}/truth", "true body cells")]
+                           + [(extracted_entity(label), f"paper on {label}") for label in self.extracted]))
+        if self.scatter_sets:
+            panels.append(("mixture", [(mixture_entity(pair), f"z: {pair[0]} vs {pair[1]}") for pair in self.scatter_sets]))
+        return panels
+
+
+def variance_entity(attribute: str) -> str:
+    return f"{ROOT}/variance/{_part(attribute)}"
+
+
+def extracted_entity(label: str) -> str:
+    return f"{ROOT}/extracted/{_part(label)}"
+
+
+def mixture_entity(pair: tuple[str, str]) -> str:
+    return f"{ROOT}/mixture/{_part(subset_label(pair))}"
+
+
+def _part(label: str) -> str:
+    """An entity-path part for an attribute (set) label: `+` joins become `-`, as in the
+    report's figure names, so the path needs no escaping."""
+    return rr.escape_entity_path_part(label.replace("+", "-"))
+
+
+# ------------------------------------------------------------------------------ load
+def load_report(root: Path, dataset: Dataset) -> Report:
+    """The report's cell table of `dataset`, with `paper`'s judgement on each paper set."""
+    root = Path(root)
+    if not root.is_dir():
+        raise BodyxError(f"{root}: results folder missing (expected a report directory written by `bodyx-eval ablate`)")
+    run_file = root / "run.json"
+    if not run_file.is_file():
+        raise BodyxError(f"{run_file}: missing; {root} is not a finished `bodyx-eval ablate` report")
+    try:
+        run = json.loads(run_file.read_text(encoding="utf-8"))
+        entries = {str(d["name"]): str(d["table"]) for d in run["datasets"]}
+        seed = int(run["settings"]["seed"])
+    except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError, ValueError) as exc:
+        raise BodyxError(f"{run_file}: not a bodyx report record ({type(exc).__name__}: {exc})") from None
+    if dataset.name not in entries:
+        raise BodyxError(f"{run_file}: no results for dataset '{dataset.name}'; the report has {sorted(entries)}")
+    table_file = root / entries[dataset.name]
+    if not table_file.is_file():
+        raise BodyxError(f"{table_file}: missing (the cell table run.json lists for '{dataset.name}')")
+    table = CellTable.load(table_file)
+    extracted = {}
+    for subset in PAPER_SETS:
+        if set(subset) <= set(table.attributes):
+            scores = score_cells("paper", table.subset(subset), table.is_body, table.cell_coords, random_state=seed)
+            extracted[subset_label(subset)] = scores.predicted
+    pairs = [s for s in PAPER_SETS if len(s) == 2 and set(s) <= set(table.attributes)]
+    return Report(
+        root=root,
+        table=table,
+        seed=seed,
+        extracted=extracted,
+        summary=_summary(root, dataset.name, table),
+        scatter_sets=[(a, b) for a, b in pairs],
+    )
+
+
+def _summary(root: Path, name: str, table: CellTable) -> str:
+    """Markdown: the cells, then `paper`'s rows for the paper's sets from ablation.csv."""
+    lines = [f"# {name}: evaluation", "",
+             f"{table.q} posture cells kept ({table.excluded_cells} with too few visits dropped), "
+             f"{int(table.is_body.sum())} of them body by ground truth; {table.n_frames} frames.", ""]
+    csv = root / "ablation.csv"
+    if not csv.is_file():
+        return "\n".join(lines + [f"(no {csv.name} in {root})"])
+    try:
+        rows = pd.read_csv(csv)
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
+        raise BodyxError(f"{csv}: not a readable CSV table ({exc})") from None
+    need = {"dataset", "attributes", "classifier"}
+    if not need <= set(rows.columns):
+        raise BodyxError(f"{csv}: missing column(s) {sorted(need - set(rows.columns))}")
+    labels = [subset_label(s) for s in PAPER_SETS]
+    mine = rows[(rows["dataset"] == name) & (rows["classifier"] == "paper") & rows["attributes"].isin(labels)]
+    metrics = [m for m in SUMMARY_METRICS if m in rows.columns]
+    lines += ["`paper` classifier on the paper's attribute sets (from ablation.csv):", "",
+              "| attributes | " + " | ".join(metrics) + " |", "|---" * (len(metrics) + 1) + "|"]
+    for _, row in mine.iterrows():
+        lines.append(f"| {row['attributes']} | " + " | ".join(_fmt(row[m]) for m in metrics) + " |")
+    return "\n".join(lines)
+
+
+def _fmt(value: Any) -> str:
+    return "–" if pd.isna(value) else f"{float(value):.2f}"
+
+
+# ------------------------------------------------------------------------------- log
+def log_report(rec: rr.RecordingStream, report: Report) -> int:
+    """Log every evaluation entity (static); returns how many entities were logged."""
+    table = report.table
+    logged = [f"{ROOT}/summary"]
+    rec.log(ROOT, rr.AnnotationContext([rr.AnnotationInfo(id=k, label=l, color=c) for k, (l, c) in CLASSES.items()]),
+            static=True)
+    rec.log(f"{ROOT}/summary", rr.TextDocument(report.summary, media_type=rr.MediaType.MARKDOWN), static=True)
+    if report.has_grid:
+        for i, attribute in enumerate(table.attributes):
+            rec.log(variance_entity(attribute), rr.Image(_colour_map(grid_image(table, table.z[:, i]))), static=True)
+            logged.append(variance_entity(attribute))
+        rec.log(f"{ROOT}/correction_mosaic", rr.Image(mosaic(table)), static=True)
+        rec.log(f"{ROOT}/truth", rr.SegmentationImage(grid_image(table, truth_classes(table), fill=NO_CELL)), static=True)
+        logged += [f"{ROOT}/correction_mosaic", f"{ROOT}/truth"]
+        for label, predicted in report.extracted.items():
+            classes = extraction_classes(table.is_body, predicted)
+            rec.log(extracted_entity(label), rr.SegmentationImage(grid_image(table, classes, fill=NO_CELL)), static=True)
+            logged.append(extracted_entity(label))
+    for pair in report.scatter_sets:
+        _log_mixture(rec, mixture_entity(pair), table, pair, report.seed)
+        logged.append(mixture_entity(pair))
+    return len(logged)
+
+
+def grid_image(table: CellTable, values: np.ndarray, fill: float = np.nan) -> np.ndarray:
+    """(rows, columns) array of per-cell values on the quantizer grid; `fill` where no cell."""
+    columns, rows = mosaic_layout(table)
+    dtype = np.float64 if np.isnan(fill) else np.uint8
+    image = np.full((rows, columns), fill, dtype=dtype)
+    coords = table.cell_coords
+    row = coords[:, 1] if coords.shape[1] > 1 else np.zeros(len(coords), dtype=np.int64)
+    image[row, coords[:, 0]] = values
+    return image
+
+
+def truth_classes(table: CellTable) -> np.ndarray:
+    texture = texture_of_cells(table.dominant_part, table.parts)
+    return np.array([TRUTH.get(t or "plain", TRUTH["plain"]) if body else WORLD
+                     for body, t in zip(table.is_body, texture)], dtype=np.uint8)  # fmt: skip
+
+
+def extraction_classes(is_body: np.ndarray, predicted: np.ndarray) -> np.ndarray:
+    classes = np.full(len(is_body), WORLD_JUDGED_WORLD, dtype=np.uint8)
+    classes[predicted & is_body] = FOUND
+    classes[predicted & ~is_body] = FALSE_ALARM
+    classes[~predicted & is_body] = MISSED
+    return classes
+
+
+def _colour_map(values: np.ndarray) -> np.ndarray:
+    """viridis RGB of values in [0, 1]; cells without data mid-grey."""
+    rgb = (matplotlib.colormaps["viridis"](np.nan_to_num(values, nan=0.0))[..., :3] * 255).astype(np.uint8)
+    rgb[np.isnan(values)] = 128
+    return rgb
+
+
+def _log_mixture(rec: rr.RecordingStream, entity: str, table: CellTable, pair: tuple[str, str], seed: int) -> None:
+    z = table.subset(list(pair))
+    rec.log(entity, rr.Points2D(_to_view(z), class_ids=truth_classes(table), radii=1.2), static=True)
+    classifier = make_classifier("paper", random_state=seed).fit(z)
+    if getattr(classifier, "degenerate_", None) is not None:
+        return  # no mixture was fitted (e.g. every cell has the same z); the points say it all
+    mixture = classifier.mixture_
+    ellipses = [_ellipse(mixture.means_[k], mixture.covariances_[k]) for k in (classifier.body_component_, classifier.world_component_)]
+    rec.log(f"{entity}/components", rr.LineStrips2D([_to_view(e) for e in ellipses], colors=[(26, 152, 80), (120, 120, 120)],
+                                                   labels=["body component (2σ)", "world component (2σ)"]), static=True)
+    means = mixture.means_[[classifier.body_component_, classifier.world_component_]]
+    rec.log(f"{entity}/means", rr.Points2D(_to_view(means), radii=3.0, colors=[(26, 152, 80), (90, 90, 90)],
+                                           labels=["body mean", "world mean"]), static=True)
+    boundary = _zero_line(classifier.coef_, classifier.intercept_)
+    if boundary is not None:
+        rec.log(f"{entity}/boundary", rr.LineStrips2D([_to_view(boundary)], colors=[(215, 48, 39)], labels=["g = 0 (paper)"]),
+                static=True)
+    frame = np.array([[0, 0], [1, 0], [1, 1], [0, 1], [0, 0]], dtype=np.float64)
+    rec.log(f"{entity}/axes", rr.LineStrips2D([_to_view(frame)], colors=[(60, 60, 60)],
+                                              labels=[f"x: z {pair[0]}, y: z {pair[1]} (0..1)"]), static=True)
+
+
+def _to_view(z: np.ndarray) -> np.ndarray:
+    z = np.asarray(z, dtype=np.float64).reshape(-1, 2)
+    return np.column_stack([z[:, 0] * SCATTER_SCALE, (1.0 - z[:, 1]) * SCATTER_SCALE])
+
+
+def _ellipse(mean: np.ndarray, covariance: np.ndarray, sigmas: float = 2.0, n: int = 64) -> np.ndarray:
+    values, vectors = np.linalg.eigh(covariance)
+    angle = np.linspace(0, 2 * np.pi, n)
+    circle = np.stack([np.cos(angle), np.sin(angle)], axis=1)
+    return mean + sigmas * (circle * np.sqrt(np.maximum(values, 0))) @ vectors.T
+
+
+def _zero_line(coef: np.ndarray, intercept: float) -> np.ndarray | None:
+    """The segment of coef·z + intercept = 0 inside the unit square, if it crosses it."""
+    a, b = coef
+    points = []
+    for x in (0.0, 1.0):
+        if abs(b) > 1e-12 and 0.0 <= (y := -(intercept + a * x) / b) <= 1.0:
+            points.append((x, y))
+    for y in (0.0, 1.0):
+        if abs(a) > 1e-12 and 0.0 <= (x := -(intercept + b * y) / a) <= 1.0:
+            points.append((x, y))
+    unique = np.unique(np.round(np.array(points), 12), axis=0) if points else np.zeros((0, 2))
+    return unique[:2] if len(unique) >= 2 else None

@@ -51,7 +51,7 @@ def build_recording(
     tmp = out.with_name(out.name + ".tmp")
     rec = rr.RecordingStream(APPLICATION_ID, recording_id=f"{dataset.name}")
     try:
-        rec.save(tmp, default_blueprint=blueprint.layout(dataset, report))
+        rec.save(tmp, default_blueprint=blueprint.layout(report))
         rec.send_recording_name(dataset.name)
         frames.log_static(rec, dataset)
         sent = frames.log_frames(rec, dataset, episodes=episodes, max_frames=max_frames, voxel_m=voxel_m, progress=progress)

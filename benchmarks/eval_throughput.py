@@ -1,0 +1,172 @@
+"""Evaluator throughput and memory: attribute extraction vs decoding alone, and peak memory vs length.
+
+    python benchmarks/eval_throughput.py                       # generates two small paper-like datasets
+    python benchmarks/eval_throughput.py --dataset datasets/_dev-paper --frames 1000
+
+1. Throughput, in one process on the same frames: frames/s of decoding the images the
+   pass needs (left_rgb, right_rgb, left_mask) alone, against frames/s of the whole
+   cell-table pass (the same decoding + every attribute + Welford + truth + mean patch),
+   and their ratio; plus the cost of each attribute alone on decoded frames.
+2. Memory: the same pass on a dataset and on one twice as long (generated with
+   `bodyx-generate`, same config, twice the episodes), each in a fresh process; the
+   peak resident memory above the process's baseline after imports is sampled every
+   few ms. The pass streams, so the growth ratio should stay near 1 (target < 1.2).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from bodyx_eval.attributes import ATTRIBUTES, CentreRegion, get_attribute  # noqa: E402
+from bodyx_eval.cells import build_cell_table  # noqa: E402
+from bodyx_eval.dataset import Dataset  # noqa: E402
+
+PASS_COLUMNS = ["left_rgb", "right_rgb", "left_mask"]
+PAPER = ["disparity", "luminance", "chroma", "edge"]
+
+
+def decode_fps(ds: Dataset, frames: int) -> float:
+    start = time.perf_counter()
+    n = sum(1 for _ in ds.iter_frames(PASS_COLUMNS, max_frames=frames))
+    return n / (time.perf_counter() - start)
+
+
+def pass_fps(ds: Dataset, attributes: list[str], frames: int) -> float:
+    start = time.perf_counter()
+    table = build_cell_table(ds, attributes, max_frames=frames, min_visits=1, progress=False)
+    return table.n_frames / (time.perf_counter() - start)
+
+
+def attribute_ms(ds: Dataset, frames: int = 50) -> dict[str, float]:
+    cameras = ds.cameras
+    region = CentreRegion.centred(int(cameras["width"]), int(cameras["height"]), 8)
+    decoded = list(ds.iter_frames(PASS_COLUMNS, max_frames=frames))
+    out = {}
+    for name in sorted(ATTRIBUTES):
+        attr = get_attribute(name)
+        attr.prepare(cameras, region)
+        start = time.perf_counter()
+        for frame in decoded:
+            attr.evaluate(frame, region)
+        out[name] = 1000 * (time.perf_counter() - start) / len(decoded)
+    return out
+
+
+def throughput(path: Path, attributes: list[str], frames: int) -> None:
+    ds = Dataset.open(path, verify_checksums=False)
+    frames = min(frames, ds.n_frames)
+    w, h = ds.cameras["width"], ds.cameras["height"]
+    print(f"throughput on {path} ({w}x{h}, {frames} frames, attributes: {', '.join(attributes)})")
+    decode_fps(ds, min(frames, 20))  # warm the file cache and first-use imports
+    # Alternate the two measurements twice and keep each one's best: the machine is shared.
+    dec, ext = [], []
+    for _ in range(2):
+        dec.append(decode_fps(ds, frames))
+        ext.append(pass_fps(ds, attributes, frames))
+    d, e = max(dec), max(ext)
+    print(f"  decode only ({'+'.join(PASS_COLUMNS)}): {d:8.1f} frames/s   (runs: {', '.join(f'{x:.1f}' for x in dec)})")
+    print(f"  cell-table pass (decode + attributes): {e:8.1f} frames/s   (runs: {', '.join(f'{x:.1f}' for x in ext)})")
+    print(f"  ratio pass / decode: {e / d:.2f}  (the attributes cost {1 / e * 1000 - 1 / d * 1000:.2f} ms/frame on top of decoding)")
+    print("  each attribute alone on decoded frames, ms/frame:")
+    for name, ms in attribute_ms(ds).items():
+        print(f"    {name:18s} {ms:7.3f}")
+
+
+# ------------------------------------------------------------------------------ memory
+def memory_child(path: str, attributes: list[str]) -> None:
+    """Run one pass and print {baseline, peak, frames} (bytes) as JSON: a fresh process per dataset."""
+    import psutil
+
+    proc = psutil.Process()
+    ds = Dataset.open(path, verify_checksums=False)
+    baseline = proc.memory_info().rss
+    peak = baseline
+    done = threading.Event()
+
+    def sample() -> None:
+        nonlocal peak
+        while not done.is_set():
+            peak = max(peak, proc.memory_info().rss)
+            time.sleep(0.002)
+
+    sampler = threading.Thread(target=sample, daemon=True)
+    sampler.start()
+    table = build_cell_table(ds, attributes, min_visits=1, progress=False)
+    done.set()
+    sampler.join()
+    peak = max(peak, proc.memory_info().rss)
+    print(json.dumps({"baseline": baseline, "peak": peak, "frames": table.n_frames, "cells": table.q}))
+
+
+def measure_memory(path: Path, attributes: list[str]) -> dict:
+    cmd = [sys.executable, __file__, "--memory-child", str(path), "--attributes", *attributes]
+    out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
+    return json.loads(out.strip().splitlines()[-1])
+
+
+def generate(out: Path, preset: str, episodes: int, frames_per_episode: int, seed: int) -> Path:
+    cmd = [
+        sys.executable, "-m", "generate.cli", "--quiet", "--preset", preset, "--seed", str(seed),
+        "--episodes", str(episodes), "--frames-per-episode", str(frames_per_episode),
+        "--out", str(out), "--resume", "--workers", "2",
+    ]  # fmt: skip
+    print(f"  generating {out.name}: {preset}, {episodes} x {frames_per_episode} frames", flush=True)
+    subprocess.run(cmd, check=True, cwd=ROOT)
+    return out
+
+
+def memory(short: Path, long: Path, attributes: list[str]) -> None:
+    print(f"peak memory of the cell-table pass (attributes: {', '.join(attributes)})")
+    results = {}
+    for label, path in (("dataset", short), ("twice as long", long)):
+        r = measure_memory(path, attributes)
+        r["growth"] = r["peak"] - r["baseline"]
+        results[label] = r
+        print(
+            f"  {label:14s} {r['frames']:6d} frames, {r['cells']:4d} cells: baseline {r['baseline'] / 2**20:7.1f} MiB, "
+            f"peak {r['peak'] / 2**20:7.1f} MiB, growth during the pass {r['growth'] / 2**20:6.1f} MiB"
+        )
+    a, b = results["dataset"], results["twice as long"]
+    print(f"  frames x{b['frames'] / a['frames']:.2f} -> peak RSS x{b['peak'] / a['peak']:.3f}, "
+          f"growth above baseline x{b['growth'] / max(a['growth'], 1):.2f} (target < 1.2)")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--dataset", type=Path, help="dataset for the throughput part (default: the longer generated one)")
+    parser.add_argument("--frames", type=int, default=600, help="frames for the throughput part")
+    parser.add_argument("--attributes", nargs="+", default=PAPER)
+    parser.add_argument("--short", type=Path, help="dataset for the memory part (default: generated)")
+    parser.add_argument("--long", type=Path, help="a dataset twice as long as --short (default: generated)")
+    parser.add_argument("--work", type=Path, default=Path(tempfile.gettempdir()) / "bodyx-bench")
+    parser.add_argument("--preset", default="paper")
+    parser.add_argument("--episodes", type=int, default=2)
+    parser.add_argument("--frames-per-episode", type=int, default=150)
+    parser.add_argument("--memory-child", help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.memory_child:
+        memory_child(args.memory_child, args.attributes)
+        return
+    short, long = args.short, args.long
+    if short is None or long is None:
+        args.work.mkdir(parents=True, exist_ok=True)
+        base = f"{args.preset}-{args.frames_per_episode}f"
+        short = generate(args.work / f"{base}-{args.episodes}ep", args.preset, args.episodes, args.frames_per_episode, 0)
+        long = generate(args.work / f"{base}-{2 * args.episodes}ep", args.preset, 2 * args.episodes, args.frames_per_episode, 0)
+    throughput(args.dataset or long, args.attributes, args.frames)
+    memory(short, long, args.attributes)
+
+
+if __name__ == "__main__":
+    os.environ.setdefault("PYTHONUNBUFFERED", "1")
+    main()

@@ -1,0 +1,149 @@
+"""The one streaming pass: its cell table equals a direct batch computation on the same frames."""
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bodyx_eval.attributes import CentreRegion, get_attribute
+from bodyx_eval.cells import CellTable, build_cell_table
+from bodyx_eval.dataset import Dataset
+from bodyx_eval.errors import BodyxError
+from bodyx_eval.quantizer import get_quantizer
+
+ATTRS = ["disparity", "luminance", "chroma", "edge", "lbp"]
+QUANT = {"name": "grid", "bins": 3}
+
+
+@pytest.fixture(scope="module")
+def table(tiny_dataset) -> CellTable:
+    return build_cell_table(tiny_dataset, ATTRS, quantizer=QUANT, min_visits=3, progress=False)
+
+
+@pytest.fixture(scope="module")
+def batch(tiny_dataset) -> dict:
+    """Every frame's attributes, cell and centre mask, kept in memory (what the pass avoids)."""
+    ds = Dataset.open(tiny_dataset, verify_checksums=False)
+    w, h = ds.cameras["width"], ds.cameras["height"]
+    region, patch = CentreRegion.centred(w, h, 8), CentreRegion.centred(w, h, 16)
+    attrs = [get_attribute(a) for a in ATTRS]
+    for a in attrs:
+        a.prepare(ds.cameras, region)
+    cells = get_quantizer(QUANT).fit_transform(ds.joints())
+    values = {a.name: [] for a in attrs}
+    failed, masks, patches = [], [], []
+    for frame in ds.iter_frames(["left_rgb", "right_rgb", "left_mask"]):
+        for a in attrs:
+            values[a.name].append(a.evaluate(frame, region)[0])
+        failed.append(attrs[0].evaluate(frame, region)[1])
+        masks.append(region.crop(frame["left_mask"]).copy())
+        patches.append(patch.crop(frame["left_rgb"]).astype(np.float64))
+    return {
+        "cells": cells,
+        "values": {k: np.stack(v) for k, v in values.items()},
+        "failed": np.array(failed),
+        "masks": np.stack(masks),
+        "patches": np.stack(patches),
+    }
+
+
+def test_table_shapes_and_bookkeeping(table, tiny_dataset):
+    q, d = table.q, len(ATTRS)
+    assert table.attributes == ATTRS and table.variance.shape == (q, d) and table.z.shape == (q, d)
+    assert table.grid_shape == (3, 3) and table.cell_coords.shape == (q, 2)
+    assert table.varying_joints == [0, 1]  # the head; found from the data, the arm is held still
+    assert table.counts.min() >= 3
+    assert table.counts.sum() + table.excluded_visits == table.n_frames == Dataset.open(tiny_dataset).n_frames
+    assert table.mean_patch.shape == (q, 16, 16, 3) and table.mean_patch.dtype == np.uint8
+    assert {k: v.shape for k, v in table.mean_attribute.items()} == {
+        "disparity": (q, 1), "luminance": (q, 64), "chroma": (q, 2), "edge": (q, 2), "lbp": (q, 10)
+    }
+    assert ((table.z >= 0) & (table.z <= 1)).all()
+    assert np.all(np.diff(table.cell_ids) > 0)
+
+
+def test_streaming_variance_and_means_equal_the_batch_computation(table, batch):
+    for i, cell in enumerate(table.cell_ids):
+        visits = batch["cells"] == cell
+        assert table.counts[i] == visits.sum()
+        for k, name in enumerate(ATTRS):
+            x = batch["values"][name][visits]
+            assert table.variance[i, k] == pytest.approx(np.var(x, axis=0).sum(), rel=1e-9, abs=1e-12)
+            np.testing.assert_allclose(table.mean_attribute[name][i], x.mean(axis=0), rtol=1e-9, atol=1e-12)
+        assert table.failed_match_share[i] == pytest.approx(batch["failed"][visits].mean())
+        mean_patch = np.clip(np.rint(batch["patches"][visits].mean(axis=0)), 0, 255)
+        np.testing.assert_array_equal(table.mean_patch[i], mean_patch)
+
+
+def test_ground_truth_is_the_share_of_mostly_robot_visits(table, batch):
+    robot_visit = (batch["masks"] > 0).mean(axis=(1, 2)) > 0.5
+    for i, cell in enumerate(table.cell_ids):
+        visits = batch["cells"] == cell
+        share = robot_visit[visits].mean()
+        assert table.body_share[i] == pytest.approx(share)
+        assert table.is_body[i] == (share > 0.5)
+        if table.is_body[i]:
+            pixels = np.bincount(batch["masks"][visits].ravel(), minlength=table.part_share.shape[1])
+            assert table.dominant_part[i] == 1 + np.argmax(pixels[1:])
+        else:
+            assert table.dominant_part[i] == 0
+    assert set(np.unique(table.dominant_part)) <= {0, *table.parts}
+    assert table.is_body.any() and not table.is_body.all()  # the tiny scene has both
+
+
+def test_cells_below_min_visits_are_excluded_and_counted(tiny_dataset, batch):
+    _, counts = np.unique(batch["cells"], return_counts=True)
+    threshold = int(np.median(counts)) + 1
+    t = build_cell_table(tiny_dataset, ["chroma"], quantizer=QUANT, min_visits=threshold, progress=False)
+    assert t.q == (counts >= threshold).sum()
+    assert t.excluded_cells == (counts < threshold).sum()
+    assert t.excluded_visits == counts[counts < threshold].sum()
+    with pytest.raises(BodyxError, match="no posture cell"):
+        build_cell_table(tiny_dataset, ["chroma"], quantizer=QUANT, min_visits=10_000, progress=False)
+
+
+def test_save_load_round_trip(table, tmp_path):
+    path = table.save(tmp_path / "cells.npz")
+    back = CellTable.load(path)
+    for name, value in vars(table).items():
+        other = getattr(back, name)
+        if isinstance(value, np.ndarray):
+            np.testing.assert_array_equal(value, other)
+            assert value.dtype == other.dtype
+        elif isinstance(value, dict) and name == "mean_attribute":
+            assert value.keys() == other.keys()
+            for k in value:
+                np.testing.assert_array_equal(value[k], other[k])
+        else:
+            assert value == other, name
+    assert not list(tmp_path.glob("*.tmp"))
+
+
+def test_subset_picks_z_columns_and_failed_share_needs_disparity(table, tiny_dataset):
+    np.testing.assert_array_equal(table.subset(["edge", "disparity"]), table.z[:, [3, 0]])
+    with pytest.raises(BodyxError, match="no attribute"):
+        table.subset(["depth"])
+    without = build_cell_table(tiny_dataset, ["luminance"], quantizer=QUANT, min_visits=3, progress=False)
+    assert np.isnan(without.failed_match_share).all()
+    np.testing.assert_allclose(without.z[:, 0], table.subset(["luminance"])[:, 0])
+
+
+def test_joint_names_do_not_change_the_result(table, tiny_dataset, tmp_path):
+    renamed = Path(shutil.copytree(tiny_dataset, tmp_path / "renamed"))
+    manifest = json.loads((renamed / "manifest.json").read_text())
+    for j, joint in enumerate(manifest["robot"]["joints"][::-1]):
+        joint["name"] = f"j{j}"  # the head joints now carry arm-like names and vice versa
+    (renamed / "manifest.json").write_text(json.dumps(manifest))
+    other = build_cell_table(renamed, ATTRS, quantizer=QUANT, min_visits=3, progress=False)
+    np.testing.assert_array_equal(other.cell_ids, table.cell_ids)
+    np.testing.assert_array_equal(other.variance, table.variance)
+
+
+def test_bad_attribute_requests_are_refused(tiny_dataset):
+    with pytest.raises(BodyxError, match="twice"):
+        build_cell_table(tiny_dataset, ["chroma", "chroma"], progress=False)
+    with pytest.raises(BodyxError, match="not requested"):
+        build_cell_table(tiny_dataset, ["chroma"], attribute_params={"disparity": {}}, progress=False)

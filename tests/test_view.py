@@ -1,0 +1,286 @@
+"""rerun recordings (`bodyx-eval view`): read back with rerun's own API (`rerun.chunk`),
+checked with `rerun rrd verify`, and refused cleanly on bad input."""
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import rerun.chunk as rc
+
+from bodyx_eval.ablation import AblationSettings, run_ablation
+from bodyx_eval.cells import CellTable
+from bodyx_eval.classifiers.protocol import score_cells
+from bodyx_eval.cli import main
+from bodyx_eval.dataset import Dataset, sha256_file
+from bodyx_eval.report import write_report
+from bodyx_eval.report.figures import mosaic
+from bodyx_eval.view import build_recording
+from bodyx_eval.view import evaluation as ev
+
+RERUN = Path(sys.executable).with_name("rerun")
+CAMERA_ENTITIES = ("/world/left_camera", "/world/right_camera")
+
+
+def read_rrd(path: Path) -> dict[str, dict[str, list]]:
+    """entity -> column -> values over all rows (static rows under key 'static:<column>')."""
+    entities: dict[str, dict[str, list]] = {}
+    for chunk in rc.RrdReader(path).store().stream():
+        batch = chunk.to_record_batch()
+        entity = entities.setdefault(chunk.entity_path, {})
+        for name in batch.schema.names:
+            if name == "rerun.controls.RowId":
+                continue
+            key = f"static:{name}" if chunk.is_static else name
+            entity.setdefault(key, []).extend(batch.column(name).to_pylist())
+    return entities
+
+
+def blueprint_origins(path: Path) -> list[str]:
+    reader = rc.RrdReader(path)
+    (blueprint,) = reader.blueprints()
+    origins = []
+    for chunk in reader.store(store=blueprint).stream():
+        batch = chunk.to_record_batch()
+        if "ViewBlueprint:space_origin" in batch.schema.names:
+            origins += [row[0] for row in batch.column("ViewBlueprint:space_origin").to_pylist()]
+    return origins
+
+
+@pytest.fixture(scope="module")
+def report_dir(tiny_dataset, tmp_path_factory) -> Path:
+    """A real ablation report of the tiny dataset (paper classifier, a 4 x 3 grid)."""
+    out = tmp_path_factory.mktemp("report") / "tiny-report"
+    settings = AblationSettings(classifiers=("paper",), quantizer={"name": "grid", "bins": [4, 3]})
+    write_report(run_ablation([tiny_dataset], out, settings, workers=1), out, figures=False)
+    return out
+
+
+@pytest.fixture(scope="module")
+def recording(tiny_dataset, report_dir, tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("rrd") / "tiny.rrd"
+    counts = build_recording(tiny_dataset, out, results=report_dir, progress=False)
+    assert counts["frames"] == Dataset.open(tiny_dataset).n_frames
+    return out
+
+
+def test_rerun_verifies_the_recording(recording):
+    done = subprocess.run([str(RERUN), "rrd", "verify", str(recording)], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    assert not recording.with_name(recording.name + ".tmp").exists()
+
+
+def test_frames_arrive_as_cameras_images_masks_points_and_joints(recording, tiny_dataset):
+    dataset = Dataset.open(tiny_dataset)
+    n = dataset.n_frames
+    data = read_rrd(recording)
+    for camera in CAMERA_ENTITIES:
+        assert len(data[camera]["static:Pinhole:image_from_camera"]) == 1
+        assert data[camera]["static:Pinhole:resolution"] == [[[dataset.cameras["width"], dataset.cameras["height"]]]]
+        assert len(data[camera]["Transform3D:translation"]) == n
+        assert len(data[f"{camera}/rgb"]["EncodedImage:blob"]) == n
+        assert len(data[f"{camera}/mask"]["SegmentationImage:buffer"]) == n
+    assert len(data["/world/left_camera/depth"]["DepthImage:buffer"]) == n
+    assert data["/world/left_camera/depth"]["static:DepthImage:meter"] == [[1000.0]]
+    assert len(data["/world/left_depth_points"]["Points3D:positions"]) == n
+    assert len(data["/world/base"]["Transform3D:translation"]) == n
+    for name in dataset.joint_names:
+        series = data[f"/joints/{name}"]
+        assert series["static:SeriesLines:names"] == [[name]]
+        assert len(series["Scalars:scalars"]) == n
+    # the global frame timeline runs over the whole dataset; episode is its own timeline
+    frames = data["/world/left_camera/rgb"]["frame"]
+    assert sorted(frames) == list(range(n))
+    assert sorted(set(data["/world/left_camera/rgb"]["episode"])) == dataset.episodes
+
+
+def test_annotation_context_names_the_robot_parts(recording, tiny_dataset):
+    (context,) = read_rrd(recording)["/world"]["static:AnnotationContext:context"]
+    labels = {c["class_id"]: c["class_description"]["info"]["label"] for c in context}
+    parts = Dataset.open(tiny_dataset).parts
+    assert labels[0] == "world"
+    for k, part in parts.items():
+        assert part["name"] in labels[k]
+
+
+def test_decoded_images_equal_the_datasets(recording, tiny_dataset):
+    dataset = Dataset.open(tiny_dataset)
+    width, height = dataset.cameras["width"], dataset.cameras["height"]
+    data = read_rrd(recording)
+    rgb = data["/world/left_camera/rgb"]
+    masks = data["/world/right_camera/mask"]
+    depth = data["/world/left_camera/depth"]
+    by_frame = {f: i for i, f in enumerate(rgb["frame"])}
+    checked = 0
+    for index, frame in enumerate(dataset.iter_frames(["left_rgb", "right_mask", "left_depth"])):
+        if index % 17:
+            continue
+        i = by_frame[index]
+        png = np.frombuffer(bytes(rgb["EncodedImage:blob"][i][0]), dtype=np.uint8)
+        np.testing.assert_array_equal(cv2.cvtColor(cv2.imdecode(png, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB), frame["left_rgb"])
+        j = masks["frame"].index(index)
+        mask = np.array(masks["SegmentationImage:buffer"][j][0], dtype=np.uint8).reshape(height, width)
+        np.testing.assert_array_equal(mask, frame["right_mask"])
+        k = depth["frame"].index(index)
+        raw = np.array(depth["DepthImage:buffer"][k][0], dtype=np.uint8).view("<u2").reshape(height, width)
+        np.testing.assert_array_equal(raw, frame["left_depth"])
+        checked += 1
+    assert checked >= 5
+
+
+def test_point_cloud_lies_in_front_of_the_left_camera(recording, tiny_dataset):
+    data = read_rrd(recording)
+    poses = {f: np.asarray(fr["T_world_left"]).reshape(4, 4) for f, fr in
+             enumerate(Dataset.open(tiny_dataset).iter_frames(["T_world_left"]))}  # fmt: skip
+    points = data["/world/left_depth_points"]
+    nonempty = 0
+    for frame, positions in zip(points["frame"], points["Points3D:positions"]):
+        if not positions:
+            continue
+        world = np.asarray(positions, dtype=np.float64)
+        camera = (np.linalg.inv(poses[frame]) @ np.column_stack([world, np.ones(len(world))]).T).T
+        assert (camera[:, 2] > 0).all()  # OpenCV axes: z forward
+        nonempty += 1
+    assert nonempty > 0
+    assert len(points["Points3D:colors"]) == len(points["Points3D:positions"])
+
+
+def test_bulk_data_is_sent_in_columns(recording):
+    rows = [c.num_rows for c in rc.RrdReader(recording).store().stream() if c.entity_path == "/world/left_camera/rgb"]
+    assert max(rows) > 1 and len(rows) < sum(rows)
+
+
+def test_evaluation_entities_match_the_report(recording, report_dir, tiny_dataset):
+    run = json.loads((report_dir / "run.json").read_text())
+    table = CellTable.load(report_dir / run["datasets"][0]["table"])
+    data = read_rrd(recording)
+    columns, rows = table.grid_shape
+    for attribute in table.attributes:
+        (fmt,) = data[f"/evaluation/variance/{attribute}"]["static:Image:format"]
+        assert (fmt["width"], fmt["height"]) == (columns, rows)
+    (buffer,) = data["/evaluation/correction_mosaic"]["static:Image:buffer"]
+    np.testing.assert_array_equal(np.array(buffer, dtype=np.uint8), mosaic(table).ravel())
+    seed = run["settings"]["seed"]
+    for label in ("disparity", "luminance", "disparity-luminance", "disparity-luminance-chroma-edge"):
+        subset = label.split("-")
+        predicted = score_cells("paper", table.subset(subset), table.is_body, table.cell_coords, random_state=seed).predicted
+        (cells,) = data[f"/evaluation/extracted/{label}"]["static:SegmentationImage:buffer"]
+        cells = np.array(cells, dtype=np.uint8)
+        assert (cells == ev.FOUND).sum() == (predicted & table.is_body).sum()
+        assert (cells == ev.FALSE_ALARM).sum() == (predicted & ~table.is_body).sum()
+        assert (cells == ev.MISSED).sum() == (~predicted & table.is_body).sum()
+        assert (cells != ev.NO_CELL).sum() == table.q
+    (truth,) = data["/evaluation/truth"]["static:SegmentationImage:buffer"]
+    assert (np.array(truth) == ev.WORLD).sum() == (~table.is_body).sum()
+    scatter = data["/evaluation/mixture/disparity-luminance"]
+    assert len(scatter["static:Points2D:positions"][0]) == table.q
+    assert "/evaluation/mixture/disparity-luminance/boundary" in data or "/evaluation/mixture/disparity-luminance/means" in data
+    (summary,) = data["/evaluation/summary"]["static:TextDocument:text"]
+    assert "disparity+luminance" in summary
+
+
+def test_the_blueprint_lays_out_logged_entities(recording):
+    entities = set(read_rrd(recording))
+    origins = blueprint_origins(recording)
+    assert "world" in origins and "joints" in origins and "evaluation/correction_mosaic" in origins
+    for origin in origins:
+        assert f"/{origin}" in entities or any(e.startswith(f"/{origin}/") for e in entities), origin
+
+
+def test_subsets_keep_the_global_frame_numbers(tiny_dataset, tmp_path):
+    dataset = Dataset.open(tiny_dataset)
+    first_of_episode_1 = next(s["rows"] for s in dataset.shards if s["episode"] == 0)
+    out = tmp_path / "sub.rrd"
+    counts = build_recording(tiny_dataset, out, episodes=[1], max_frames=7, progress=False)
+    data = read_rrd(out)
+    assert counts == {"frames": 7, "evaluation_entities": 0}
+    assert sorted(data["/world/left_camera/rgb"]["frame"]) == list(range(first_of_episode_1, first_of_episode_1 + 7))
+    assert set(data["/world/left_camera/rgb"]["episode"]) == {1}
+    assert not any(e.startswith("/evaluation") for e in data)
+    assert "evaluation" not in blueprint_origins(out)
+
+
+def test_cli_writes_the_recording_and_says_how_to_open_it(tiny_dataset, tmp_path, capsys):
+    out = tmp_path / "cli.rrd"
+    assert main(["view", str(tiny_dataset), "--out", str(out), "--max-frames", "5"]) == 0
+    assert out.is_file() and f"rerun {out}" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------------- bad input
+def _fails(args: list[str], capsys) -> str:
+    assert main(["view", *args]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1
+    return lines[0]
+
+
+def test_a_missing_results_folder_is_one_line_and_no_file(tiny_dataset, tmp_path, capsys):
+    out = tmp_path / "x.rrd"
+    line = _fails([str(tiny_dataset), "--out", str(out), "--results", str(tmp_path / "nope")], capsys)
+    assert "nope: results folder missing" in line
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_results_folder_without_this_dataset_is_refused(tiny_dataset, report_dir, tmp_path, capsys):
+    other = tmp_path / "other"
+    shutil.copytree(tiny_dataset, other)
+    line = _fails([str(other), "--out", str(tmp_path / "x.rrd"), "--results", str(report_dir)], capsys)
+    assert "no results for dataset 'other'" in line and not (tmp_path / "x.rrd").exists()
+
+
+def test_a_dataset_failing_verification_is_one_line_and_no_file(tiny_dataset, tmp_path, capsys):
+    bad = tmp_path / "bad"
+    shutil.copytree(tiny_dataset, bad)
+    shard = next((bad / "frames").iterdir())
+    data = bytearray(shard.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    shard.write_bytes(bytes(data))
+    line = _fails([str(bad), "--out", str(tmp_path / "x.rrd")], capsys)
+    assert "sha256 differs" in line and shard.name in line
+    assert not (tmp_path / "x.rrd").exists() and not (tmp_path / "x.rrd.tmp").exists()
+
+
+def test_a_shard_failing_mid_recording_leaves_no_recording(tiny_dataset, tmp_path, capsys):
+    """A shard cut short whose checksum was (wrongly) re-recorded passes the gate and
+    fails only when its frames are read: the half-built recording must not survive."""
+    bad = tmp_path / "cut"
+    shutil.copytree(tiny_dataset, bad)
+    manifest = json.loads((bad / "manifest.json").read_text())
+    shard = manifest["shards"][-1]
+    path = bad / shard["path"]
+    path.write_bytes(path.read_bytes()[: shard["bytes"] // 2])
+    shard["sha256"], shard["bytes"] = sha256_file(path), path.stat().st_size
+    (bad / "manifest.json").write_text(json.dumps(manifest))
+    out = tmp_path / "out" / "x.rrd"
+    line = _fails([str(bad), "--out", str(out)], capsys)
+    assert path.name in line
+    assert list(out.parent.iterdir()) == []
+
+
+def test_a_truncated_recording_is_reported(recording, tmp_path):
+    cut = tmp_path / "cut.rrd"
+    cut.write_bytes(recording.read_bytes()[: recording.stat().st_size // 2])
+    done = subprocess.run([str(RERUN), "rrd", "verify", str(cut)], capture_output=True, text=True)
+    assert done.returncode != 0
+    with pytest.raises(Exception, match="(?i)rrd|footer|decode"):
+        list(rc.RrdReader(cut).stream())
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--max-frames", "0"], "--max-frames 0"),
+    (["--episodes", "7"], "no episode(s) [7]"),
+    (["--episodes", "a,b"], "--episodes 'a,b'"),
+])  # fmt: skip
+def test_bad_options_are_one_line(tiny_dataset, tmp_path, capsys, args, message):
+    line = _fails([str(tiny_dataset), "--out", str(tmp_path / "x.rrd"), *args], capsys)
+    assert message in line and not (tmp_path / "x.rrd").exists()
+
+
+def test_an_output_that_is_not_rrd_is_refused(tiny_dataset, tmp_path, capsys):
+    line = _fails([str(tiny_dataset), "--out", str(tmp_path / "x.mcap")], capsys)
+    assert "ending in .rrd" in line
