@@ -8,9 +8,10 @@
    cell-table pass (the same decoding + every attribute + Welford + truth + mean patch),
    and their ratio; plus the cost of each attribute alone on decoded frames.
 2. Memory: the same pass on a dataset and on one twice as long (generated with
-   `bodyx-generate`, same config, twice the episodes), each in a fresh process; the
-   peak resident memory above the process's baseline after imports is sampled every
-   few ms. The pass streams, so the growth ratio should stay near 1 (target < 1.2).
+   `bodyx-generate`, same config and seed, twice the episodes), each in a fresh
+   process: peak resident memory (sampled every 2 ms; target: < 1.2x for twice the
+   frames), and the live memory behind it (Arrow allocations, Python/numpy heap).
+   The pass streams, so all of these should stay near 1x.
 """
 from __future__ import annotations
 
@@ -83,20 +84,36 @@ def throughput(path: Path, attributes: list[str], frames: int) -> None:
 
 
 # ------------------------------------------------------------------------------ memory
-def memory_child(path: str, attributes: list[str]) -> None:
-    """Run one pass and print {baseline, peak, frames} (bytes) as JSON: a fresh process per dataset."""
+def memory_child(path: str, attributes: list[str], trace: bool) -> None:
+    """Run one pass in this fresh process and print its memory figures (bytes) as JSON.
+
+    Resident memory (RSS, sampled every 2 ms) includes whatever the allocators keep
+    after freeing; the live figures are what the pass actually holds: Arrow's
+    allocations (sampled) and, with `trace`, the Python/numpy heap peak (tracemalloc,
+    a separate run because tracing slows the pass).
+    """
     import psutil
+    import pyarrow as pa
 
     proc = psutil.Process()
     ds = Dataset.open(path, verify_checksums=False)
+    if trace:
+        import tracemalloc
+
+        build_cell_table(ds, attributes, min_visits=1, progress=False, max_frames=8)  # first-use imports
+        tracemalloc.start()
+        table = build_cell_table(ds, attributes, min_visits=1, progress=False)
+        print(json.dumps({"python_peak": tracemalloc.get_traced_memory()[1], "frames": table.n_frames}))
+        return
     baseline = proc.memory_info().rss
-    peak = baseline
+    peak, arrow = baseline, 0
     done = threading.Event()
 
     def sample() -> None:
-        nonlocal peak
+        nonlocal peak, arrow
         while not done.is_set():
             peak = max(peak, proc.memory_info().rss)
+            arrow = max(arrow, pa.total_allocated_bytes())
             time.sleep(0.002)
 
     sampler = threading.Thread(target=sample, daemon=True)
@@ -105,11 +122,13 @@ def memory_child(path: str, attributes: list[str]) -> None:
     done.set()
     sampler.join()
     peak = max(peak, proc.memory_info().rss)
-    print(json.dumps({"baseline": baseline, "peak": peak, "frames": table.n_frames, "cells": table.q}))
+    print(json.dumps({"baseline": baseline, "peak": peak, "arrow_peak": arrow, "frames": table.n_frames, "cells": table.q}))
 
 
-def measure_memory(path: Path, attributes: list[str]) -> dict:
+def measure_memory(path: Path, attributes: list[str], trace: bool = False) -> dict:
     cmd = [sys.executable, __file__, "--memory-child", str(path), "--attributes", *attributes]
+    if trace:
+        cmd.append("--trace")
     out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
     return json.loads(out.strip().splitlines()[-1])
 
@@ -128,17 +147,22 @@ def generate(out: Path, preset: str, episodes: int, frames_per_episode: int, see
 def memory(short: Path, long: Path, attributes: list[str]) -> None:
     print(f"peak memory of the cell-table pass (attributes: {', '.join(attributes)})")
     results = {}
+    mib = 2.0**20
     for label, path in (("dataset", short), ("twice as long", long)):
         r = measure_memory(path, attributes)
+        r.update(measure_memory(path, attributes, trace=True))
         r["growth"] = r["peak"] - r["baseline"]
         results[label] = r
         print(
-            f"  {label:14s} {r['frames']:6d} frames, {r['cells']:4d} cells: baseline {r['baseline'] / 2**20:7.1f} MiB, "
-            f"peak {r['peak'] / 2**20:7.1f} MiB, growth during the pass {r['growth'] / 2**20:6.1f} MiB"
+            f"  {label:14s} {r['frames']:6d} frames, {r['cells']:4d} cells: RSS baseline {r['baseline'] / mib:6.1f} MiB, "
+            f"peak {r['peak'] / mib:6.1f} MiB (+{r['growth'] / mib:5.1f}); live: Arrow {r['arrow_peak'] / mib:5.1f} MiB, "
+            f"Python/numpy {r['python_peak'] / mib:5.1f} MiB"
         )
     a, b = results["dataset"], results["twice as long"]
-    print(f"  frames x{b['frames'] / a['frames']:.2f} -> peak RSS x{b['peak'] / a['peak']:.3f}, "
-          f"growth above baseline x{b['growth'] / max(a['growth'], 1):.2f} (target < 1.2)")
+    print(f"  frames x{b['frames'] / a['frames']:.2f} -> peak RSS x{b['peak'] / a['peak']:.3f} (target < 1.2), "
+          f"RSS growth above baseline x{b['growth'] / max(a['growth'], 1):.2f}, "
+          f"live Arrow x{b['arrow_peak'] / max(a['arrow_peak'], 1):.2f}, "
+          f"live Python/numpy x{b['python_peak'] / max(a['python_peak'], 1):.2f}")
 
 
 def main() -> None:
@@ -150,12 +174,13 @@ def main() -> None:
     parser.add_argument("--long", type=Path, help="a dataset twice as long as --short (default: generated)")
     parser.add_argument("--work", type=Path, default=Path(tempfile.gettempdir()) / "bodyx-bench")
     parser.add_argument("--preset", default="paper")
-    parser.add_argument("--episodes", type=int, default=2)
+    parser.add_argument("--episodes", type=int, default=3)
     parser.add_argument("--frames-per-episode", type=int, default=150)
     parser.add_argument("--memory-child", help=argparse.SUPPRESS)
+    parser.add_argument("--trace", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.memory_child:
-        memory_child(args.memory_child, args.attributes)
+        memory_child(args.memory_child, args.attributes, args.trace)
         return
     short, long = args.short, args.long
     if short is None or long is None:

@@ -34,6 +34,7 @@ from bodyx_eval.classifiers.protocol import score_cells
 from bodyx_eval.dataset import read_manifest, sha256_file
 from bodyx_eval.errors import BodyxError
 from bodyx_eval.metrics import METRICS, cell_metrics, mean_and_ci, texture_of_cells
+from bodyx_eval.quantizer import get_quantizer
 
 # The attribute sets the paper shows (Figs. 5-10), reported first.
 PAPER_SETS: tuple[tuple[str, ...], ...] = (
@@ -58,6 +59,7 @@ class AblationSettings:
         if not self.classifiers:
             object.__setattr__(self, "classifiers", tuple(classifier_names()))
         check_names(self.attributes, self.classifiers)
+        get_quantizer(self.quantizer)   # a bad quantizer spec fails here, before any work
 
     def build_key(self, manifest_sha256: str) -> str:
         """Identity of a cell table: the data (its manifest lists every shard's sha256),
@@ -105,8 +107,10 @@ def subset_label(subset: Sequence[str]) -> str:
 
 
 def dataset_label(table_or_path: CellTable | str | Path) -> str:
+    """A dataset's short name: its directory's name (absolute, but links not followed, so
+    a linked copy keeps its own name)."""
     path = table_or_path.dataset if isinstance(table_or_path, CellTable) else table_or_path
-    return Path(path).resolve().name
+    return Path(os.path.abspath(path)).name
 
 
 # ------------------------------------------------------------------ one table, all rows
@@ -114,6 +118,9 @@ def evaluate_table(table: CellTable, subsets: Sequence[Sequence[str]], classifie
                    seed: int = 0) -> list[dict[str, Any]]:
     """One row per subset × classifier on one dataset's cells. A single-attribute
     classifier (hebbian) is run on single-attribute subsets only."""
+    if table.q < 2:
+        raise BodyxError(f"{table.dataset}: only {table.q} posture cell(s) kept; telling body from world "
+                         f"needs at least 2 (use a coarser quantizer or lower min_visits)")
     texture = texture_of_cells(table.dominant_part, table.parts)
     common = {
         "dataset": dataset_label(table), "n_cells": table.q, "n_body": int(table.is_body.sum()),

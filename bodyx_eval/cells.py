@@ -4,7 +4,8 @@
 the posture cells), then one streaming pass over the images that computes every
 attribute once per frame and folds it into per-cell Welford accumulators, together
 with the ground truth (left mask) and the mean centre patch (the paper's "correction
-image"). Memory grows with the number of cells, never with the number of frames.
+image"). Memory grows with the number of cells, not with the number of frames (apart
+from the joint matrix and one cell id per frame: 8 (N + 2) bytes a frame).
 
 The resulting `CellTable` is a plain dataclass of numpy arrays, saved to / loaded from
 one .npz, so an ablation over attribute subsets and classifiers can reuse it: z for a
@@ -16,6 +17,7 @@ from __future__ import annotations
 import json
 import os
 import sys
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
@@ -122,7 +124,7 @@ class CellTable:
                     raise BodyxError(f"{path}: not a {TABLE_FORMAT} file (format {meta.get('format')!r})")
                 arrays = {name: data[name] for name in _ARRAYS}
                 means = {k.split("/", 1)[1]: data[k] for k in data.files if k.startswith("mean_attribute/")}
-        except (OSError, ValueError, KeyError) as exc:
+        except (OSError, ValueError, KeyError, zipfile.BadZipFile) as exc:
             raise BodyxError(f"{path}: not a readable cell table ({exc})") from None
         return cls(
             dataset=meta["dataset"],

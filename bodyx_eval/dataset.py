@@ -124,15 +124,22 @@ def get_frame_source(fmt: str) -> type[FrameSource] | None:
 
 @register_frame_source
 class ParquetFrameSource(FrameSource):
-    """Parquet shards: `iter_batches` with `pre_buffer=False` (the default pre-buffering
-    loads the whole file) and page checksums verified, a few rows at a time."""
+    """Parquet shards, a few rows at a time, page checksums verified.
+
+    `pre_buffer=False` (the default pre-buffering loads the whole file) and a positive
+    `buffer_size` (without it a whole column chunk, i.e. every PNG of a row group, is
+    read at once) keep memory independent of how the writer sized its row groups.
+    """
 
     format = "parquet"
     batch_rows = 8  # rows per read: a handful of PNGs in memory at once
+    buffer_bytes = 1 << 20  # read-ahead per column stream
 
     def _open(self) -> pq.ParquetFile:
         try:
-            return pq.ParquetFile(self.path, pre_buffer=False, page_checksum_verification=True)
+            return pq.ParquetFile(
+                self.path, pre_buffer=False, buffer_size=self.buffer_bytes, page_checksum_verification=True
+            )
         except (OSError, pa.ArrowException) as exc:
             raise BodyxError(f"{self.path}: not a readable Parquet file ({_first_line(exc)})") from None
 
@@ -148,31 +155,31 @@ class ParquetFrameSource(FrameSource):
 
     def iter_frames(self, columns: Sequence[str]) -> Iterator[dict[str, Any]]:
         wanted = list(dict.fromkeys(["episode", "frame", *columns]))
-        pf = self._open()
-        self._check_columns(pf, wanted)
         row = 0
-        try:
-            for batch in pf.iter_batches(batch_size=self.batch_rows, columns=wanted):
-                decoded = {name: _column_values(name, batch.column(name)) for name in wanted}
-                for i in range(batch.num_rows):
-                    frame: dict[str, Any] = {}
-                    for name in wanted:
-                        value = decoded[name][i]
-                        if name in IMAGE_COLUMNS:
-                            value = decode_image(name, value, f"{self.path} row {row}")
-                        frame[name] = value
-                    row += 1
-                    yield frame
-        except (OSError, pa.ArrowException) as exc:
-            raise BodyxError(f"{self.path}: unreadable at row {row} ({_first_line(exc)})") from None
+        with self._open() as pf:
+            self._check_columns(pf, wanted)
+            try:
+                for batch in pf.iter_batches(batch_size=self.batch_rows, columns=wanted):
+                    decoded = {name: _column_values(name, batch.column(name)) for name in wanted}
+                    for i in range(batch.num_rows):
+                        frame: dict[str, Any] = {}
+                        for name in wanted:
+                            value = decoded[name][i]
+                            if name in IMAGE_COLUMNS:
+                                value = decode_image(name, value, f"{self.path} row {row}")
+                            frame[name] = value
+                        row += 1
+                        yield frame
+            except (OSError, pa.ArrowException) as exc:
+                raise BodyxError(f"{self.path}: unreadable at row {row} ({_first_line(exc)})") from None
 
     def joints(self) -> np.ndarray:
-        pf = self._open()
-        self._check_columns(pf, ["joints"])
-        try:
-            table = pf.read(columns=["joints"])
-        except (OSError, pa.ArrowException) as exc:
-            raise BodyxError(f"{self.path}: unreadable joints column ({_first_line(exc)})") from None
+        with self._open() as pf:
+            self._check_columns(pf, ["joints"])
+            try:
+                table = pf.read(columns=["joints"])
+            except (OSError, pa.ArrowException) as exc:
+                raise BodyxError(f"{self.path}: unreadable joints column ({_first_line(exc)})") from None
         values = _column_values("joints", table.column("joints").combine_chunks())
         if values.shape[1:] != (self.n_joints,):
             raise BodyxError(

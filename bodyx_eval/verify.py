@@ -120,6 +120,11 @@ def check_parquet_shard(path: Path, shard: dict[str, Any], manifest: dict[str, A
         pf = pq.ParquetFile(path, pre_buffer=False, page_checksum_verification=True)
     except (OSError, pa.ArrowException) as exc:
         return [f"{path}: not a readable Parquet file ({str(exc).splitlines()[0] if str(exc) else type(exc).__name__})"]
+    with pf:
+        return _check_parquet_content(pf, path, shard, manifest)
+
+
+def _check_parquet_content(pf: pq.ParquetFile, path: Path, shard: dict[str, Any], manifest: dict[str, Any]) -> list[str]:
     problems = []
     n_joints = len(manifest.get("robot", {}).get("joints", []))
     expected = parquet_schema(n_joints)

@@ -45,7 +45,7 @@ class RobotConfig:
     head_height: float = 1.05  # m, tilt axis above the floor
     pan_range: tuple[float, float] = (-0.9, 0.9)  # rad
     tilt_range: tuple[float, float] = (-0.35, 0.85)  # rad, positive looks down
-    arm_posture: tuple[float, float, float, float] = (1.3, -0.6, 0.9, 0.0)  # rad
+    arm_posture: tuple[float, float, float, float] = (1.3, -0.9, 1.1, 0.0)  # rad
     arm_moves: bool = False  # True: the arm joints also take random postures each frame
     arm_range: float = 0.3  # rad, half-width of arm joint motion around arm_posture when it moves
 
@@ -53,12 +53,12 @@ class RobotConfig:
 @dataclass
 class WorldConfig:
     static: bool = False  # True: the same base pose, objects and light in every episode
-    room_size: tuple[float, float] = (9.0, 7.0)  # m (x, y)
+    room_size: tuple[float, float] = (7.0, 6.0)  # m (x, y)
     room_height: float = 3.0  # m
-    n_objects: int = 40  # objects scattered in the room
-    object_distance: tuple[float, float] = (0.6, 4.5)  # m, from the head, on the floor plane
+    n_objects: int = 50  # objects scattered in the room
+    object_distance: tuple[float, float] = (0.6, 4.0)  # m, from the head, on the floor plane
     object_size: tuple[float, float] = (0.15, 0.9)  # m, largest extent
-    base_travel: float = 2.0  # m, how far the base may drive from the room centre
+    base_travel: float = 1.5  # m, how far the base may drive from the room centre
     light_change: bool = True  # random light direction, colour and ambient per episode
     wall_texture_period: float = 0.8  # m, physical size of one wall/floor texture tile
 

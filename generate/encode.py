@@ -1,8 +1,10 @@
 """Camera effects and PNG encoding of one rendered stereo frame.
 
 Runs in a thread pool beside the renderer (cv2 releases the GIL while encoding), so
-encoding overlaps rendering instead of following it. Sensor noise is drawn from a
-generator seeded by (episode noise seed, frame): the bytes do not depend on thread timing.
+encoding overlaps rendering instead of following it. Sensor noise is cut from a per-episode
+bank of Gaussian noise at offsets drawn from a generator seeded by (episode noise seed,
+frame): the bytes do not depend on thread timing, and a frame costs an addition instead
+of half a million fresh normal draws (which took as long as the PNG encoding).
 """
 from __future__ import annotations
 
@@ -13,14 +15,29 @@ from generate.scene import StereoFrame
 from generate.writers.base import EncodedFrame
 
 
-def apply_camera(rgb: np.ndarray, gain: float, sigma: float, rng: np.random.Generator) -> np.ndarray:
-    """Exposure gain and Gaussian sensor noise, as a real camera would add them."""
-    if gain == 1.0 and sigma == 0.0:
+class NoiseBank:
+    """Gaussian sensor noise (grey levels, rounded to integers) for one episode's frames."""
+
+    def __init__(self, seed: int, n_pixels: int, sigma: float, size_factor: int = 4) -> None:
+        self.n = n_pixels
+        rng = np.random.default_rng(seed)
+        self.bank = np.round(rng.standard_normal(n_pixels * size_factor) * sigma).astype(np.int16)
+
+    def draw(self, rng: np.random.Generator) -> np.ndarray:
+        start = int(rng.integers(0, len(self.bank) - self.n))
+        return self.bank[start:start + self.n]
+
+
+def apply_camera(rgb: np.ndarray, gain: float, noise: np.ndarray | None) -> np.ndarray:
+    """Exposure gain and sensor noise, as a real camera would add them."""
+    if gain == 1.0 and noise is None:
         return rgb
-    out = rgb.astype(np.float32) * np.float32(gain)
-    if sigma > 0:
-        out += rng.standard_normal(out.shape, dtype=np.float32) * np.float32(sigma)
-    return np.clip(out + 0.5, 0, 255).astype(np.uint8)
+    out = rgb.astype(np.int16)
+    if gain != 1.0:
+        out = np.round(out * gain).astype(np.int16)
+    if noise is not None:
+        out += noise.reshape(rgb.shape)
+    return np.clip(out, 0, 255).astype(np.uint8)
 
 
 def png(img: np.ndarray, level: int) -> bytes:
@@ -34,10 +51,11 @@ def png(img: np.ndarray, level: int) -> bytes:
 
 
 def encode_frame(sf: StereoFrame, *, episode: int, frame: int, t_ns: int, joints: np.ndarray,
-                 base_pose: np.ndarray, gain: float, sigma: float, noise_seed: int, level: int) -> EncodedFrame:
+                 base_pose: np.ndarray, gain: float, noise: NoiseBank | None, noise_seed: int,
+                 level: int) -> EncodedFrame:
     rng = np.random.default_rng([noise_seed, frame])
-    left = apply_camera(sf.left_rgb, gain, sigma, rng)
-    right = apply_camera(sf.right_rgb, gain, sigma, rng)
+    left = apply_camera(sf.left_rgb, gain, noise.draw(rng) if noise else None)
+    right = apply_camera(sf.right_rgb, gain, noise.draw(rng) if noise else None)
     return EncodedFrame(
         episode=episode, frame=frame, t_ns=t_ns,
         joints=joints.astype(np.float32), base_pose=base_pose.astype(np.float32),

@@ -11,7 +11,7 @@ import numpy as np
 
 from generate import seeds
 from generate.config import GeneratorConfig
-from generate.encode import encode_frame
+from generate.encode import NoiseBank, encode_frame
 from generate.robot import ARM_JOINTS, HEAD_JOINTS, arm_limits, link_parents
 from generate.scene import Scene
 from generate.world import sample_world
@@ -58,6 +58,9 @@ def generate_episode(cfg: GeneratorConfig, root: Path, episode: int, renderer: s
         base_pose = np.asarray(world.base_pose, np.float32)
         scene.set_joints(dict(zip(ARM_JOINTS, r.arm_posture)))
         hits = 0
+        cam = cfg.camera
+        noise = (NoiseBank(noise_seed, cam.width * cam.height * 3, cfg.noise.sensor_sigma)
+                 if cfg.noise.sensor_sigma > 0 else None)
         pending: deque = deque()
         with ThreadPoolExecutor(max_workers=2) as pool:
             def drain(keep: int) -> None:
@@ -78,7 +81,7 @@ def generate_episode(cfg: GeneratorConfig, root: Path, episode: int, renderer: s
                 hits += body_at_centre(sf.left_mask)
                 pending.append(pool.submit(
                     encode_frame, sf, episode=episode, frame=i, t_ns=i * cfg.frame_period_ns, joints=joints,
-                    base_pose=base_pose, gain=world.exposure_gain, sigma=cfg.noise.sensor_sigma,
+                    base_pose=base_pose, gain=world.exposure_gain, noise=noise,
                     noise_seed=noise_seed, level=cfg.png_compression))
                 drain(keep=4)
             drain(keep=0)

@@ -29,8 +29,8 @@ PARTS = {
 BASE_SIZE = (0.6, 0.45, 0.3)
 MAST_X = -0.15
 SHOULDER_XYZ = (0.16, -0.2, 0.62)
-UPPER_ARM = (0.46, 0.15, 0.15)  # length, width, height
-FOREARM = (0.42, 0.12, 0.12)
+UPPER_ARM = (0.30, 0.13, 0.13)  # length, width, height
+FOREARM = (0.55, 0.15, 0.15)
 HAND = (0.12, 0.12, 0.07)
 CAMERA_FORWARD = 0.03  # optical centres in front of the tilt axis
 

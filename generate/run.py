@@ -124,26 +124,21 @@ def generate(cfg: GeneratorConfig, out: Path, workers: int = 1, resume: bool = F
     bar = tqdm(total=total, initial=len(kept) * cfg.frames_per_episode, unit="frame", desc="generate",
                disable=not progress, file=sys.stderr, dynamic_ncols=True)
     ctx = mp.get_context("spawn")
-    queue = ctx.Manager().Queue() if todo else None
     try:
-        with ProcessPoolExecutor(max_workers=max(1, min(workers, len(todo) or 1)), mp_context=ctx,
-                                 initializer=_worker_init) as pool:
-            futures = {pool.submit(_run_episode, cfg, out, e, renderer, head, queue) for e in todo}
-            while futures:
-                done, futures = wait(futures, timeout=0.2, return_when=FIRST_COMPLETED)
-                while not queue.empty():
-                    bar.update(queue.get())
-                for fut in done:
-                    res = fut.result()
-                    episodes[res.episode] = {"shards": [asdict(s) for s in res.shards], "frames": res.frames,
-                                             "body_at_centre": res.body_at_centre}
-                    save_progress()
-            while queue is not None and not queue.empty():
-                bar.update(queue.get())
-    except BaseException:
-        for fut in list(locals().get("futures", ())):
-            fut.cancel()
-        raise
+        if todo:
+            with ctx.Manager() as manager, ProcessPoolExecutor(
+                    max_workers=max(1, min(workers, len(todo))), mp_context=ctx, initializer=_worker_init) as pool:
+                queue = manager.Queue()  # one item per written frame, for the progress bar
+                futures = {pool.submit(_run_episode, cfg, out, e, renderer, head, queue) for e in todo}
+                while futures:
+                    done, futures = wait(futures, timeout=0.2, return_when=FIRST_COMPLETED)
+                    while not queue.empty():
+                        bar.update(queue.get())
+                    for fut in done:
+                        res = fut.result()
+                        episodes[res.episode] = {"shards": [asdict(s) for s in res.shards], "frames": res.frames,
+                                                 "body_at_centre": res.body_at_centre}
+                        save_progress()
     finally:
         bar.close()
     shards = [s for e in sorted(episodes) for s in episodes[e]["shards"]]

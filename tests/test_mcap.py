@@ -218,7 +218,7 @@ def test_transform_tree_composes_to_the_world_poses(shard):
             local[tf.child_frame_id] = (tf.parent_frame_id, T)
         assert {c: p for c, (p, _) in local.items()} == LINK_PARENTS
 
-        def world(name: str) -> np.ndarray:
+        def world(name: str, local=local) -> np.ndarray:
             if name == "world":
                 return np.eye(4)
             parent, T = local[name]
@@ -382,21 +382,38 @@ def test_the_evaluator_reads_mcap_exactly_as_parquet(both_formats):
     np.testing.assert_array_equal(parquet.joints(), mcap.joints())
 
 
-def test_the_evaluation_gives_identical_cell_tables_and_classifications(both_formats):
-    from bodyx_eval.cells import build_cell_table
-    from bodyx_eval.classifiers import make_classifier
+def _single_format_copy(dataset: Path, fmt: str, parent: Path) -> Path:
+    """The same dataset (same directory name) with only its `fmt` shards listed and kept."""
+    copy = parent / dataset.name
+    shutil.copytree(dataset, copy)
+    manifest = json.loads((copy / "manifest.json").read_text())
+    for shard in manifest["shards"]:
+        if shard["format"] != fmt:
+            (copy / shard["path"]).unlink()
+    manifest["shards"] = [s for s in manifest["shards"] if s["format"] == fmt]
+    (copy / "manifest.json").write_text(json.dumps(manifest))
+    return copy
 
-    attributes = ["disparity", "luminance", "chroma", "edge"]
-    tables = [
-        build_cell_table(Dataset.open(both_formats, prefer_format=fmt), attributes, quantizer={"name": "grid", "bins": 4},
-                         min_visits=1, progress=False)
-        for fmt in ("parquet", "mcap")
-    ]  # fmt: skip
-    a, b = tables
+
+def test_the_ablation_of_an_mcap_dataset_equals_the_parquet_one(both_formats, tmp_path):
+    from bodyx_eval.ablation import AblationSettings, run_ablation
+
+    settings = AblationSettings(quantizer={"name": "grid", "bins": [4, 3]})
+    results = {}
+    for fmt in ("parquet", "mcap"):
+        copy = _single_format_copy(both_formats, fmt, tmp_path / fmt)
+        assert {s["format"] for s in Dataset.open(copy).shards} == {fmt}
+        results[fmt] = run_ablation([copy], tmp_path / f"report-{fmt}", settings, workers=1)
+    a, b = results["parquet"], results["mcap"]
+    assert len(a.rows) == len(b.rows) > 0
+    for row_a, row_b in zip(a.rows, b.rows, strict=True):
+        assert row_a.keys() == row_b.keys()
+        for key, value in row_a.items():
+            same = value == row_b[key] or (isinstance(value, float) and np.isnan(value) and np.isnan(row_b[key]))
+            assert same, (row_a["attributes"], row_a["classifier"], key, value, row_b[key])
+    (table_a,), (table_b,) = a.tables(), b.tables()
     for name in ("cell_ids", "counts", "variance", "z", "is_body", "dominant_part", "mean_patch"):
-        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
-    predictions = [make_classifier("paper", random_state=0).fit(t.z).predict(t.z) for t in tables]
-    np.testing.assert_array_equal(*predictions)
+        np.testing.assert_array_equal(getattr(table_a, name), getattr(table_b, name), err_msg=name)
 
 
 def test_rerun_imports_the_shard_as_images_pinholes_and_transforms(both_formats):
@@ -457,3 +474,7 @@ def test_mcap_alone_is_a_complete_dataset(tmp_path):
     frames = list(dataset.iter_frames(["left_rgb", "left_mask", "joints"]))
     assert len(frames) == 6 and frames[0]["left_rgb"].shape == (manifest["cameras"]["height"], manifest["cameras"]["width"], 3)
     assert verify_dataset(out) == []
+    from bodyx_eval.view import build_recording
+
+    counts = build_recording(out, tmp_path / "only.rrd", progress=False)
+    assert counts["frames"] == 6 and (tmp_path / "only.rrd").is_file()

@@ -72,10 +72,10 @@ def test_grid_config_round_trips_through_get_quantizer():
 
 def test_kmeans_learns_k_cells_reproducibly_without_a_grid():
     joints = joints_with([0, 3], n=400)
-    a = get_quantizer({"name": "kmeans", "k": 10, "seed": 3})
+    a = get_quantizer({"name": "kmeans", "k": 10, "seed": 3, "n_init": 1})
     ids = a.fit_transform(joints)
     assert set(ids.tolist()) == set(range(10))
-    b = get_quantizer({"name": "kmeans", "k": 10, "seed": 3})
+    b = get_quantizer({"name": "kmeans", "k": 10, "seed": 3, "n_init": 1})
     np.testing.assert_array_equal(ids, b.fit_transform(joints))
     assert a.grid_shape is None and a.cell_coords(np.arange(10)).shape == (10, 0)
     assert a.cell_centres(np.arange(10)).shape == (10, 2)

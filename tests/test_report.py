@@ -20,6 +20,7 @@ from bodyx_eval.ablation import (
     evaluate_table, subset_label,
 )
 from bodyx_eval.cells import CellTable
+from bodyx_eval.errors import BodyxError
 from bodyx_eval.report import write_report
 from bodyx_eval.report.claims import CLAIMS, Condition, Term, claims_markdown, judge, verdict
 from bodyx_eval.report.figures import EMPTY_CELL, cell_origins, mosaic
@@ -207,3 +208,14 @@ def test_degenerate_table_gives_clear_rows_not_a_crash(tmp_path):
     paper = next(r for r in rows if r["classifier"] == "paper")
     assert paper["predicted_body"] == 0 and "identical observing variances" in paper["note"]
     assert math.isnan(paper["precision"]) and paper["recall"] == 0.0
+
+
+def test_a_table_with_one_cell_is_a_clear_error():
+    table = synthetic_table(0)
+    keep = np.zeros(table.q, bool)
+    keep[0] = True
+    for name in ("cell_ids", "counts", "cell_coords", "cell_centres", "variance", "z", "failed_match_share",
+                 "body_share", "is_body", "dominant_part", "part_share", "mean_patch"):
+        setattr(table, name, getattr(table, name)[keep])
+    with pytest.raises(BodyxError, match="only 1 posture cell.*at least 2"):
+        evaluate_table(table, [("disparity",)], ["paper"])

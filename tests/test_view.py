@@ -57,7 +57,7 @@ def report_dir(tiny_dataset, tmp_path_factory) -> Path:
     """A real ablation report of the tiny dataset (paper classifier, a 4 x 3 grid)."""
     out = tmp_path_factory.mktemp("report") / "tiny-report"
     settings = AblationSettings(classifiers=("paper",), quantizer={"name": "grid", "bins": [4, 3]})
-    write_report(run_ablation([tiny_dataset], out, settings, workers=1), out, figures=False)
+    write_report(run_ablation([tiny_dataset], out, settings, workers=1), out, figures="none")
     return out
 
 
@@ -69,16 +69,21 @@ def recording(tiny_dataset, report_dir, tmp_path_factory) -> Path:
     return out
 
 
+@pytest.fixture(scope="module")
+def rrd_data(recording) -> dict[str, dict[str, list]]:
+    return read_rrd(recording)
+
+
 def test_rerun_verifies_the_recording(recording):
     done = subprocess.run([str(RERUN), "rrd", "verify", str(recording)], capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
     assert not recording.with_name(recording.name + ".tmp").exists()
 
 
-def test_frames_arrive_as_cameras_images_masks_points_and_joints(recording, tiny_dataset):
+def test_frames_arrive_as_cameras_images_masks_points_and_joints(rrd_data, tiny_dataset):
     dataset = Dataset.open(tiny_dataset)
     n = dataset.n_frames
-    data = read_rrd(recording)
+    data = rrd_data
     for camera in CAMERA_ENTITIES:
         assert len(data[camera]["static:Pinhole:image_from_camera"]) == 1
         assert data[camera]["static:Pinhole:resolution"] == [[[dataset.cameras["width"], dataset.cameras["height"]]]]
@@ -99,8 +104,8 @@ def test_frames_arrive_as_cameras_images_masks_points_and_joints(recording, tiny
     assert sorted(set(data["/world/left_camera/rgb"]["episode"])) == dataset.episodes
 
 
-def test_annotation_context_names_the_robot_parts(recording, tiny_dataset):
-    (context,) = read_rrd(recording)["/world"]["static:AnnotationContext:context"]
+def test_annotation_context_names_the_robot_parts(rrd_data, tiny_dataset):
+    ((context,),) = rrd_data["/world"]["static:AnnotationContext:context"]
     labels = {c["class_id"]: c["class_description"]["info"]["label"] for c in context}
     parts = Dataset.open(tiny_dataset).parts
     assert labels[0] == "world"
@@ -108,10 +113,10 @@ def test_annotation_context_names_the_robot_parts(recording, tiny_dataset):
         assert part["name"] in labels[k]
 
 
-def test_decoded_images_equal_the_datasets(recording, tiny_dataset):
+def test_decoded_images_equal_the_datasets(rrd_data, tiny_dataset):
     dataset = Dataset.open(tiny_dataset)
     width, height = dataset.cameras["width"], dataset.cameras["height"]
-    data = read_rrd(recording)
+    data = rrd_data
     rgb = data["/world/left_camera/rgb"]
     masks = data["/world/right_camera/mask"]
     depth = data["/world/left_camera/depth"]
@@ -133,8 +138,8 @@ def test_decoded_images_equal_the_datasets(recording, tiny_dataset):
     assert checked >= 5
 
 
-def test_point_cloud_lies_in_front_of_the_left_camera(recording, tiny_dataset):
-    data = read_rrd(recording)
+def test_point_cloud_lies_in_front_of_the_left_camera(rrd_data, tiny_dataset):
+    data = rrd_data
     poses = {f: np.asarray(fr["T_world_left"]).reshape(4, 4) for f, fr in
              enumerate(Dataset.open(tiny_dataset).iter_frames(["T_world_left"]))}  # fmt: skip
     points = data["/world/left_depth_points"]
@@ -155,37 +160,37 @@ def test_bulk_data_is_sent_in_columns(recording):
     assert max(rows) > 1 and len(rows) < sum(rows)
 
 
-def test_evaluation_entities_match_the_report(recording, report_dir, tiny_dataset):
+def test_evaluation_entities_match_the_report(rrd_data, report_dir):
     run = json.loads((report_dir / "run.json").read_text())
     table = CellTable.load(report_dir / run["datasets"][0]["table"])
-    data = read_rrd(recording)
+    data = rrd_data
     columns, rows = table.grid_shape
     for attribute in table.attributes:
-        (fmt,) = data[f"/evaluation/variance/{attribute}"]["static:Image:format"]
+        ((fmt,),) = data[f"/evaluation/variance/{attribute}"]["static:Image:format"]
         assert (fmt["width"], fmt["height"]) == (columns, rows)
-    (buffer,) = data["/evaluation/correction_mosaic"]["static:Image:buffer"]
+    ((buffer,),) = data["/evaluation/correction_mosaic"]["static:Image:buffer"]
     np.testing.assert_array_equal(np.array(buffer, dtype=np.uint8), mosaic(table).ravel())
     seed = run["settings"]["seed"]
     for label in ("disparity", "luminance", "disparity-luminance", "disparity-luminance-chroma-edge"):
         subset = label.split("-")
         predicted = score_cells("paper", table.subset(subset), table.is_body, table.cell_coords, random_state=seed).predicted
-        (cells,) = data[f"/evaluation/extracted/{label}"]["static:SegmentationImage:buffer"]
+        ((cells,),) = data[f"/evaluation/extracted/{label}"]["static:SegmentationImage:buffer"]
         cells = np.array(cells, dtype=np.uint8)
         assert (cells == ev.FOUND).sum() == (predicted & table.is_body).sum()
         assert (cells == ev.FALSE_ALARM).sum() == (predicted & ~table.is_body).sum()
         assert (cells == ev.MISSED).sum() == (~predicted & table.is_body).sum()
         assert (cells != ev.NO_CELL).sum() == table.q
-    (truth,) = data["/evaluation/truth"]["static:SegmentationImage:buffer"]
+    ((truth,),) = data["/evaluation/truth"]["static:SegmentationImage:buffer"]
     assert (np.array(truth) == ev.WORLD).sum() == (~table.is_body).sum()
     scatter = data["/evaluation/mixture/disparity-luminance"]
     assert len(scatter["static:Points2D:positions"][0]) == table.q
     assert "/evaluation/mixture/disparity-luminance/boundary" in data or "/evaluation/mixture/disparity-luminance/means" in data
-    (summary,) = data["/evaluation/summary"]["static:TextDocument:text"]
+    ((summary,),) = data["/evaluation/summary"]["static:TextDocument:text"]
     assert "disparity+luminance" in summary
 
 
-def test_the_blueprint_lays_out_logged_entities(recording):
-    entities = set(read_rrd(recording))
+def test_the_blueprint_lays_out_logged_entities(recording, rrd_data):
+    entities = set(rrd_data)
     origins = blueprint_origins(recording)
     assert "world" in origins and "joints" in origins and "evaluation/correction_mosaic" in origins
     for origin in origins:
@@ -213,9 +218,10 @@ def test_cli_writes_the_recording_and_says_how_to_open_it(tiny_dataset, tmp_path
 
 # ------------------------------------------------------------------------- bad input
 def _fails(args: list[str], capsys) -> str:
+    """The command exits 2 with one error line (after any progress bar it had drawn)."""
     assert main(["view", *args]) == 2
-    lines = capsys.readouterr().err.strip().splitlines()
-    assert len(lines) == 1
+    lines = [line for line in capsys.readouterr().err.splitlines() if line.strip() and not line.startswith("recording")]
+    assert len(lines) == 1 and lines[0].startswith("bodyx-eval view: error: "), lines
     return lines[0]
 
 
@@ -262,6 +268,7 @@ def test_a_shard_failing_mid_recording_leaves_no_recording(tiny_dataset, tmp_pat
     assert list(out.parent.iterdir()) == []
 
 
+@pytest.mark.filterwarnings("ignore:RRD file has no footer")
 def test_a_truncated_recording_is_reported(recording, tmp_path):
     cut = tmp_path / "cut.rrd"
     cut.write_bytes(recording.read_bytes()[: recording.stat().st_size // 2])

@@ -68,6 +68,7 @@ class Attribute(ABC):
     columns: ClassVar[tuple[str, ...]]
     period: ClassVar[float | None] = None  # period of the underlying quantity, if any
     can_fail: ClassVar[bool] = False
+    fixed_dim: ClassVar[int] = 1  # M, unless output_dim is overridden
 
     def __init__(self) -> None:
         self.region: CentreRegion | None = None
@@ -86,9 +87,8 @@ class Attribute(ABC):
         return self.output_dim(self.region)
 
     def output_dim(self, region: CentreRegion) -> int:
+        """M for a given region (override when it depends on the region's size)."""
         return self.fixed_dim
-
-    fixed_dim: ClassVar[int] = 1
 
     @property
     def params(self) -> dict[str, Any]:

@@ -61,7 +61,7 @@ def histogram_figure(table: CellTable, attribute: str, seed: int = 0) -> Figure:
     width = bins[1] - bins[0]
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
     names = [c for c in CLASS_COLOURS if (classes == c).any()]
-    ax.hist([z[classes == c, 0] for c in names], bins=bins, stacked=True,
+    counts, _, _ = ax.hist([z[classes == c, 0] for c in names], bins=bins, stacked=True,
             color=[CLASS_COLOURS[c] for c in names], label=[f"{c} (truth)" for c in names],
             edgecolor="white", linewidth=0.5)
     clf = make_classifier("paper", random_state=seed)
@@ -83,6 +83,8 @@ def histogram_figure(table: CellTable, attribute: str, seed: int = 0) -> Figure:
     else:
         ax.text(0.5, 0.9, "identical variances: no mixture", transform=ax.transAxes, ha="center")
     ax.set_xlim(0, 1)
+    # the histogram sets the scale: a component fitted to a few identical cells is a spike
+    ax.set_ylim(0, 1.25 * float(np.max(counts)))
     ax.set_xlabel(f"normalized log observing variance of {attribute}")
     ax.set_ylabel("number of posture cells")
     ax.set_title(f"{attribute}: {dataset_label(table)} ({table.q} cells)")
@@ -106,15 +108,19 @@ def scatter_figure(table: CellTable, seed: int = 0) -> Figure | None:
         g = np.linspace(-0.05, 1.05, 221)
         gx, gy = np.meshgrid(g, g)
         grid = np.column_stack([gx.ravel(), gy.ravel()])
-        density = np.exp(clf.mixture_.score_samples(grid)).reshape(gx.shape)
-        ax.contour(gx, gy, density, levels=6, colors="black", linewidths=0.5, alpha=0.5)
+        m = clf.mixture_
+        for k in (clf.body_component_, clf.world_component_):   # 1σ and 2σ ellipses
+            d = grid - m.means_[k]
+            mahalanobis = np.einsum("ni,ij,nj->n", d, np.linalg.inv(m.covariances_[k]), d)
+            ax.contour(gx, gy, mahalanobis.reshape(gx.shape), levels=[1.0, 4.0], colors="black",
+                       linewidths=0.7, linestyles=["-", ":"])
         ax.contour(gx, gy, clf.decision_function(grid).reshape(gx.shape), levels=[0.0],
                    colors="#d73027", linewidths=1.8)
         for k, marker in ((clf.body_component_, "P"), (clf.world_component_, "X")):
             ax.plot(*clf.mixture_.means_[k], marker=marker, color="black", markersize=10, linestyle="")
     handles, _ = ax.get_legend_handles_labels()
     handles += [Line2D([], [], color="#d73027", linewidth=1.8, label="g = 0 (paper)"),
-                Line2D([], [], color="black", linewidth=0.5, label="fitted mixture density"),
+                Line2D([], [], color="black", linewidth=0.7, label="fitted components (1σ, 2σ)"),
                 Line2D([], [], color="black", marker="P", linestyle="", label="body mean"),
                 Line2D([], [], color="black", marker="X", linestyle="", label="world mean")]
     ax.legend(handles=handles, fontsize=8, frameon=False, loc="upper left")

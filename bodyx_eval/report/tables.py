@@ -1,6 +1,7 @@
 """ablation.csv (every number) and ablation.md (the tables a reader looks at first)."""
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 from typing import Any, Sequence
@@ -93,7 +94,7 @@ def markdown(result: AblationResult, tables: Sequence[CellTable], figures: dict[
     parts = [
         f"# Ablation: {out.name}",
         "",
-        f"{n} dataset(s); attributes {', '.join(s.attributes)}; quantizer `{s.quantizer}`; "
+        f"{n} dataset(s); attributes {', '.join(s.attributes)}; quantizer `{json.dumps(s.quantizer)}`; "
         f"seed {s.seed}. Values are means over the datasets with, for 2 or more datasets, the "
         "bootstrap 95 % interval of the mean in brackets. Every per-dataset number is in "
         "`ablation.csv`; the claims are checked in `claims.md`.",
@@ -125,7 +126,7 @@ def markdown(result: AblationResult, tables: Sequence[CellTable], figures: dict[
         ("fine / coarse recall", lambda r: f"{number(r['recall_fine'])} / {number(r['recall_coarse'])}"),
         ("AUROC of the decision score", lambda r: number(r["auroc"])),
     ):
-        rows = [[a, *(cell(agg[(a, c)]) if (a, c) in agg else "" for c in s.classifiers)] for a in subsets]
+        rows = [[a, *(cell(agg[(a, c)]) if (a, c) in agg else "n/a" for c in s.classifiers)] for a in subsets]
         parts += ["", f"## Every attribute subset: {title} (means)", "",
                   md_table(["attributes", *(f"`{classifier_label(c)}`" for c in s.classifiers)], rows)]
     notes = [f"- {r['attributes']} / `{r['classifier']}` on {r['dataset']}: {r['note']}"

@@ -20,7 +20,10 @@ entity per frame, which is what makes thousands of frames cheap.
 """
 from __future__ import annotations
 
+import os
 from collections.abc import Iterable, Iterator
+from concurrent.futures import Future, ThreadPoolExecutor
+from functools import partial
 from typing import Any
 
 import cv2
@@ -40,6 +43,7 @@ JOINTS = "joints"
 COLUMNS = ("joints", "base_pose", "T_world_left", "left_rgb", "right_rgb", "left_depth", "left_mask", "right_mask")
 
 BATCH_FRAMES = 64  # rows per send_columns call: large enough to amortise, small enough for memory
+WORKERS = min(4, os.cpu_count() or 1)
 PART_COLOURS = [(230, 25, 75), (60, 180, 75), (0, 130, 200), (245, 130, 48), (145, 30, 180), (70, 240, 240)]
 # Huffman-only deflate: about half the time of the default PNG settings, and smaller on noisy renders.
 _PNG_FAST = [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_HUFFMAN_ONLY]
@@ -55,7 +59,7 @@ def log_static(rec: rr.RecordingStream, dataset: Dataset) -> None:
     rec.log(WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     rec.log(WORLD, rr.AnnotationContext(annotation_classes(dataset.parts)), static=True)
     rec.log(BASE, rr.TransformAxes3D(0.3), static=True)
-    for side, entity in CAMERAS.items():
+    for entity in CAMERAS.values():
         rec.log(
             entity,
             rr.Pinhole(
@@ -106,24 +110,44 @@ def log_frames(
     left_to_right = np.eye(4)
     left_to_right[:3, 3] = cameras.get("left_to_right", [float(cameras["baseline"]), 0.0, 0.0])
     frames = dataset.iter_frames(COLUMNS, episodes=episodes, max_frames=max_frames)
+    prepare = partial(_prepare, cameras=cameras, voxel_m=voxel_m)
     sent = 0
-    with tqdm(total=total, desc="recording", unit="frame", disable=not progress) as bar:
+    # PNG encoding and point clouds run in threads (cv2 and open3d release the GIL) while
+    # the main thread reads and decodes the next batch; batches are sent in order.
+    with tqdm(total=total, desc="recording", unit="frame", disable=not progress) as bar, \
+            ThreadPoolExecutor(max_workers=WORKERS) as pool:
+        pending: tuple[list[dict[str, Any]], list[Future]] | None = None
         for batch in _batches(frames, BATCH_FRAMES):
-            _send_batch(rec, batch, offsets, cameras, left_to_right, dataset, voxel_m)
-            sent += len(batch)
-            bar.update(len(batch))
+            work = [pool.submit(prepare, frame) for frame in batch]
+            if pending is not None:
+                sent += _send_batch(rec, *pending, offsets, left_to_right, dataset)
+                bar.update(len(pending[0]))
+            pending = (batch, work)
+        if pending is not None:
+            sent += _send_batch(rec, *pending, offsets, left_to_right, dataset)
+            bar.update(len(pending[0]))
     return sent
+
+
+def _prepare(frame: dict[str, Any], cameras: dict[str, Any], voxel_m: float) -> dict[str, Any]:
+    """The per-frame work that is not just copying arrays: PNGs and the point cloud."""
+    T_left = np.asarray(frame["T_world_left"], dtype=np.float64).reshape(4, 4)
+    points, colours = depth_cloud(frame["left_depth"], frame["left_rgb"], cameras["K"], T_left,
+                                  float(cameras["far"]), voxel_m)  # fmt: skip
+    return {"left_png": _png(frame["left_rgb"]), "right_png": _png(frame["right_rgb"]),
+            "points": points, "colours": colours}  # fmt: skip
 
 
 def _send_batch(
     rec: rr.RecordingStream,
     batch: list[dict[str, Any]],
+    work: list[Future],
     offsets: dict[int, int],
-    cameras: dict[str, Any],
     left_to_right: np.ndarray,
     dataset: Dataset,
-    voxel_m: float,
-) -> None:
+) -> int:
+    """One `send_columns` per entity for the whole batch; returns the batch size."""
+    prepared = [w.result() for w in work]
     episode = np.array([f["episode"] for f in batch], dtype=np.int64)
     index = np.array([offsets[f["episode"]] + f["frame"] for f in batch], dtype=np.int64)
     times = [rr.TimeColumn("frame", sequence=index), rr.TimeColumn("episode", sequence=episode)]
@@ -137,32 +161,31 @@ def _send_batch(
     translation = np.column_stack([base[:, 0], base[:, 1], np.zeros(len(batch))])
     rec.send_columns(BASE, times, rr.Transform3D.columns(translation=translation, quaternion=yaw))
 
+    mask_type = np.uint8 if max(dataset.parts, default=0) < 256 else np.uint16
     for side in CAMERAS:
-        blobs = [_png(f[f"{side}_rgb"]) for f in batch]
-        rec.send_columns(f"{CAMERAS[side]}/rgb", times, rr.EncodedImage.columns(blob=blobs, media_type=["image/png"] * len(blobs)))
-        masks = np.stack([f[f"{side}_mask"] for f in batch])
-        if max(dataset.parts, default=0) < 256:
-            masks = masks.astype(np.uint8)
-        rec.send_columns(f"{CAMERAS[side]}/mask", times, rr.SegmentationImage.columns(buffer=masks.reshape(len(batch), -1).view(np.uint8)))
+        blobs = [p[f"{side}_png"] for p in prepared]
+        rec.send_columns(f"{CAMERAS[side]}/rgb", times,
+                         rr.EncodedImage.columns(blob=blobs, media_type=["image/png"] * len(blobs)))  # fmt: skip
+        masks = np.stack([f[f"{side}_mask"] for f in batch]).astype(mask_type)
+        rec.send_columns(f"{CAMERAS[side]}/mask", times,
+                         rr.SegmentationImage.columns(buffer=masks.reshape(len(batch), -1).view(np.uint8)))  # fmt: skip
     depth = np.stack([f["left_depth"] for f in batch]).astype("<u2")
-    rec.send_columns(f"{CAMERAS['left']}/depth", times, rr.DepthImage.columns(buffer=depth.reshape(len(batch), -1).view(np.uint8)))
+    rec.send_columns(f"{CAMERAS['left']}/depth", times,
+                     rr.DepthImage.columns(buffer=depth.reshape(len(batch), -1).view(np.uint8)))  # fmt: skip
 
-    clouds = [
-        depth_cloud(f["left_depth"], f["left_rgb"], cameras["K"], T, float(cameras["far"]), voxel_m)
-        for f, T in zip(batch, T_left)
-    ]
-    lengths = [len(p) for p, _ in clouds]
     rec.send_columns(
         POINTS,
         times,
         rr.Points3D.columns(
-            positions=np.concatenate([p for p, _ in clouds]), colors=np.concatenate([c for _, c in clouds])
-        ).partition(lengths),
+            positions=np.concatenate([p["points"] for p in prepared]),
+            colors=np.concatenate([p["colours"] for p in prepared]),
+        ).partition([len(p["points"]) for p in prepared]),
     )
 
     joints = np.stack([np.asarray(f["joints"], dtype=np.float64) for f in batch])
     for j, name in enumerate(dataset.joint_names):
         rec.send_columns(joint_entity(name), times, rr.Scalars.columns(scalars=joints[:, j]))
+    return len(batch)
 
 
 def _quaternions(T: np.ndarray) -> np.ndarray:

@@ -17,16 +17,23 @@ def depth_cloud(
     T_world_camera: np.ndarray,
     far_m: float,
     voxel_m: float,
+    stride: int = 2,
 ) -> tuple[np.ndarray, np.ndarray]:
     """(positions (n, 3) float32 in the world, colours (n, 3) uint8) of the valid depth pixels.
 
     Depth 0 means nothing within `far`; pixels at or beyond `far_m` are dropped too.
+    Every `stride`-th pixel is kept before the voxel grid: the voxel step dominates the
+    cost and a 5 cm voxel keeps about as many points either way.
     """
+    depth_mm = np.ascontiguousarray(depth_mm[::stride, ::stride])
+    rgb = np.ascontiguousarray(rgb[::stride, ::stride])
     height, width = depth_mm.shape
-    intrinsic = o3d.camera.PinholeCameraIntrinsic(width, height, K[0, 0], K[1, 1], K[0, 2], K[1, 2])
+    # Pixel u' of the strided image is pixel stride*u' of the full one: scale f and c alike.
+    fx, fy, cx, cy = K[0, 0] / stride, K[1, 1] / stride, K[0, 2] / stride, K[1, 2] / stride
+    intrinsic = o3d.camera.PinholeCameraIntrinsic(width, height, fx, fy, cx, cy)
     rgbd = o3d.geometry.RGBDImage.create_from_color_and_depth(
-        o3d.geometry.Image(np.ascontiguousarray(rgb)),
-        o3d.geometry.Image(np.ascontiguousarray(depth_mm)),
+        o3d.geometry.Image(rgb),
+        o3d.geometry.Image(depth_mm),
         depth_scale=1000.0,
         depth_trunc=far_m,
         convert_rgb_to_intensity=False,
