@@ -56,10 +56,13 @@ def attribute_ms(ds: Dataset, frames: int = 50) -> dict[str, float]:
     for name in sorted(ATTRIBUTES):
         attr = get_attribute(name)
         attr.prepare(cameras, region)
-        start = time.perf_counter()
-        for frame in decoded:
-            attr.evaluate(frame, region)
-        out[name] = 1000 * (time.perf_counter() - start) / len(decoded)
+        runs = []
+        for _ in range(3):  # best of three: the machine is shared
+            start = time.perf_counter()
+            for frame in decoded:
+                attr.evaluate(frame, region)
+            runs.append(1000 * (time.perf_counter() - start) / len(decoded))
+        out[name] = min(runs)
     return out
 
 

@@ -3,13 +3,15 @@
 In one run: (1) `generate()` writes one episode of N stereo frames (worker process, world
 building, noise, PNG encoding, Parquet writing, checksums, manifest); (2) a bare loop
 builds the same scene in this process and only calls getCameraImage for the same left and
-right views, discarding the images. Prints both wall times and their ratio (target <= 1.15).
+right views, discarding the images. The two alternate for `--repeats` rounds (the
+machines are noisy); prints each round and the median ratio (target <= 1.15).
 
-    python benchmarks/generate_overhead.py [--frames 300] [--width 320 --height 240]
+    python benchmarks/generate_overhead.py [--frames 200] [--repeats 3] [--width 320 --height 240]
 """
 from __future__ import annotations
 
 import argparse
+import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -52,24 +54,28 @@ def bare_render(cfg, root: Path, renderer: str) -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--frames", type=int, default=300)
+    ap.add_argument("--frames", type=int, default=200)
+    ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--width", type=int, default=320)
     ap.add_argument("--height", type=int, default=240)
     args = ap.parse_args()
     cfg = build_config("paper", overrides={"episodes": 1, "frames_per_episode": args.frames,
                                            "camera.width": args.width, "camera.height": args.height})
     renderer = resolve_renderer(cfg.renderer)
-    with tempfile.TemporaryDirectory() as tmp:
-        out = Path(tmp) / "bench"
-        t0 = time.perf_counter()
-        generate(cfg, out, workers=1, progress=False)
-        t_gen = time.perf_counter() - t0
-        t_bare = bare_render(cfg, out, renderer)
     n = cfg.frames_per_episode
-    print(f"renderer {renderer}, {n} stereo frames at {args.width}x{args.height}")
-    print(f"bare rendering   {t_bare:7.2f} s  ({n / t_bare:6.1f} frames/s)")
-    print(f"generator        {t_gen:7.2f} s  ({n / t_gen:6.1f} frames/s)")
-    print(f"ratio generator / bare = {t_gen / t_bare:.2f}  (target <= 1.15)")
+    print(f"renderer {renderer}, {n} stereo frames at {args.width}x{args.height}, {args.repeats} rounds")
+    ratios = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for i in range(args.repeats):
+            out = Path(tmp) / f"bench{i}"
+            t0 = time.perf_counter()
+            generate(cfg, out, workers=1, progress=False)
+            t_gen = time.perf_counter() - t0
+            t_bare = bare_render(cfg, out, renderer)
+            ratios.append(t_gen / t_bare)
+            print(f"round {i}: bare rendering {t_bare:6.2f} s ({n / t_bare:5.1f} frames/s), "
+                  f"generator {t_gen:6.2f} s ({n / t_gen:5.1f} frames/s), ratio {ratios[-1]:.2f}")
+    print(f"median ratio generator / bare rendering = {statistics.median(ratios):.2f}  (target <= 1.15)")
 
 
 if __name__ == "__main__":

@@ -78,7 +78,6 @@ class GeneratorConfig:
     frame_period_ns: int = 100_000_000  # 10 Hz
     renderer: str = "auto"  # auto | egl | tiny
     formats: tuple[str, ...] = ("parquet",)
-    png_compression: int = 1  # cv2 PNG level: fast; the data are noisy anyway
     camera: CameraConfig = field(default_factory=CameraConfig)
     texture: TextureConfig = field(default_factory=TextureConfig)
     robot: RobotConfig = field(default_factory=RobotConfig)
@@ -260,7 +259,6 @@ def validate(cfg: GeneratorConfig) -> None:
     need(cfg.renderer in RENDERERS, "renderer", "one of " + ", ".join(RENDERERS))
     need(len(cfg.formats) > 0 and all(f in FORMATS for f in cfg.formats), "formats",
          "a list of " + ", ".join(FORMATS))
-    need(0 <= cfg.png_compression <= 9, "png_compression", "an integer in 0..9")
     t = cfg.texture
     need(0.5 <= t.fine_element_px <= 64, "texture.fine_element_px", "pixels in 0.5..64")
     need(2 <= t.coarse_block_px <= 2048, "texture.coarse_block_px", "pixels in 2..2048")

@@ -40,28 +40,37 @@ def apply_camera(rgb: np.ndarray, gain: float, noise: np.ndarray | None) -> np.n
     return np.clip(out, 0, 255).astype(np.uint8)
 
 
-def png(img: np.ndarray, level: int) -> bytes:
+# PNG settings measured on rendered frames (benchmarks/generate_overhead.py has the
+# context): noisy RGB compresses as well with Huffman-only coding after the SUB filter as
+# with deflate, at a third of the time; depth and masks have long runs, so fast deflate.
+PNG_RGB = [cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_HUFFMAN_ONLY,
+           cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_SUB]
+PNG_GREY16 = [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_SUB]
+
+
+def png(img: np.ndarray) -> bytes:
     """PNG bytes; RGB input is stored as RGB (cv2 wants BGR order)."""
     if img.ndim == 3:
-        img = img[:, :, ::-1]
-    ok, buf = cv2.imencode(".png", np.ascontiguousarray(img), [cv2.IMWRITE_PNG_COMPRESSION, level])
+        img, params = img[:, :, ::-1], PNG_RGB
+    else:
+        params = PNG_GREY16
+    ok, buf = cv2.imencode(".png", np.ascontiguousarray(img), params)
     if not ok:
         raise RuntimeError("PNG encoding failed")
     return buf.tobytes()
 
 
 def encode_frame(sf: StereoFrame, *, episode: int, frame: int, t_ns: int, joints: np.ndarray,
-                 base_pose: np.ndarray, gain: float, noise: NoiseBank | None, noise_seed: int,
-                 level: int) -> EncodedFrame:
+                 base_pose: np.ndarray, gain: float, noise: NoiseBank | None, noise_seed: int) -> EncodedFrame:
     rng = np.random.default_rng([noise_seed, frame])
     left = apply_camera(sf.left_rgb, gain, noise.draw(rng) if noise else None)
     right = apply_camera(sf.right_rgb, gain, noise.draw(rng) if noise else None)
     return EncodedFrame(
         episode=episode, frame=frame, t_ns=t_ns,
         joints=joints.astype(np.float32), base_pose=base_pose.astype(np.float32),
-        left_rgb=png(left, level), right_rgb=png(right, level),
-        left_depth=png(sf.left_depth_mm, level),
-        left_mask=png(sf.left_mask, level), right_mask=png(sf.right_mask, level),
+        left_rgb=png(left), right_rgb=png(right),
+        left_depth=png(sf.left_depth_mm),
+        left_mask=png(sf.left_mask), right_mask=png(sf.right_mask),
         T_world_left=sf.T_world_left.reshape(-1).astype(np.float64),
         link_poses=sf.link_poses,
     )

@@ -82,7 +82,7 @@ def generate_episode(cfg: GeneratorConfig, root: Path, episode: int, renderer: s
                 pending.append(pool.submit(
                     encode_frame, sf, episode=episode, frame=i, t_ns=i * cfg.frame_period_ns, joints=joints,
                     base_pose=base_pose, gain=world.exposure_gain, noise=noise,
-                    noise_seed=noise_seed, level=cfg.png_compression))
+                    noise_seed=noise_seed))
                 drain(keep=4)
             drain(keep=0)
         shards = [wr.close() for wr in active]

@@ -155,3 +155,21 @@ def test_paper_preset_body_at_centre_share(tmp_path):
                  "--width", "64", "--height", "48", "--set", "world.n_objects=5")
     share = json.loads((out / "manifest.json").read_text())["totals"]["body_at_centre_share"]
     assert 0.15 <= share <= 0.40, share
+
+
+def test_moving_arm_and_static_world(tmp_path):
+    """`moving-arm`: arm joints vary per frame; `static`: every episode sees the same world."""
+    import pyarrow.parquet as pq
+
+    out = tmp_path / "arm"
+    run_generate("--preset", "moving-arm", "--out", str(out), "--episodes", "1", "--frames-per-episode", "6",
+                 "--width", "32", "--height", "24", "--set", "world.n_objects=2")
+    joints = pq.read_table(out / "frames" / "episode-000000.parquet", columns=["joints"])["joints"].to_pylist()
+    assert len({tuple(j[2:]) for j in joints}) == 6  # arm joints change every frame
+
+    out = tmp_path / "static"
+    run_generate("--preset", "static", "--out", str(out), "--episodes", "2", "--frames-per-episode", "3",
+                 "--width", "32", "--height", "24", "--set", "world.n_objects=4")
+    poses = [pq.read_table(out / "frames" / f"episode-{e:06d}.parquet", columns=["base_pose"])["base_pose"]
+             .to_pylist()[0] for e in (0, 1)]
+    assert poses[0] == poses[1]

@@ -10,7 +10,6 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pybullet as p
-import pytest
 
 # The documented schema, written out independently of the generator's code.
 DOC_SCHEMA = {
