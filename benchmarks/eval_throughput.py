@@ -13,6 +13,7 @@
    frames), and the live memory behind it (Arrow allocations, Python/numpy heap).
    The pass streams, so all of these should stay near 1x.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -80,7 +81,9 @@ def throughput(path: Path, attributes: list[str], frames: int) -> None:
     d, e = max(dec), max(ext)
     print(f"  decode only ({'+'.join(PASS_COLUMNS)}): {d:8.1f} frames/s   (runs: {', '.join(f'{x:.1f}' for x in dec)})")
     print(f"  cell-table pass (decode + attributes): {e:8.1f} frames/s   (runs: {', '.join(f'{x:.1f}' for x in ext)})")
-    print(f"  ratio pass / decode: {e / d:.2f}  (the attributes cost {1 / e * 1000 - 1 / d * 1000:.2f} ms/frame on top of decoding)")
+    print(
+        f"  ratio pass / decode: {e / d:.2f}  (the attributes cost {1 / e * 1000 - 1 / d * 1000:.2f} ms/frame on top of decoding)"
+    )
     print("  each attribute alone on decoded frames, ms/frame:")
     for name, ms in attribute_ms(ds).items():
         print(f"    {name:18s} {ms:7.3f}")
@@ -125,7 +128,11 @@ def memory_child(path: str, attributes: list[str], trace: bool) -> None:
     done.set()
     sampler.join()
     peak = max(peak, proc.memory_info().rss)
-    print(json.dumps({"baseline": baseline, "peak": peak, "arrow_peak": arrow, "frames": table.n_frames, "cells": table.q}))
+    print(
+        json.dumps(
+            {"baseline": baseline, "peak": peak, "arrow_peak": arrow, "frames": table.n_frames, "cells": table.q}
+        )
+    )
 
 
 def measure_memory(path: Path, attributes: list[str], trace: bool = False) -> dict:
@@ -162,15 +169,19 @@ def memory(short: Path, long: Path, attributes: list[str]) -> None:
             f"Python/numpy {r['python_peak'] / mib:5.1f} MiB"
         )
     a, b = results["dataset"], results["twice as long"]
-    print(f"  frames x{b['frames'] / a['frames']:.2f} -> peak RSS x{b['peak'] / a['peak']:.3f} (target < 1.2), "
-          f"RSS growth above baseline x{b['growth'] / max(a['growth'], 1):.2f}, "
-          f"live Arrow x{b['arrow_peak'] / max(a['arrow_peak'], 1):.2f}, "
-          f"live Python/numpy x{b['python_peak'] / max(a['python_peak'], 1):.2f}")
+    print(
+        f"  frames x{b['frames'] / a['frames']:.2f} -> peak RSS x{b['peak'] / a['peak']:.3f} (target < 1.2), "
+        f"RSS growth above baseline x{b['growth'] / max(a['growth'], 1):.2f}, "
+        f"live Arrow x{b['arrow_peak'] / max(a['arrow_peak'], 1):.2f}, "
+        f"live Python/numpy x{b['python_peak'] / max(a['python_peak'], 1):.2f}"
+    )
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--dataset", type=Path, help="dataset for the throughput part (default: the longer generated one)")
+    parser.add_argument(
+        "--dataset", type=Path, help="dataset for the throughput part (default: the longer generated one)"
+    )
     parser.add_argument("--frames", type=int, default=600, help="frames for the throughput part")
     parser.add_argument("--attributes", nargs="+", default=PAPER)
     parser.add_argument("--short", type=Path, help="dataset for the memory part (default: generated)")
@@ -189,8 +200,12 @@ def main() -> None:
     if short is None or long is None:
         args.work.mkdir(parents=True, exist_ok=True)
         base = f"{args.preset}-{args.frames_per_episode}f"
-        short = generate(args.work / f"{base}-{args.episodes}ep", args.preset, args.episodes, args.frames_per_episode, 0)
-        long = generate(args.work / f"{base}-{2 * args.episodes}ep", args.preset, 2 * args.episodes, args.frames_per_episode, 0)
+        short = generate(
+            args.work / f"{base}-{args.episodes}ep", args.preset, args.episodes, args.frames_per_episode, 0
+        )
+        long = generate(
+            args.work / f"{base}-{2 * args.episodes}ep", args.preset, 2 * args.episodes, args.frames_per_episode, 0
+        )
     throughput(args.dataset or long, args.attributes, args.frames)
     memory(short, long, args.attributes)
 

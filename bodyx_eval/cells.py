@@ -12,6 +12,7 @@ one .npz, so an ablation over attribute subsets and classifiers can reuse it: z 
 subset of attributes is just a subset of z's columns, because each attribute is
 normalized on its own.
 """
+
 from __future__ import annotations
 
 import json
@@ -28,17 +29,32 @@ from tqdm import tqdm
 from bodyx_eval.attributes import Attribute, CentreRegion, get_attribute
 from bodyx_eval.dataset import Dataset
 from bodyx_eval.errors import BodyxError
-from bodyx_eval.groundtruth import CELL_THRESHOLD, VISIT_THRESHOLD, GroundTruthAccumulator
+from bodyx_eval.groundtruth import (
+    CELL_THRESHOLD,
+    VISIT_THRESHOLD,
+    GroundTruthAccumulator,
+)
 from bodyx_eval.quantizer import Quantizer, get_quantizer
 from bodyx_eval.variance import DEFAULT_FLOOR_RATIO, CellWelford, log_normalize
 
 TABLE_FORMAT = "bodyx.celltable/1"
 DEFAULT_MIN_VISITS = 5
 
+# The CellTable fields stored as arrays in the .npz (the rest travel as JSON metadata).
 _ARRAYS = (
-    "cell_ids", "counts", "cell_coords", "cell_centres", "variance", "z", "failed_match_share",
-    "body_share", "is_body", "dominant_part", "part_share", "mean_patch",
-)  # fmt: skip
+    "cell_ids",
+    "counts",
+    "cell_coords",
+    "cell_centres",
+    "variance",
+    "z",
+    "failed_match_share",
+    "body_share",
+    "is_body",
+    "dominant_part",
+    "part_share",
+    "mean_patch",
+)
 
 
 @dataclass
@@ -192,8 +208,15 @@ def build_cell_table(
     columns = sorted({"left_rgb", "left_mask", *(c for a in attrs for c in a.columns)})
     frames = ds.iter_frames(columns, episodes=episodes, max_frames=len(joints))
     n = 0
-    for frame in tqdm(frames, total=len(joints), desc=f"cells {ds.name}", unit="frame", file=sys.stderr,
-                      disable=not progress, leave=False):
+    for frame in tqdm(
+        frames,
+        total=len(joints),
+        desc=f"cells {ds.name}",
+        unit="frame",
+        file=sys.stderr,
+        disable=not progress,
+        leave=False,
+    ):
         if n >= len(joints):
             break
         where = f"{ds.root} episode {frame['episode']} frame {frame['frame']}"

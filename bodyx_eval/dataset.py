@@ -11,6 +11,7 @@ frames. Shard formats are pluggable: a `FrameSource` per manifest `format`, regi
 `FRAME_SOURCES`. Parquet lives here; another format `X` lives in `bodyx_eval/dataset_X.py`
 and registers itself on import (it is imported the first time a shard of that format is met).
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -46,7 +47,18 @@ COLUMNS = INT_COLUMNS + LIST_COLUMNS + tuple(IMAGE_COLUMNS)
 READER_KEYS = ("schema_version", "robot", "cameras", "shards")
 MANIFEST_KEYS = ("schema_version", "generator", "config", "seed", "pybullet", "robot", "cameras", "shards", "totals")
 SHARD_KEYS = ("path", "format", "sha256", "bytes", "rows", "episode")
-CAMERA_KEYS = ("width", "height", "K", "baseline", "near", "far", "fov_y_deg", "depth_unit", "convention", "left_to_right")
+CAMERA_KEYS = (
+    "width",
+    "height",
+    "K",
+    "baseline",
+    "near",
+    "far",
+    "fov_y_deg",
+    "depth_unit",
+    "convention",
+    "left_to_right",
+)
 
 
 # ----------------------------------------------------------------------------- decoding
@@ -149,9 +161,7 @@ class ParquetFrameSource(FrameSource):
         if missing:
             raise BodyxError(f"{self.path}: missing column(s) {', '.join(missing)} (docs/DATASET.md)")
         if pf.metadata.num_rows != int(self.shard["rows"]):
-            raise BodyxError(
-                f"{self.path}: {pf.metadata.num_rows} rows, the manifest says {self.shard['rows']}"
-            )
+            raise BodyxError(f"{self.path}: {pf.metadata.num_rows} rows, the manifest says {self.shard['rows']}")
 
     def iter_frames(self, columns: Sequence[str]) -> Iterator[dict[str, Any]]:
         wanted = list(dict.fromkeys(["episode", "frame", *columns]))
@@ -183,14 +193,15 @@ class ParquetFrameSource(FrameSource):
         values = _column_values("joints", table.column("joints").combine_chunks())
         if values.shape[1:] != (self.n_joints,):
             raise BodyxError(
-                f"{self.path}: joints has {values.shape[1:]} values per row, "
-                f"the manifest lists {self.n_joints} joints"
+                f"{self.path}: joints has {values.shape[1:]} values per row, the manifest lists {self.n_joints} joints"
             )
         return values.astype(np.float64)
 
     @classmethod
     def check(cls, path: Path, shard: dict[str, Any], manifest: dict[str, Any]) -> list[str]:
-        from bodyx_eval.verify import check_parquet_shard  # the contract's column checks live there
+        from bodyx_eval.verify import (
+            check_parquet_shard,  # the contract's column checks live there
+        )
 
         return check_parquet_shard(path, shard, manifest)
 
@@ -240,27 +251,33 @@ def manifest_problems(manifest: dict[str, Any], path: Path, keys: Sequence[str] 
     if version is not None:
         major = _schema_major(version)
         if major is None:
-            problems.append(f"{path}: schema_version {version!r} is not \"MAJOR.MINOR\"")
+            problems.append(f'{path}: schema_version {version!r} is not "MAJOR.MINOR"')
         elif major > SCHEMA_MAJOR:
             problems.append(
                 f"{path}: schema_version {version} is newer than this reader (major {SCHEMA_MAJOR}); upgrade bodyx"
             )
         elif major < SCHEMA_MAJOR:
-            problems.append(f"{path}: schema_version {version} predates schema {SCHEMA_MAJOR}.x; regenerate the dataset")
+            problems.append(
+                f"{path}: schema_version {version} predates schema {SCHEMA_MAJOR}.x; regenerate the dataset"
+            )
     robot = manifest.get("robot")
     if "robot" in manifest:
         if not isinstance(robot, dict):
             problems.append(f"{path}: robot must be an object")
         else:
             joints = robot.get("joints")
-            if not isinstance(joints, list) or not joints or not all(isinstance(j, dict) and "name" in j for j in joints):
+            if (
+                not isinstance(joints, list)
+                or not joints
+                or not all(isinstance(j, dict) and "name" in j for j in joints)
+            ):
                 problems.append(f"{path}: robot.joints must be a non-empty list of {{name, lower, upper}}")
             parts = robot.get("parts")
             if not isinstance(parts, dict) or not all(
                 str(k).isdigit() and int(k) > 0 and isinstance(v, dict) and "name" in v and "texture" in v
                 for k, v in parts.items()
             ):
-                problems.append(f"{path}: robot.parts must map positive mask values (\"1\", ...) to {{name, texture}}")
+                problems.append(f'{path}: robot.parts must map positive mask values ("1", ...) to {{name, texture}}')
     cameras = manifest.get("cameras")
     if "cameras" in manifest:
         if not isinstance(cameras, dict):

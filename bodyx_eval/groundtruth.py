@@ -15,6 +15,7 @@ mark the body cells on the mean-patch mosaic; the simulator's masks make it exac
 The centre region is the same one the attributes measure (CentreRegion), so the truth
 refers to exactly the pixels the robot judged.
 """
+
 from __future__ import annotations
 
 import numpy as np

@@ -9,7 +9,7 @@ tests/test_metrics.py checks every value against scikit-learn on the same labels
 """
 from __future__ import annotations
 
-from typing import Mapping
+from collections.abc import Mapping
 
 import numpy as np
 from scipy.stats import bootstrap, rankdata

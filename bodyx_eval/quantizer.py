@@ -8,6 +8,7 @@ because every cell would share their single value anyway.
     q = get_quantizer("grid")            # or {"name": "kmeans", "k": 100}
     cells = q.fit_transform(joints)      # (n,) int cell id per frame
 """
+
 from __future__ import annotations
 
 from abc import ABC, abstractmethod

@@ -6,6 +6,7 @@ trace of the covariance). It is computed with Welford's update, one frame at a t
 so memory grows with cells x attribute length and never with frames, and the result
 equals the batch computation (population variance, ddof = 0) to rounding.
 """
+
 from __future__ import annotations
 
 import numpy as np

@@ -3,6 +3,7 @@
 `Dataset.open` stops at the first problem because a run cannot continue; `verify_dataset`
 goes on and lists them all, because someone repairing a dataset wants the whole list.
 """
+
 from __future__ import annotations
 
 import sys
@@ -53,7 +54,11 @@ def verify_dataset(path: str | Path, progress: bool = False) -> list[str]:
     manifest_path = root / "manifest.json"
     problems = manifest_problems(manifest, manifest_path, MANIFEST_KEYS)
     version = manifest.get("schema_version")
-    if not isinstance(version, str) or not version.partition(".")[0].isdigit() or int(version.partition(".")[0]) != SCHEMA_MAJOR:
+    if (
+        not isinstance(version, str)
+        or not version.partition(".")[0].isdigit()
+        or int(version.partition(".")[0]) != SCHEMA_MAJOR
+    ):
         return problems  # nothing else can be interpreted under an unknown schema
     shards = manifest.get("shards")
     if isinstance(shards, list):
@@ -124,7 +129,9 @@ def check_parquet_shard(path: Path, shard: dict[str, Any], manifest: dict[str, A
         return _check_parquet_content(pf, path, shard, manifest)
 
 
-def _check_parquet_content(pf: pq.ParquetFile, path: Path, shard: dict[str, Any], manifest: dict[str, Any]) -> list[str]:
+def _check_parquet_content(
+    pf: pq.ParquetFile, path: Path, shard: dict[str, Any], manifest: dict[str, Any]
+) -> list[str]:
     problems = []
     n_joints = len(manifest.get("robot", {}).get("joints", []))
     expected = parquet_schema(n_joints)
@@ -157,7 +164,9 @@ def _check_parquet_content(pf: pq.ParquetFile, path: Path, shard: dict[str, Any]
     frame = table.column("frame").to_numpy()
     t_ns = table.column("t_ns").to_numpy()
     if (episode != shard["episode"]).any():
-        problems.append(f"{path}: episode column holds {sorted(set(episode.tolist()))}, the manifest says {shard['episode']}")
+        problems.append(
+            f"{path}: episode column holds {sorted(set(episode.tolist()))}, the manifest says {shard['episode']}"
+        )
     if rows > 1 and (np.diff(frame) <= 0).any():
         problems.append(f"{path}: rows are not in increasing frame order")
     if rows > 1 and (np.diff(t_ns) < 0).any():

@@ -144,8 +144,10 @@ def test_paper_scale_data_finds_the_body_far_better_than_chance(tmp_path):
     assert main(["ablate", str(dataset), "--out", str(out), "--classifiers", "paper", "chance",
                  "--figures", "none"]) == 0
     frame = pd.read_csv(out / "ablation.csv")
-    row = lambda c: frame[(frame["dataset"] != AGGREGATE) & (frame["classifier"] == c)  # noqa: E731
-                          & (frame["attributes"] == "disparity+luminance+chroma+edge")].iloc[0]
+    def row(classifier):
+        return frame[(frame["dataset"] != AGGREGATE) & (frame["classifier"] == classifier)
+                     & (frame["attributes"] == "disparity+luminance+chroma+edge")].iloc[0]
+
     paper, chance = row("paper"), row("chance")
     assert paper["balanced_accuracy"] >= chance["balanced_accuracy"] + 0.25
     assert paper["mcc"] >= 0.5 and paper["auroc"] >= 0.85

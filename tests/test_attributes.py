@@ -1,11 +1,17 @@
 """Each attribute on synthetic images whose answer is known."""
+
 from __future__ import annotations
 
 import cv2
 import numpy as np
 import pytest
 
-from bodyx_eval.attributes import ATTRIBUTES, PAPER_ATTRIBUTES, CentreRegion, get_attribute
+from bodyx_eval.attributes import (
+    ATTRIBUTES,
+    PAPER_ATTRIBUTES,
+    CentreRegion,
+    get_attribute,
+)
 from bodyx_eval.attributes.edge import EdgeDirection
 from bodyx_eval.errors import BodyxError
 

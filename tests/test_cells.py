@@ -1,4 +1,5 @@
 """The one streaming pass: its cell table equals a direct batch computation on the same frames."""
+
 from __future__ import annotations
 
 import json
@@ -59,7 +60,11 @@ def test_table_shapes_and_bookkeeping(table, tiny_dataset):
     assert table.counts.sum() + table.excluded_visits == table.n_frames == Dataset.open(tiny_dataset).n_frames
     assert table.mean_patch.shape == (q, 16, 16, 3) and table.mean_patch.dtype == np.uint8
     assert {k: v.shape for k, v in table.mean_attribute.items()} == {
-        "disparity": (q, 1), "luminance": (q, 64), "chroma": (q, 2), "edge": (q, 2), "lbp": (q, 10)
+        "disparity": (q, 1),
+        "luminance": (q, 64),
+        "chroma": (q, 2),
+        "edge": (q, 2),
+        "lbp": (q, 10),
     }
     assert ((table.z >= 0) & (table.z <= 1)).all()
     assert np.all(np.diff(table.cell_ids) > 0)

@@ -8,12 +8,21 @@ import numpy as np
 import pytest
 from sklearn.metrics import balanced_accuracy_score, roc_auc_score
 from sklearn.utils.estimator_checks import parametrize_with_checks
+from threadpoolctl import threadpool_limits
 
 from bodyx_eval.classifiers import classifier_names, get_classifier, make_classifier
 from bodyx_eval.classifiers._base import DegenerateInputWarning
 from bodyx_eval.classifiers.otsu import otsu_threshold
 from bodyx_eval.classifiers.protocol import score_cells, spatial_groups
 from bodyx_eval.errors import BodyxError
+
+
+@pytest.fixture(autouse=True)
+def one_blas_thread():
+    """Fits on a few hundred cells: BLAS threads only add start-up cost (as in the protocol)."""
+    with threadpool_limits(limits=1):
+        yield
+
 
 UNSUPERVISED = [n for n in classifier_names() if not get_classifier(n).uses_labels]
 LEARNED_SPLIT = ["paper", "gmm-map", "kmeans", "otsu"]

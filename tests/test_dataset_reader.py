@@ -1,4 +1,5 @@
 """The dataset reader and `bodyx-eval verify` against a real generated dataset and broken copies of it."""
+
 from __future__ import annotations
 
 import argparse
@@ -238,12 +239,12 @@ def test_verify_checks_the_parquet_schema_against_the_contract(copy):
     shard = copy / "frames" / "episode-000001.parquet"
     table = pq.read_table(shard)
     table = table.set_column(
-        table.schema.get_field_index("joints"), "joints", pa.array(table.column("joints").to_pylist(), pa.list_(pa.float64()))
+        table.schema.get_field_index("joints"),
+        "joints",
+        pa.array(table.column("joints").to_pylist(), pa.list_(pa.float64())),
     ).replace_schema_metadata({})
     pq.write_table(table, shard)
-    edit_manifest(
-        copy, lambda m: m["shards"][1].update(sha256=sha256_file(shard), bytes=shard.stat().st_size)
-    )
+    edit_manifest(copy, lambda m: m["shards"][1].update(sha256=sha256_file(shard), bytes=shard.stat().st_size))
     text = "\n".join(verify_dataset(copy))
     assert re.search(r"column joints is list<\w+: double>, expected fixed_size_list<\w+: float>\[6\]", text)
     assert "bodyx.schema_version" in text

@@ -1,4 +1,5 @@
 """Posture cells from an uninterpreted joint matrix."""
+
 from __future__ import annotations
 
 import inspect
@@ -8,7 +9,12 @@ import pytest
 
 import bodyx_eval.quantizer as quantizer_module
 from bodyx_eval.errors import BodyxError
-from bodyx_eval.quantizer import QUANTIZERS, GridQuantizer, detect_varying, get_quantizer
+from bodyx_eval.quantizer import (
+    QUANTIZERS,
+    GridQuantizer,
+    detect_varying,
+    get_quantizer,
+)
 
 
 def joints_with(varying_at: list[int], n_joints: int = 6, n: int = 500, seed: int = 0) -> np.ndarray:

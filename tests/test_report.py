@@ -16,8 +16,14 @@ import pandas as pd
 import pytest
 
 from bodyx_eval.ablation import (
-    AGGREGATE, PAPER_SETS, AblationResult, AblationSettings, aggregate, attribute_subsets,
-    evaluate_table, subset_label,
+    AGGREGATE,
+    PAPER_SETS,
+    AblationResult,
+    AblationSettings,
+    aggregate,
+    attribute_subsets,
+    evaluate_table,
+    subset_label,
 )
 from bodyx_eval.cells import CellTable
 from bodyx_eval.errors import BodyxError
@@ -30,7 +36,7 @@ PAPER4 = ("disparity", "luminance", "chroma", "edge")
 NX, NY, PATCH = 16, 10, 4
 FINE = [(i, j) for i in range(2, 6) for j in range(5, 10)]      # 20 cells, part 1
 COARSE = [(i, j) for i in range(9, 13) for j in range(5, 10)]   # 20 cells, part 2
-WORLD_EDGE_FP = [(i, 0) for i in range(0, 12)]                  # world cells edge finds invariant
+WORLD_EDGE_FP = [(i, 0) for i in range(12)]                     # world cells edge finds invariant
 
 
 def synthetic_table(seed: int = 0, story: bool = True, drop: tuple[int, int] | None = (15, 0)) -> CellTable:
@@ -43,9 +49,15 @@ def synthetic_table(seed: int = 0, story: bool = True, drop: tuple[int, int] | N
     coords = [(i, j) for j in range(NY) for i in range(NX) if (i, j) != drop]
     q = len(coords)
     part = np.array([1 if c in FINE else 2 if c in COARSE else 0 for c in coords])
-    low = lambda n: rng.normal(0.15, 0.05, n)   # noqa: E731 - invariant
-    mid = lambda n: rng.normal(0.60, 0.05, n)   # noqa: E731 - varies, less than the world
-    high = lambda n: rng.normal(0.75, 0.06, n)  # noqa: E731 - the world's variation
+    def low(n):    # invariant
+        return rng.normal(0.15, 0.05, n)
+
+    def mid(n):    # varies, less than the world
+        return rng.normal(0.60, 0.05, n)
+
+    def high(n):   # the world's variation
+        return rng.normal(0.75, 0.06, n)
+
     z = high((q, 4))
     fine, coarse = part == 1, part == 2
     z[fine, 0] = low(fine.sum()) if story else high(fine.sum())       # disparity

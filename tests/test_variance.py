@@ -1,4 +1,5 @@
 """Streaming observing variance equals numpy's batch result; log-normalization as documented."""
+
 from __future__ import annotations
 
 import numpy as np

@@ -4,6 +4,7 @@ registers them with `@register`, so a new attribute is one new file here.
     ATTRIBUTES["luminance"]               # the class
     get_attribute("disparity", matcher="bm")  # an instance with parameters
 """
+
 from __future__ import annotations
 
 import importlib

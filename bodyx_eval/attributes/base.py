@@ -4,6 +4,7 @@ The paper measures every attribute "at the centre region of the left camera"; th
 region is a `CentreRegion` so that the builder, the ground truth and the attributes
 agree on exactly which pixels that is.
 """
+
 from __future__ import annotations
 
 from abc import ABC, abstractmethod

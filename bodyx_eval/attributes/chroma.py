@@ -1,4 +1,5 @@
 """The paper's chroma: mean colour difference over the centre patch."""
+
 from __future__ import annotations
 
 from typing import Any
@@ -6,7 +7,7 @@ from typing import Any
 import numpy as np
 
 from bodyx_eval.attributes import register
-from bodyx_eval.attributes.base import Attribute, CentreRegion, LUMA
+from bodyx_eval.attributes.base import LUMA, Attribute, CentreRegion
 
 
 @register

@@ -1,4 +1,5 @@
 """Beyond the paper: the colour distribution of the centre patch."""
+
 from __future__ import annotations
 
 from typing import Any

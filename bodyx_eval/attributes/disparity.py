@@ -1,4 +1,5 @@
 """The paper's disparity: stereo matching of the rectified pair at the centre region."""
+
 from __future__ import annotations
 
 import math

@@ -1,4 +1,5 @@
 """The paper's direction of edges, as a vector on which variance means something."""
+
 from __future__ import annotations
 
 from typing import Any

@@ -1,4 +1,5 @@
 """Beyond the paper: how much texture the centre patch shows."""
+
 from __future__ import annotations
 
 from typing import Any

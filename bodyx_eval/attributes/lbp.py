@@ -1,4 +1,5 @@
 """Beyond the paper: local binary patterns, a texture descriptor immune to exposure."""
+
 from __future__ import annotations
 
 from typing import Any

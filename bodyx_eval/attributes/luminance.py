@@ -1,4 +1,5 @@
 """The paper's luminance pattern: the grey values of the centre patch."""
+
 from __future__ import annotations
 
 from typing import Any

@@ -9,8 +9,8 @@ defined only for one attribute.
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 from sklearn.base import BaseEstimator
 

@@ -1,4 +1,5 @@
 """`bodyx-eval verify DIR`: check a dataset against its contract and list every problem."""
+
 from __future__ import annotations
 
 import argparse

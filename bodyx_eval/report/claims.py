@@ -25,9 +25,9 @@ not robust: another set of seeds could turn it. A condition whose value is undef
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
 
 from bodyx_eval.ablation import AGGREGATE, AblationResult, subset_label
 from bodyx_eval.attributes import PAPER_ATTRIBUTES

@@ -14,32 +14,33 @@
 Mosaic layout: the first varying joint runs horizontally (cell index increasing to the
 right), the second vertically (index increasing downwards). The evaluator is not told
 which joint is pan or tilt; for the paper preset the two varying joints are the head's
-pan and tilt (the arm is held still), so the mosaic is the paper's pan × tilt layout,
-possibly mirrored depending on the joints' sign conventions. A mosaic needs the grid
+pan (joint 0) and tilt (joint 1; the generator's tilt is positive looking down) while
+the arm is held still, so the mosaic is the paper's pan × tilt layout with looking up
+at the top, and left/right possibly mirrored by the pan joint's sign convention. A mosaic needs the grid
 quantizer and one or two varying joints; otherwise those figures are skipped.
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
-from matplotlib.lines import Line2D  # noqa: E402
-from matplotlib.patches import Patch, Rectangle  # noqa: E402
-from scipy.stats import norm  # noqa: E402
-from threadpoolctl import threadpool_limits  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from matplotlib.patches import Patch, Rectangle
+from scipy.stats import norm
+from threadpoolctl import threadpool_limits
 
-from bodyx_eval.ablation import PAPER_SETS, AblationResult, dataset_label, subset_label  # noqa: E402
-from bodyx_eval.cells import CellTable  # noqa: E402
-from bodyx_eval.classifiers import make_classifier  # noqa: E402
-from bodyx_eval.classifiers.protocol import score_cells  # noqa: E402
-from bodyx_eval.metrics import texture_of_cells  # noqa: E402
-from bodyx_eval.report.io import save_figure  # noqa: E402
+from bodyx_eval.ablation import PAPER_SETS, AblationResult, dataset_label, subset_label
+from bodyx_eval.cells import CellTable
+from bodyx_eval.classifiers import make_classifier
+from bodyx_eval.classifiers.protocol import score_cells
+from bodyx_eval.metrics import texture_of_cells
+from bodyx_eval.report.io import save_figure
 
 CLASS_COLOURS = {"world": "#9e9e9e", "body: fine": "#1f77b4", "body: coarse": "#ff7f0e",
                  "body: plain": "#2ca02c"}
