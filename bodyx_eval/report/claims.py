@@ -161,18 +161,18 @@ def claims_markdown(result: AblationResult) -> str:
     lines = [
         "# Claims C1-C4 against the measured numbers",
         "",
-        f"Classifier `{CLASSIFIER}` (the paper's method), {len(result.datasets)} dataset(s): "
+        (f"Classifier `{CLASSIFIER}` (the paper's method), {len(result.datasets)} dataset(s): "
         f"{', '.join(result.datasets)}. Each value is the mean over datasets with the bootstrap "
-        "95 % interval of the mean; a difference is taken per dataset (paired) first.",
+        "95 % interval of the mean; a difference is taken per dataset (paired) first."),
         "",
-        "Rules, fixed in `bodyx_eval/report/claims.py` before any result was seen: "
+        ("Rules, fixed in `bodyx_eval/report/claims.py` before any result was seen: "
         f"\"extracts\" a part = its recall ≥ {EXTRACTED}; \"misses\" it = recall at least "
         f"{MISSED_GAP} below the extracted part; \"almost fully\" = recall ≥ {ALMOST_FULLY}; "
         f"\"finds the body\" = body recall and balanced accuracy ≥ {FINDS_BODY}; "
         f"\"some\" wrong extraction / loss = more than {SOME_LOSS:g} of the extracted cells are "
         f"world (precision ≤ {1 - SOME_LOSS:g}) / of the fine part is lost (fine recall ≤ "
         f"{1 - SOME_LOSS:g}). A claim holds when all its conditions hold on the mean; "
-        "\"not robust\" = a deciding interval contains its threshold.",
+        "\"not robust\" = a deciding interval contains its threshold."),
         "",
         "| claim | statement | verdict |",
         "|---|---|---|",

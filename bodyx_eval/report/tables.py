@@ -95,10 +95,10 @@ def markdown(result: AblationResult, tables: Sequence[CellTable], figures: dict[
     parts = [
         f"# Ablation: {out.name}",
         "",
-        f"{n} dataset(s); attributes {', '.join(s.attributes)}; quantizer `{json.dumps(s.quantizer)}`; "
+        (f"{n} dataset(s); attributes {', '.join(s.attributes)}; quantizer `{json.dumps(s.quantizer)}`; "
         f"seed {s.seed}. Values are means over the datasets with, for 2 or more datasets, the "
         "bootstrap 95 % interval of the mean in brackets. Every per-dataset number is in "
-        "`ablation.csv`; the claims are checked in `claims.md`.",
+        "`ablation.csv`; the claims are checked in `claims.md`."),
         "",
         dataset_summary(tables),
         "",

@@ -49,7 +49,7 @@ def build_recording(
 
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(out.name + ".tmp")
-    rec = rr.RecordingStream(APPLICATION_ID, recording_id=f"{dataset.name}")
+    rec = rr.RecordingStream(APPLICATION_ID)
     try:
         rec.save(tmp, default_blueprint=blueprint.layout(report))
         rec.send_recording_name(dataset.name)
