@@ -53,12 +53,12 @@ class RobotConfig:
 @dataclass
 class WorldConfig:
     static: bool = False  # True: the same base pose, objects and light in every episode
-    room_size: tuple[float, float] = (7.0, 6.0)  # m (x, y)
-    room_height: float = 3.0  # m
+    room_size: tuple[float, float] = (5.0, 4.5)  # m (x, y)
+    room_height: float = 2.6  # m
     n_objects: int = 50  # objects scattered in the room
-    object_distance: tuple[float, float] = (0.6, 4.0)  # m, from the head, on the floor plane
+    object_distance: tuple[float, float] = (0.6, 3.0)  # m, from the head, on the floor plane
     object_size: tuple[float, float] = (0.15, 0.9)  # m, largest extent
-    base_travel: float = 1.5  # m, how far the base may drive from the room centre
+    base_travel: float = 1.0  # m, how far the base may drive from the room centre
     light_change: bool = True  # random light direction, colour and ambient per episode
     wall_texture_period: float = 0.8  # m, physical size of one wall/floor texture tile
 
@@ -93,6 +93,10 @@ PRESETS: dict[str, dict[str, Any]] = {
     "paper": {},
     # The same robot in a world that never changes: the method should fail here.
     "static": {"world.static": True},
+    # A large room with far walls: the world's disparity hardly changes as the robot
+    # drives around, so disparity variance loses its cue (a stress test).
+    "large-room": {"world.room_size": (9.0, 7.0), "world.room_height": 3.0, "world.base_travel": 2.0,
+                   "world.object_distance": (0.6, 4.5)},
     # The arm moves too: posture cells span head and arm joints.
     "moving-arm": {"robot.arm_moves": True},
     # Tiny images and few frames, for tests and smoke runs.

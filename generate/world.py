@@ -12,7 +12,7 @@ import numpy as np
 
 from generate.config import GeneratorConfig
 
-KEEP_CLEAR = 0.95  # m around the base centre: the robot and its arm live here
+KEEP_CLEAR = 0.75  # m around the base centre: the robot and its arm live here
 
 
 @dataclass

@@ -90,6 +90,7 @@ class McapShardWriter(ShardWriter):
 
     def __init__(self, root: Path, context: ShardContext) -> None:
         super().__init__(root, context)
+        self._calibrations = _calibrations(context.manifest_header["cameras"])  # before any file exists
         self._file: IO[bytes] | None = open(self.tmp_path, "wb")
         self._writer = Writer(
             self._file,
@@ -100,7 +101,6 @@ class McapShardWriter(ShardWriter):
         )
         self._writer.start(profile="", library=f"bodyx-generate/{__version__}")
         self._channels = self._register_channels()
-        self._calibrations = _calibrations(context.manifest_header["cameras"])
         header = dict(context.manifest_header, episode=context.episode)
         self._writer.add_metadata(MANIFEST_METADATA, {"manifest.json": json.dumps(header, sort_keys=True)})
         self._writer.add_attachment(
