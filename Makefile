@@ -32,7 +32,7 @@ demo: setup
 	  $(VENV)/bin/bodyx-generate --preset paper --out datasets/paper-seed$$s --seed $$s --resume || exit $$?; \
 	done
 	$(VENV)/bin/bodyx-eval ablate $(foreach s,$(SEEDS),datasets/paper-seed$(s)) --out $(DEMO_OUT)
-	$(VENV)/bin/bodyx-eval view datasets/paper-seed0 --results $(DEMO_OUT) --out $(DEMO_OUT)/paper-seed0.rrd
+	$(VENV)/bin/bodyx-eval view datasets/paper-seed0 --results $(DEMO_OUT) --episodes 0,1,2 --out $(DEMO_OUT)/paper-seed0.rrd
 	@echo "report: $(DEMO_OUT)/ablation.md  claims: $(DEMO_OUT)/claims.md  recording: rerun $(DEMO_OUT)/paper-seed0.rrd"
 
 test: setup

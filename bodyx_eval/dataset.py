@@ -91,6 +91,8 @@ class FrameSource(ABC):
 
     One instance per shard. `iter_frames` yields dicts with the requested columns plus
     `episode` and `frame` (cheap, and every consumer needs to know where a frame is from).
+    Image columns named in `encoded` come back as PNG bytes instead of arrays: a consumer
+    that only passes images on (the rerun viewer) then skips a decode and a re-encode.
     """
 
     format: ClassVar[str]
@@ -101,8 +103,8 @@ class FrameSource(ABC):
         self.n_joints = n_joints
 
     @abstractmethod
-    def iter_frames(self, columns: Sequence[str]) -> Iterator[dict[str, Any]]:
-        """Decoded frames of this shard in frame order."""
+    def iter_frames(self, columns: Sequence[str], encoded: frozenset[str] = frozenset()) -> Iterator[dict[str, Any]]:
+        """Decoded frames of this shard in frame order (`encoded` image columns as PNG bytes)."""
 
     @abstractmethod
     def joints(self) -> np.ndarray:
@@ -163,7 +165,7 @@ class ParquetFrameSource(FrameSource):
         if pf.metadata.num_rows != int(self.shard["rows"]):
             raise BodyxError(f"{self.path}: {pf.metadata.num_rows} rows, the manifest says {self.shard['rows']}")
 
-    def iter_frames(self, columns: Sequence[str]) -> Iterator[dict[str, Any]]:
+    def iter_frames(self, columns: Sequence[str], encoded: frozenset[str] = frozenset()) -> Iterator[dict[str, Any]]:
         wanted = list(dict.fromkeys(["episode", "frame", *columns]))
         row = 0
         with self._open() as pf:
@@ -175,7 +177,7 @@ class ParquetFrameSource(FrameSource):
                         frame: dict[str, Any] = {}
                         for name in wanted:
                             value = decoded[name][i]
-                            if name in IMAGE_COLUMNS:
+                            if name in IMAGE_COLUMNS and name not in encoded:
                                 value = decode_image(name, value, f"{self.path} row {row}")
                             frame[name] = value
                         row += 1
@@ -390,16 +392,31 @@ class Dataset:
         columns: Sequence[str],
         episodes: Iterable[int] | None = None,
         max_frames: int | None = None,
+        encoded: Iterable[str] = (),
     ) -> Iterator[dict[str, Any]]:
         """Frames in (episode, frame) order, each a dict of the decoded `columns` plus
         `episode` and `frame`. Images: left_rgb/right_rgb HxWx3 uint8 RGB, left_depth HxW
-        uint16 mm, masks HxW uint16; list columns: 1-D numpy arrays; ints: int."""
+        uint16 mm, masks HxW uint16; list columns: 1-D numpy arrays; ints: int.
+
+        Image columns also named in `encoded` are PNG bytes instead (decoding them with
+        `decode_image` gives exactly the array). From Parquet these are the stored bytes,
+        not decoded or checked (the shard's sha256 was checked on open). From MCAP the
+        colour images are the stored PNG bytes too, but depth and masks are stored raw,
+        so they are PNG-encoded on read: ask for those encoded only if PNG is what you need.
+        """
         unknown = [c for c in columns if c not in COLUMNS]
         if unknown:
             raise BodyxError(f"unknown column(s) {', '.join(unknown)}; valid: {', '.join(COLUMNS)}")
+        encoded = frozenset(encoded)
+        not_images = sorted(encoded - set(IMAGE_COLUMNS))
+        if not_images:
+            raise BodyxError(f"encoded: {', '.join(not_images)} not image column(s); valid: {', '.join(IMAGE_COLUMNS)}")
+        not_asked = sorted(encoded - set(columns))
+        if not_asked:
+            raise BodyxError(f"encoded: column(s) {', '.join(not_asked)} not among the requested columns")
         n = 0
         for source in self._sources(episodes):
-            for frame in source.iter_frames(columns):
+            for frame in source.iter_frames(columns, encoded):
                 if max_frames is not None and n >= max_frames:
                     return
                 n += 1

@@ -6,6 +6,8 @@ the names are restated here. Colour images are the Parquet PNG bytes (decoded by
 same `decode_image`); depth and masks are raw 16-bit images; joint angles come from
 `JointStates` (float64 holds every float32 exactly); the float64 camera pose and the
 base pose come from the JSON record. So every decoded array equals the Parquet one.
+Asked for `encoded` images, colour comes back as the stored PNG bytes and the raw depth
+and masks are PNG-encoded (lossless, so they decode to the same arrays as Parquet's).
 
 A damaged file is an input error, never a short read: CRCs are validated, the message
 count of every topic must equal the manifest's rows, every frame must carry every topic
@@ -19,6 +21,7 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from foxglove_schemas_protobuf.JointStates_pb2 import JointStates
@@ -67,13 +70,13 @@ class McapFrameSource(FrameSource):
 
     format = "mcap"
 
-    def iter_frames(self, columns: Sequence[str]) -> Iterator[dict[str, Any]]:
+    def iter_frames(self, columns: Sequence[str], encoded: frozenset[str] = frozenset()) -> Iterator[dict[str, Any]]:
         wanted = list(dict.fromkeys(["episode", "frame", *columns]))
         topics = {FRAME_TOPIC: "_record"}
         if "joints" in wanted:
             topics[JOINTS_TOPIC] = "joints"
         topics.update({IMAGE_TOPICS[c][0]: c for c in wanted if c in IMAGE_TOPICS})
-        for parts in self._messages(topics):
+        for parts in self._messages(topics, encoded):
             record = parts.pop("_record")
             frame = {name: _record_value(name, record) for name in wanted if name in RECORD_COLUMNS}
             frame.update(parts)
@@ -120,7 +123,7 @@ class McapFrameSource(FrameSource):
             problems.append(str(_damaged(path, exc)))
         return problems
 
-    def _messages(self, topics: dict[str, str]) -> Iterator[dict[str, Any]]:
+    def _messages(self, topics: dict[str, str], encoded: frozenset[str] = frozenset()) -> Iterator[dict[str, Any]]:
         """Per frame, the decoded message of each topic (keyed by its column name).
 
         Messages are grouped by `sequence` (the frame index the writer stamps on every
@@ -137,7 +140,7 @@ class McapFrameSource(FrameSource):
                     parts = pending.setdefault(message.sequence, {})
                     if column in parts:
                         raise BodyxError(f"{self.path}: frame {message.sequence} has two {channel.topic!r} messages")
-                    parts[column] = self._decode(column, message.data, message.sequence)
+                    parts[column] = self._decode(column, message.data, message.sequence, column in encoded)
                     if len(parts) == len(topics):
                         yield pending.pop(message.sequence)
         except FileNotFoundError:
@@ -149,7 +152,7 @@ class McapFrameSource(FrameSource):
             missing = sorted(t for t, c in topics.items() if c not in parts)
             raise BodyxError(f"{self.path}: frame {sequence} lacks {', '.join(missing)}")
 
-    def _decode(self, column: str, data: bytes, sequence: int) -> Any:
+    def _decode(self, column: str, data: bytes, sequence: int, encoded: bool = False) -> Any:
         where = f"{self.path} frame {sequence}"
         if column == "_record":
             return json.loads(data)
@@ -162,8 +165,9 @@ class McapFrameSource(FrameSource):
             image = CompressedImage.FromString(data)
             if image.format != "png":
                 raise BodyxError(f"{where}: {column} is {image.format!r}, expected 'png'")
-            return decode_image(column, image.data, where)
-        return _decode_raw(where, column, RawImage.FromString(data))
+            return image.data if encoded else decode_image(column, image.data, where)
+        raw = _decode_raw(where, column, RawImage.FromString(data))
+        return _png16(raw, where) if encoded else raw
 
 
 def read_shard_manifest(path: Path) -> dict[str, Any]:
@@ -211,6 +215,14 @@ def _decode_raw(where: str, column: str, image: RawImage) -> np.ndarray:
     if len(image.data) != image.step * image.height:
         raise BodyxError(f"{where}: {column} has {len(image.data)} bytes, expected {image.step * image.height}")
     return np.frombuffer(image.data, dtype="<u2").reshape(image.height, image.width).astype(np.uint16)
+
+
+def _png16(image: np.ndarray, where: str) -> bytes:
+    """A raw 16-bit image as the lossless PNG that Parquet shards store."""
+    ok, png = cv2.imencode(".png", image)
+    if not ok:
+        raise BodyxError(f"{where}: cv2.imencode failed on a 16-bit image")
+    return png.tobytes()
 
 
 def _damaged(path: Path, exc: BaseException) -> BodyxError:

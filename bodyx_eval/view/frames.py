@@ -16,7 +16,10 @@ Layout (world frame z up, cameras with OpenCV axes, as the dataset contract has 
 Timelines: `frame` (the frame's index over the whole dataset, so it is the same number
 whatever subset is viewed) and `episode`. Everything per-frame is sent with
 `send_columns` in batches: one call per entity per batch instead of one `log` per
-entity per frame, which is what makes thousands of frames cheap.
+entity per frame, which is what makes thousands of frames cheap. The colour images are
+logged as the dataset's own PNG bytes (`iter_frames(encoded=...)`): decoding them only to
+re-encode them was about half the viewer's CPU; only the left one is decoded, for the
+point cloud's colours.
 """
 from __future__ import annotations
 
@@ -24,15 +27,15 @@ import os
 from collections.abc import Iterable, Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
 from functools import partial
+from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 import rerun as rr
 from scipy.spatial.transform import Rotation
 from tqdm import tqdm
 
-from bodyx_eval.dataset import Dataset
+from bodyx_eval.dataset import Dataset, decode_image
 from bodyx_eval.view.pointcloud import depth_cloud
 
 WORLD = "world"
@@ -41,12 +44,11 @@ CAMERAS = {"left": "world/left_camera", "right": "world/right_camera"}
 POINTS = "world/left_depth_points"
 JOINTS = "joints"
 COLUMNS = ("joints", "base_pose", "T_world_left", "left_rgb", "right_rgb", "left_depth", "left_mask", "right_mask")
+ENCODED = ("left_rgb", "right_rgb")  # read as PNG bytes and logged as they are
 
 BATCH_FRAMES = 64  # rows per send_columns call: large enough to amortise, small enough for memory
 WORKERS = min(4, os.cpu_count() or 1)
 PART_COLOURS = [(230, 25, 75), (60, 180, 75), (0, 130, 200), (245, 130, 48), (145, 30, 180), (70, 240, 240)]
-# Huffman-only deflate: about half the time of the default PNG settings, and smaller on noisy renders.
-_PNG_FAST = [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_HUFFMAN_ONLY]
 
 
 def joint_entity(name: str) -> str:
@@ -109,11 +111,11 @@ def log_frames(
     cameras = dataset.cameras
     left_to_right = np.eye(4)
     left_to_right[:3, 3] = cameras.get("left_to_right", [float(cameras["baseline"]), 0.0, 0.0])
-    frames = dataset.iter_frames(COLUMNS, episodes=episodes, max_frames=max_frames)
-    prepare = partial(_prepare, cameras=cameras, voxel_m=voxel_m)
+    frames = dataset.iter_frames(COLUMNS, episodes=episodes, max_frames=max_frames, encoded=ENCODED)
+    prepare = partial(_prepare, cameras=cameras, voxel_m=voxel_m, root=dataset.root)
     sent = 0
-    # PNG encoding and point clouds run in threads (cv2 and open3d release the GIL) while
-    # the main thread reads and decodes the next batch; batches are sent in order.
+    # Decoding the left PNG and the point clouds run in threads (cv2 and open3d release
+    # the GIL) while the main thread reads the next batch; batches are sent in order.
     with tqdm(total=total, desc="recording", unit="frame", disable=not progress) as bar, \
             ThreadPoolExecutor(max_workers=WORKERS) as pool:
         pending: tuple[list[dict[str, Any]], list[Future]] | None = None
@@ -129,13 +131,12 @@ def log_frames(
     return sent
 
 
-def _prepare(frame: dict[str, Any], cameras: dict[str, Any], voxel_m: float) -> dict[str, Any]:
-    """The per-frame work that is not just copying arrays: PNGs and the point cloud."""
+def _prepare(frame: dict[str, Any], cameras: dict[str, Any], voxel_m: float, root: Path) -> dict[str, Any]:
+    """The per-frame work that is not just copying arrays: the coloured point cloud."""
     T_left = np.asarray(frame["T_world_left"], dtype=np.float64).reshape(4, 4)
-    points, colours = depth_cloud(frame["left_depth"], frame["left_rgb"], cameras["K"], T_left,
-                                  float(cameras["far"]), voxel_m)  # fmt: skip
-    return {"left_png": _png(frame["left_rgb"]), "right_png": _png(frame["right_rgb"]),
-            "points": points, "colours": colours}  # fmt: skip
+    rgb = decode_image("left_rgb", frame["left_rgb"], f"{root} episode {frame['episode']} frame {frame['frame']}")
+    points, colours = depth_cloud(frame["left_depth"], rgb, cameras["K"], T_left, float(cameras["far"]), voxel_m)
+    return {"points": points, "colours": colours}
 
 
 def _send_batch(
@@ -163,7 +164,7 @@ def _send_batch(
 
     mask_type = np.uint8 if max(dataset.parts, default=0) < 256 else np.uint16
     for side in CAMERAS:
-        blobs = [p[f"{side}_png"] for p in prepared]
+        blobs = [f[f"{side}_rgb"] for f in batch]
         rec.send_columns(f"{CAMERAS[side]}/rgb", times,
                          rr.EncodedImage.columns(blob=blobs, media_type=["image/png"] * len(blobs)))  # fmt: skip
         masks = np.stack([f[f"{side}_mask"] for f in batch]).astype(mask_type)
@@ -190,16 +191,6 @@ def _send_batch(
 
 def _quaternions(T: np.ndarray) -> np.ndarray:
     return Rotation.from_matrix(T[:, :3, :3]).as_quat()  # x, y, z, w: rerun's order
-
-
-def _png(image: bytes | np.ndarray) -> bytes:
-    """The PNG of a colour image (RGB array), or the bytes themselves if already PNG."""
-    if isinstance(image, (bytes, bytearray)):
-        return bytes(image)
-    ok, png = cv2.imencode(".png", cv2.cvtColor(image, cv2.COLOR_RGB2BGR), _PNG_FAST)
-    if not ok:
-        raise RuntimeError("cv2.imencode failed on an RGB frame")
-    return png.tobytes()
 
 
 def _global_offsets(dataset: Dataset) -> dict[int, int]:
