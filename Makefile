@@ -5,6 +5,7 @@
 VENV   ?= .venv
 PY     := $(VENV)/bin/python
 SEEDS  ?= 0 1 2
+WORKERS ?= $(shell nproc)
 DEMO_OUT ?= reports/paper
 
 .PHONY: demo test test-all setup sysdeps bench clean
@@ -29,7 +30,7 @@ $(VENV)/.installed: pyproject.toml
 
 demo: setup
 	@for s in $(SEEDS); do \
-	  $(VENV)/bin/bodyx-generate --preset paper --out datasets/paper-seed$$s --seed $$s --resume || exit $$?; \
+	  $(VENV)/bin/bodyx-generate --preset paper --out datasets/paper-seed$$s --seed $$s --workers $(WORKERS) --resume || exit $$?; \
 	done
 	$(VENV)/bin/bodyx-eval ablate $(foreach s,$(SEEDS),datasets/paper-seed$(s)) --out $(DEMO_OUT)
 	$(VENV)/bin/bodyx-eval view datasets/paper-seed0 --results $(DEMO_OUT) --episodes 0,1,2 --out $(DEMO_OUT)/paper-seed0.rrd

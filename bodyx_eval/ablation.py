@@ -4,9 +4,12 @@ Per dataset the attributes are computed once, into one `CellTable` (the expensiv
 part: decoding frames, stereo matching); each subset is a choice of columns of its z,
 since each attribute is normalized on its own. Tables are built in a process pool (one
 dataset per worker) and cached as .npz under the output directory, keyed by the dataset's
-manifest and the build settings, so an interrupted run resumes where it stopped and a
-rerun with other classifiers recomputes nothing. Evaluating subsets × classifiers on a
-table is cheap and runs in the same worker right after the table is ready.
+manifest, the shard format read (Parquet or MCAP: the same frames, but a table is only
+reused for the format it was built from) and the build settings, so an interrupted run
+resumes where it stopped and a rerun with other classifiers recomputes nothing.
+Evaluating subsets × classifiers on a table is cheap and runs in the same worker right
+after the table is ready. Workers report frames read through a queue, so one bar shows
+the frames of every dataset being built (rate and ETA over all workers).
 """
 from __future__ import annotations
 
@@ -16,10 +19,12 @@ import json
 import os
 import sys
 import warnings
-from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from collections.abc import Callable, Sequence
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass, field
+from multiprocessing import Manager
 from pathlib import Path
+from queue import Empty, Queue
 from typing import Any
 
 import numpy as np
@@ -32,7 +37,7 @@ from bodyx_eval.cells import TABLE_FORMAT, CellTable, build_cell_table
 from bodyx_eval.classifiers import classifier_names, get_classifier
 from bodyx_eval.classifiers._base import DegenerateInputWarning
 from bodyx_eval.classifiers.protocol import score_cells
-from bodyx_eval.dataset import read_manifest, sha256_file
+from bodyx_eval.dataset import Dataset, get_frame_source, sha256_file
 from bodyx_eval.errors import BodyxError
 from bodyx_eval.metrics import METRICS, cell_metrics, mean_and_ci, texture_of_cells
 from bodyx_eval.quantizer import get_quantizer
@@ -55,17 +60,21 @@ class AblationSettings:
     seed: int = 0                               # classifiers' random_state, CV folds, bootstrap
     max_frames: int | None = None
     build: dict[str, Any] = field(default_factory=dict)   # extra build_cell_table arguments
+    prefer_format: str = "parquet"              # shard format read when an episode has several
 
     def __post_init__(self) -> None:
         if not self.classifiers:
             object.__setattr__(self, "classifiers", tuple(classifier_names()))
         check_names(self.attributes, self.classifiers)
         get_quantizer(self.quantizer)   # a bad quantizer spec fails here, before any work
+        if get_frame_source(self.prefer_format) is None:
+            raise BodyxError(f"--format: no reader for shard format {self.prefer_format!r}")
 
-    def build_key(self, manifest_sha256: str) -> str:
+    def build_key(self, manifest_sha256: str, shard_formats: Sequence[str]) -> str:
         """Identity of a cell table: the data (its manifest lists every shard's sha256),
-        the build settings and the code's version."""
-        ident = {"manifest": manifest_sha256, "attributes": list(self.attributes),
+        the shard formats actually read, the build settings and the code's version."""
+        ident = {"manifest": manifest_sha256, "shard_formats": sorted(shard_formats),
+                 "attributes": list(self.attributes),
                  "quantizer": self.quantizer, "max_frames": self.max_frames, "build": self.build,
                  "format": TABLE_FORMAT, "bodyx": bodyx_eval.__version__}
         return hashlib.sha256(json.dumps(ident, sort_keys=True, default=str).encode()).hexdigest()[:16]
@@ -177,31 +186,50 @@ def aggregate(rows: Sequence[dict[str, Any]], seed: int = 0) -> list[dict[str, A
 
 
 # ------------------------------------------------------------------ datasets in a pool
-def cache_path(dataset_dir: Path, out: Path, settings: AblationSettings) -> Path:
-    manifest = Path(dataset_dir) / "manifest.json"
-    read_manifest(Path(dataset_dir))   # one clear line if it is not a dataset
-    key = settings.build_key(sha256_file(manifest))
-    return out / CACHE_DIR / f"{dataset_label(dataset_dir)}-{key}.npz"
+@dataclass(frozen=True)
+class _Planned:
+    """One dataset of a run, as the parent sees it before any work: where its table is
+    cached, which shard formats it reads, and how many frames building it reads."""
+
+    dataset: Path
+    table_path: Path
+    shard_formats: tuple[str, ...]
+    frames: int
 
 
-def _dataset_task(dataset_dir: str, table_path: str, settings: AblationSettings,
-                  progress: bool) -> list[dict[str, Any]]:
-    """Worker: load the cached table or build and cache it, then evaluate every row."""
-    path = Path(table_path)
-    if path.is_file():
-        table = CellTable.load(path)
-    else:
-        table = build_cell_table(dataset_dir, list(settings.attributes), quantizer=settings.quantizer,
-                                 max_frames=settings.max_frames, progress=progress, **settings.build)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        table.save(path)
+def _plan(dataset_dir: Path, out: Path, settings: AblationSettings) -> _Planned:
+    """Open the dataset without checksums (the worker checks them before reading frames)."""
+    ds = Dataset.open(dataset_dir, verify_checksums=False, prefer_format=settings.prefer_format)
+    formats = tuple(sorted({str(s["format"]) for s in ds.shards}))
+    key = settings.build_key(sha256_file(Path(dataset_dir) / "manifest.json"), formats)
+    episodes = settings.build.get("episodes")
+    frames = sum(int(s["rows"]) for s in ds.shards if episodes is None or int(s["episode"]) in set(episodes))
+    frames = frames if settings.max_frames is None else min(frames, settings.max_frames)
+    return _Planned(Path(dataset_dir), out / CACHE_DIR / f"{dataset_label(dataset_dir)}-{key}.npz", formats, frames)
+
+
+def _dataset_task(plan: _Planned, settings: AblationSettings,
+                  on_frames: Callable[[int], None]) -> list[dict[str, Any]]:
+    """Worker: load the cached table (if it was built from the same shard formats) or
+    build and cache it, then evaluate every row. `on_frames` gets the frames read: the
+    bar itself in-process, a Manager queue's `put` from a worker process."""
+    table = CellTable.load(plan.table_path) if plan.table_path.is_file() else None
+    if table is None or tuple(table.shard_formats) != plan.shard_formats:
+        ds = Dataset.open(plan.dataset, prefer_format=settings.prefer_format)
+        table = build_cell_table(ds, list(settings.attributes), quantizer=settings.quantizer,
+                                 max_frames=settings.max_frames, on_frames=on_frames, **settings.build)
+        plan.table_path.parent.mkdir(parents=True, exist_ok=True)
+        table.save(plan.table_path)
     return evaluate_table(table, attribute_subsets(settings.attributes), settings.classifiers,
                           seed=settings.seed)
 
 
 def run_ablation(dataset_dirs: Sequence[str | Path], out: str | Path, settings: AblationSettings,
-                 workers: int | None = None, rebuild: bool = False) -> AblationResult:
-    """Evaluate every dataset; datasets run in parallel (at most one per core)."""
+                 workers: int | None = None, rebuild: bool = False, progress: bool = True) -> AblationResult:
+    """Evaluate every dataset; datasets run in parallel (at most one per core).
+
+    One bar (stderr) counts the frames read by every table being built; cached tables
+    read none, so a fully cached run shows only the datasets finished."""
     if not dataset_dirs:
         raise BodyxError("ablate: at least one dataset directory is needed")
     dirs = [Path(d) for d in dataset_dirs]
@@ -211,30 +239,49 @@ def run_ablation(dataset_dirs: Sequence[str | Path], out: str | Path, settings: 
         raise BodyxError(f"ablate: dataset directory name(s) given twice: {', '.join(repeated)} "
                          f"(rows are keyed by the directory name)")
     out = Path(out)
-    paths = [cache_path(d, out, settings) for d in dirs]
+    plans = [_plan(d, out, settings) for d in dirs]
     if rebuild:
-        for p in paths:
-            p.unlink(missing_ok=True)
+        for plan in plans:
+            plan.table_path.unlink(missing_ok=True)
+    total = sum(p.frames for p in plans if not p.table_path.is_file())
     n_workers = max(1, min(len(dirs), workers or os.cpu_count() or 1))
     results: dict[int, list[dict[str, Any]]] = {}
-    bar = tqdm(total=len(dirs), desc="ablate", unit="dataset", file=sys.stderr)
+    bar = tqdm(total=total, desc="ablate", unit="frame", file=sys.stderr, disable=not progress,
+               postfix=f"0/{len(dirs)} datasets")
+
+    def finished(i: int, rows: list[dict[str, Any]]) -> None:
+        results[i] = rows
+        bar.set_postfix_str(f"{len(results)}/{len(dirs)} datasets (last: {labels[i]})")
+
     try:
         if n_workers == 1:
-            for i, d in enumerate(dirs):   # in-process: the table builder shows its frame bar
-                results[i] = _dataset_task(str(d), str(paths[i]), settings, progress=True)
-                bar.update()
+            for i, plan in enumerate(plans):
+                finished(i, _dataset_task(plan, settings, bar.update))
         else:
-            with ProcessPoolExecutor(max_workers=n_workers) as pool:
-                futures = {pool.submit(_dataset_task, str(d), str(paths[i]), settings, False): i
-                           for i, d in enumerate(dirs)}
-                for future in as_completed(futures):
-                    results[futures[future]] = future.result()
-                    bar.set_postfix_str(labels[futures[future]])
-                    bar.update()
+            with Manager() as manager, ProcessPoolExecutor(max_workers=n_workers) as pool:
+                queue = manager.Queue()
+                futures = {pool.submit(_dataset_task, plan, settings, queue.put): i for i, plan in enumerate(plans)}
+                pending = set(futures)
+                while pending:
+                    done, pending = wait(pending, timeout=0.25, return_when=FIRST_COMPLETED)
+                    _drain(queue, bar)
+                    for future in done:
+                        finished(futures[future], future.result())
+                _drain(queue, bar)
     finally:
         bar.close()
     rows = [row for i in range(len(dirs)) for row in results[i]]
-    return AblationResult(settings, labels, paths, rows, aggregate(rows, seed=settings.seed))
+    return AblationResult(settings, labels, [p.table_path for p in plans], rows,
+                          aggregate(rows, seed=settings.seed))
+
+
+def _drain(queue: Queue, bar: tqdm) -> None:
+    """Move the frame counts the workers have reported so far onto the bar."""
+    while True:
+        try:
+            bar.update(queue.get_nowait())
+        except Empty:
+            return
 
 
 def settings_record(result: AblationResult, out: Path) -> dict[str, Any]:

@@ -19,9 +19,10 @@ import json
 import os
 import sys
 import zipfile
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 from tqdm import tqdm
@@ -39,6 +40,7 @@ from bodyx_eval.variance import DEFAULT_FLOOR_RATIO, CellWelford, log_normalize
 
 TABLE_FORMAT = "bodyx.celltable/1"
 DEFAULT_MIN_VISITS = 5
+PROGRESS_EVERY = 16  # frames between `on_frames` calls: a few calls a second, cheap across processes
 
 # The CellTable fields stored as arrays in the .npz (the rest travel as JSON metadata).
 _ARRAYS = (
@@ -66,7 +68,8 @@ class CellTable:
     ddof 0), `z` its log-normalization (bodyx_eval.variance.log_normalize).
     Truth: `body_share`, `is_body`, `dominant_part`, `part_share` (bodyx_eval.groundtruth).
     `failed_match_share` is the share of visits on which stereo matching failed (the
-    disparity attribute; NaN when it was not computed).
+    disparity attribute; NaN when it was not computed). `shard_formats`: the shard
+    formats the frames were read from (empty in tables saved before it was recorded).
     """
 
     dataset: str
@@ -92,6 +95,7 @@ class CellTable:
     varying_joints: list[int]
     n_frames: int
     params: dict[str, Any] = field(default_factory=dict)
+    shard_formats: list[str] = field(default_factory=list)
 
     @property
     def q(self) -> int:
@@ -121,6 +125,7 @@ class CellTable:
             "varying_joints": self.varying_joints,
             "n_frames": self.n_frames,
             "params": self.params,
+            "shard_formats": self.shard_formats,
         }
         arrays = {name: getattr(self, name) for name in _ARRAYS}
         arrays.update({f"mean_attribute/{k}": v for k, v in self.mean_attribute.items()})
@@ -154,6 +159,7 @@ class CellTable:
             varying_joints=list(meta["varying_joints"]),
             n_frames=int(meta["n_frames"]),
             params=meta["params"],
+            shard_formats=list(meta.get("shard_formats", [])),
             **arrays,
         )
 
@@ -172,6 +178,7 @@ def build_cell_table(
     floor_ratio: float = DEFAULT_FLOOR_RATIO,
     visit_threshold: float = VISIT_THRESHOLD,
     cell_threshold: float = CELL_THRESHOLD,
+    on_frames: Callable[[int], None] | None = None,
 ) -> CellTable:
     """Quantize postures, then stream the frames once into a CellTable.
 
@@ -179,6 +186,9 @@ def build_cell_table(
     `centre`: side of the centre region the attributes and the truth use (px);
     `patch`: side of the mean patch kept for the mosaic (px). Cells with fewer than
     `min_visits` visits are dropped and counted (`excluded_cells`, `excluded_visits`).
+    Progress: `on_frames(n)` is called with the frames read since its last call (every
+    `PROGRESS_EVERY` frames and at the end), so a caller can feed one bar from several
+    processes; without it, `progress` shows this pass's own bar.
     """
     ds = dataset if isinstance(dataset, Dataset) else Dataset.open(dataset)
     attrs = _instantiate(attributes, attribute_params or {})
@@ -208,28 +218,28 @@ def build_cell_table(
     columns = sorted({"left_rgb", "left_mask", *(c for a in attrs for c in a.columns)})
     frames = ds.iter_frames(columns, episodes=episodes, max_frames=len(joints))
     n = 0
-    for frame in tqdm(
-        frames,
-        total=len(joints),
-        desc=f"cells {ds.name}",
-        unit="frame",
-        file=sys.stderr,
-        disable=not progress,
-        leave=False,
-    ):
-        if n >= len(joints):
-            break
-        where = f"{ds.root} episode {frame['episode']} frame {frame['frame']}"
-        if n == 0:
-            _check_shape(frame, width, height, where)
-        cell = int(dense[n])
-        for k, attr in enumerate(attrs):
-            value, failed = attr.evaluate(frame, region)
-            welford[k].update(cell, np.asarray(value, dtype=np.float64))
-            failures[cell, k] += failed
-        truth.update(cell, frame["left_mask"], region, where)
-        patch_sum[cell] += patch_region.crop(frame["left_rgb"])
-        n += 1
+    own_bar = on_frames is None and progress
+    with tqdm(total=len(joints), desc=f"cells {ds.name}", unit="frame", file=sys.stderr,
+              disable=not own_bar, leave=False) as bar:
+        report = bar.update if on_frames is None else on_frames
+        for frame in frames:
+            if n >= len(joints):
+                break
+            where = f"{ds.root} episode {frame['episode']} frame {frame['frame']}"
+            if n == 0:
+                _check_shape(frame, width, height, where)
+            cell = int(dense[n])
+            for k, attr in enumerate(attrs):
+                value, failed = attr.evaluate(frame, region)
+                welford[k].update(cell, np.asarray(value, dtype=np.float64))
+                failures[cell, k] += failed
+            truth.update(cell, frame["left_mask"], region, where)
+            patch_sum[cell] += patch_region.crop(frame["left_rgb"])
+            n += 1
+            if n % PROGRESS_EVERY == 0:
+                report(PROGRESS_EVERY)
+        if n % PROGRESS_EVERY:
+            report(n % PROGRESS_EVERY)
     if n != len(joints):
         raise BodyxError(f"{ds.root}: the joints column has {len(joints)} rows but only {n} frames were read")
 
@@ -267,6 +277,7 @@ def build_cell_table(
         parts=ds.parts,
         varying_joints=list(quant.varying_joints or []),
         n_frames=n,
+        shard_formats=sorted({str(s["format"]) for s in ds.shards}),
         params={
             "centre": centre,
             "patch": patch,

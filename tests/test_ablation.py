@@ -113,6 +113,17 @@ def test_rerun_reuses_the_cached_table_and_gives_the_same_numbers(ablated, tiny_
     assert "ablate" in capsys.readouterr().err               # the progress bar, on stderr
 
 
+def test_one_frame_bar_counts_the_frames_of_every_worker(two_datasets, tmp_path, capsys):
+    out = tmp_path / "bar"
+    assert main(["ablate", *map(str, two_datasets), "--out", str(out), "--quantizer", TINY_GRID,
+                 "--classifiers", "paper", "--figures", "none", "--workers", "2"]) == 0
+    err = capsys.readouterr().err
+    frames = 2 * CellTable.load(next((out / "cache").glob("*.npz"))).n_frames
+    final = err.replace("\r", "\n").strip().splitlines()[-2]   # the bar's last state, before "wrote"
+    assert final.startswith("ablate: 100%") and f"{frames}/{frames}" in final and "2/2 datasets" in final
+    assert "cells " not in err                                 # no per-dataset bars under it
+
+
 def test_unknown_names_are_one_line_listing_the_valid_ones(tiny_dataset, tmp_path, capsys):
     assert main(["ablate", str(tiny_dataset), "--out", str(tmp_path), "--attributes", "disparity", "smell"]) == 2
     err = capsys.readouterr().err

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from bodyx_eval.attributes import CentreRegion, get_attribute
-from bodyx_eval.cells import CellTable, build_cell_table
+from bodyx_eval.cells import PROGRESS_EVERY, CellTable, build_cell_table
 from bodyx_eval.dataset import Dataset
 from bodyx_eval.errors import BodyxError
 from bodyx_eval.quantizer import get_quantizer
@@ -145,6 +145,16 @@ def test_joint_names_do_not_change_the_result(table, tiny_dataset, tmp_path):
     other = build_cell_table(renamed, ATTRS, quantizer=QUANT, min_visits=3, progress=False)
     np.testing.assert_array_equal(other.cell_ids, table.cell_ids)
     np.testing.assert_array_equal(other.variance, table.variance)
+
+
+def test_progress_goes_to_the_callback_in_steps_and_adds_up(tiny_dataset, capsys):
+    calls: list[int] = []
+    t = build_cell_table(tiny_dataset, ["luminance"], quantizer=QUANT, min_visits=1, max_frames=37,
+                         on_frames=calls.append)
+    assert t.n_frames == sum(calls) == 37
+    assert calls == [PROGRESS_EVERY] * (37 // PROGRESS_EVERY) + [37 % PROGRESS_EVERY]
+    assert t.shard_formats == ["parquet"]
+    assert capsys.readouterr().err == ""  # with a callback, no bar of its own
 
 
 def test_bad_attribute_requests_are_refused(tiny_dataset):

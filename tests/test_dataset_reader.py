@@ -17,7 +17,7 @@ import pytest
 from PIL import Image
 
 from bodyx_eval.commands import verify as verify_command
-from bodyx_eval.dataset import FRAME_SOURCES, Dataset, ParquetFrameSource, sha256_file
+from bodyx_eval.dataset import FRAME_SOURCES, Dataset, ParquetFrameSource, decode_image, sha256_file
 from bodyx_eval.errors import BodyxError
 from bodyx_eval.verify import verify_dataset
 
@@ -140,6 +140,24 @@ def test_images_come_back_rgb_like_pil_decodes_them(tiny_dataset):
 def test_only_the_requested_columns_are_decoded(tiny_dataset):
     frame = next(Dataset.open(tiny_dataset, verify_checksums=False).iter_frames(["left_mask"]))
     assert set(frame) == {"episode", "frame", "left_mask"}
+
+
+def test_encoded_columns_are_the_stored_png_bytes(tiny_dataset):
+    ds = Dataset.open(tiny_dataset, verify_checksums=False)
+    stored = pq.read_table(tiny_dataset / ds.shards[0]["path"], columns=IMAGES).slice(0, 3).to_pylist()
+    encoded = ["left_rgb", "left_depth", "right_mask"]
+    pairs = zip(ds.iter_frames(IMAGES, encoded=encoded, max_frames=3), ds.iter_frames(IMAGES, max_frames=3), strict=True)
+    for row, (frame, decoded) in zip(stored, pairs, strict=True):
+        for name in IMAGES:
+            if name in encoded:
+                assert isinstance(frame[name], bytes) and frame[name] == row[name]
+                np.testing.assert_array_equal(decode_image(name, frame[name]), decoded[name])
+            else:
+                np.testing.assert_array_equal(frame[name], decoded[name])
+    with pytest.raises(BodyxError, match="joints not image column"):
+        list(ds.iter_frames(["joints"], encoded=["joints"]))
+    with pytest.raises(BodyxError, match="right_rgb not among the requested"):
+        list(ds.iter_frames(["left_rgb"], encoded=["right_rgb"]))
 
 
 def test_episode_selection_and_max_frames(tiny_dataset):

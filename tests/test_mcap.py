@@ -27,7 +27,7 @@ from mcap.records import DataEnd
 from mcap.stream_reader import StreamReader
 from scipy.spatial.transform import Rotation
 
-from bodyx_eval.dataset import COLUMNS, Dataset, sha256_file
+from bodyx_eval.dataset import COLUMNS, IMAGE_COLUMNS, Dataset, decode_image, sha256_file
 from bodyx_eval.dataset_mcap import McapFrameSource
 from bodyx_eval.errors import BodyxError
 from bodyx_eval.verify import verify_dataset
@@ -288,6 +288,22 @@ def test_frame_source_returns_the_written_values_exactly(shard):
     assert list(only_mask) == ["episode", "frame", "left_mask"]
 
 
+def test_encoded_images_are_png_bytes_that_decode_to_the_same_arrays(shard):
+    """Colour: the stored PNG itself; depth and masks (stored raw): a lossless PNG of them."""
+    path, frames, info = shard
+    source = McapFrameSource(path, {"rows": info.rows, "episode": 0}, len(JOINT_NAMES))
+    encoded = list(source.iter_frames(list(IMAGE_COLUMNS), encoded=frozenset(IMAGE_COLUMNS)))
+    decoded = list(source.iter_frames(list(IMAGE_COLUMNS)))
+    for got, arrays, frame in zip(encoded, decoded, frames, strict=True):
+        for name in IMAGE_COLUMNS:
+            assert isinstance(got[name], bytes), name
+            if name in ("left_rgb", "right_rgb"):
+                assert got[name] == getattr(frame, name)
+            image = decode_image(name, got[name])
+            assert image.dtype == arrays[name].dtype, name
+            np.testing.assert_array_equal(image, arrays[name], err_msg=name)
+
+
 @pytest.mark.parametrize("keep", [0.999, 0.75, 0.5, 0.1, 16])
 def test_a_truncated_shard_is_reported_not_half_read(shard, tmp_path, keep):
     path, frames, info = shard
@@ -414,6 +430,43 @@ def test_the_ablation_of_an_mcap_dataset_equals_the_parquet_one(both_formats, tm
     (table_a,), (table_b,) = a.tables(), b.tables()
     for name in ("cell_ids", "counts", "variance", "z", "is_body", "dominant_part", "mean_patch"):
         np.testing.assert_array_equal(getattr(table_a, name), getattr(table_b, name), err_msg=name)
+
+
+def test_ablate_format_reads_that_format_and_caches_a_table_per_format(both_formats, tmp_path, capsys):
+    """`--format` picks the shards; a cached table records its format and is reused only
+    for that format (a table from the other format under its name is rebuilt)."""
+    from bodyx_eval.cells import CellTable
+    from bodyx_eval.cli import main
+
+    out = tmp_path / "report"
+
+    def ablate(fmt: str) -> dict[str, CellTable]:
+        args = ["ablate", str(both_formats), "--out", str(out), "--quantizer", '{"name": "grid", "bins": [4, 3]}',
+                "--classifiers", "paper", "--figures", "none", "--format", fmt]
+        assert main(args) == 0
+        run = json.loads((out / "run.json").read_text())
+        assert run["settings"]["prefer_format"] == fmt
+        return {p.name: CellTable.load(p) for p in (out / "cache").glob("*.npz")}
+
+    mcap = ablate("mcap")
+    assert [t.shard_formats for t in mcap.values()] == [["mcap"]]
+    (mcap_name,) = mcap
+    both = ablate("parquet")
+    assert len(both) == 2 and both[mcap_name].shard_formats == ["mcap"]
+    (parquet_name,) = set(both) - {mcap_name}
+    assert both[parquet_name].shard_formats == ["parquet"]
+    np.testing.assert_array_equal(both[parquet_name].z, both[mcap_name].z)
+
+    mtime = (out / "cache" / mcap_name).stat().st_mtime_ns
+    shutil.copy(out / "cache" / mcap_name, out / "cache" / parquet_name)
+    rebuilt = ablate("parquet")
+    assert rebuilt[parquet_name].shard_formats == ["parquet"]
+    assert (out / "cache" / mcap_name).stat().st_mtime_ns == mtime
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as exc:
+        main(["ablate", str(both_formats), "--out", str(out), "--format", "hdf5"])
+    assert exc.value.code == 2
+    assert "invalid choice: 'hdf5'" in capsys.readouterr().err
 
 
 def test_rerun_imports_the_shard_as_images_pinholes_and_transforms(both_formats):

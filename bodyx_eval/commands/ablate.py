@@ -32,6 +32,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, help="classifiers' random_state, CV folds, bootstrap")
     p.add_argument("--max-frames", type=int, default=None, help="use only the first N frames of each dataset")
     p.add_argument("--workers", type=int, default=None, help="parallel datasets (default: one per core)")
+    p.add_argument("--format", choices=("parquet", "mcap"), default="parquet", dest="shard_format",
+                   help="shard format to read where a dataset has both (default: parquet); "
+                        "cached cell tables are kept per format")
     p.add_argument("--rebuild", action="store_true", help="recompute cached cell tables")
     p.add_argument("--figures", choices=("first", "all", "none"), default="first",
                    help="draw the figures of the first dataset (default), of every dataset, or none")
@@ -58,6 +61,7 @@ def run(args: argparse.Namespace) -> int:
     settings = AblationSettings(
         attributes=tuple(args.attributes), classifiers=tuple(args.classifiers or ()),
         quantizer=_quantizer(args.quantizer), seed=args.seed, max_frames=args.max_frames,
+        prefer_format=args.shard_format,
     )
     n_subsets = len(attribute_subsets(settings.attributes))
     print(f"ablate: {len(args.datasets)} dataset(s) x {n_subsets} attribute subsets x "
