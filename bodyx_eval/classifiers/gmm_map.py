@@ -6,33 +6,17 @@ from __future__ import annotations
 import numpy as np
 from scipy.stats import multivariate_normal
 
-from bodyx_eval.classifiers._base import UnsupervisedBodyClassifier
-from bodyx_eval.classifiers._mixture import fit_body_world_mixture
+from bodyx_eval.classifiers._mixture import MixtureBodyClassifier
 from bodyx_eval.classifiers.registry import ClassifierSpec, register
 
 
-class GmmMapClassifier(UnsupervisedBodyClassifier):
+class GmmMapClassifier(MixtureBodyClassifier):
     """Body where the posterior p(body | z) > p(world | z).
 
     decision_function is the log posterior odds
     log w_b N(z; μ_b, Σ_b) − log w_e N(z; μ_e, Σ_e), computed in log space so that
     cells far in the tails keep a finite, ordered score (AUROC needs it).
     """
-
-    def __init__(self, n_init: int = 5, max_iter: int = 500, tol: float = 1e-4,
-                 reg_covar: float = 1e-6, random_state=None):
-        self.n_init = n_init
-        self.max_iter = max_iter
-        self.tol = tol
-        self.reg_covar = reg_covar
-        self.random_state = random_state
-
-    def _fit_cells(self, X: np.ndarray) -> None:
-        self.mixture_, self.body_component_, self.world_component_ = fit_body_world_mixture(
-            X, n_init=self.n_init, max_iter=self.max_iter, tol=self.tol,
-            reg_covar=self.reg_covar, random_state=self.random_state,
-        )
-        self.n_iter_ = self.mixture_.n_iter_
 
     def _log_joint(self, X: np.ndarray, k: int) -> np.ndarray:
         m = self.mixture_

@@ -13,32 +13,19 @@ from __future__ import annotations
 
 import numpy as np
 
-from bodyx_eval.classifiers._base import UnsupervisedBodyClassifier
-from bodyx_eval.classifiers._mixture import fit_body_world_mixture
+from bodyx_eval.classifiers._mixture import MixtureBodyClassifier
 from bodyx_eval.classifiers.registry import ClassifierSpec, register
 
 
-class PaperClassifier(UnsupervisedBodyClassifier):
+class PaperClassifier(MixtureBodyClassifier):
     """Gaussian mixture by EM + Fisher discriminant through the midpoint of the means.
 
     Fitted attributes: `mixture_` (sklearn GaussianMixture), `body_component_`,
     `world_component_`, and g(z) = z·`coef_` + `intercept_` (eq. 6: κ and κ₀).
     """
 
-    def __init__(self, n_init: int = 5, max_iter: int = 500, tol: float = 1e-4,
-                 reg_covar: float = 1e-6, random_state=None):
-        self.n_init = n_init
-        self.max_iter = max_iter
-        self.tol = tol
-        self.reg_covar = reg_covar
-        self.random_state = random_state
-
     def _fit_cells(self, X: np.ndarray) -> None:
-        self.mixture_, self.body_component_, self.world_component_ = fit_body_world_mixture(
-            X, n_init=self.n_init, max_iter=self.max_iter, tol=self.tol,
-            reg_covar=self.reg_covar, random_state=self.random_state,
-        )
-        self.n_iter_ = self.mixture_.n_iter_
+        super()._fit_cells(X)
         w, mu, cov = self.mixture_.weights_, self.mixture_.means_, self.mixture_.covariances_
         b, e = self.body_component_, self.world_component_
         pooled = w[b] * cov[b] + w[e] * cov[e]
