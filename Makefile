@@ -8,7 +8,7 @@ SEEDS  ?= 0 1 2
 WORKERS ?= $(shell nproc)
 DEMO_OUT ?= reports/paper
 
-.PHONY: demo test test-all setup sysdeps bench clean
+.PHONY: demo test test-slow setup sysdeps bench clean
 
 setup: $(VENV)/.installed sysdeps
 
@@ -39,8 +39,8 @@ demo: setup
 test: setup
 	$(PY) -m pytest -q -m "not slow"
 
-test-all: setup
-	$(PY) -m pytest -q
+test-slow: setup
+	$(PY) -m pytest -q -m slow
 
 bench: setup
 	$(PY) benchmarks/generate_overhead.py
