@@ -3,10 +3,11 @@
 In one run: (1) `generate()` writes one episode of N stereo frames (worker process, world
 building, noise, PNG encoding, Parquet writing, checksums, manifest); (2) a bare loop
 builds the same scene in this process and only calls getCameraImage for the same left and
-right views, discarding the images. The two alternate for `--repeats` rounds (the
+right views, discarding the images (its time includes building the scene, as the
+generator's does). The two alternate for `--repeats` rounds (the
 machines are noisy); prints each round and the median ratio (target <= 1.15).
 
-    python benchmarks/generate_overhead.py [--frames 200] [--repeats 3] [--width 320 --height 240]
+    python benchmarks/generate_overhead.py [--frames 300] [--repeats 3] [--width 320 --height 240]
 """
 from __future__ import annotations
 
@@ -28,7 +29,8 @@ from generate.world import sample_world
 
 
 def bare_render(cfg, root: Path, renderer: str) -> float:
-    """Seconds to render the episode's stereo frames with nothing else done to them."""
+    """Seconds to build the episode's scene and render its stereo frames, nothing else."""
+    t0 = time.perf_counter()
     scene = Scene(cfg, root, renderer)
     rng = np.random.default_rng(seeds.episode_seed(cfg.seed, 0))
     world = sample_world(cfg, rng)
@@ -37,7 +39,6 @@ def bare_render(cfg, root: Path, renderer: str) -> float:
     scene.set_joints(dict(zip(ARM_JOINTS, cfg.robot.arm_posture)))
     cam, light = cfg.camera, world.light
     gl = p.ER_BULLET_HARDWARE_OPENGL if renderer == "egl" else p.ER_TINY_RENDERER
-    t0 = time.perf_counter()
     for _ in range(cfg.frames_per_episode):
         scene.set_joints({HEAD_JOINTS[0]: rng.uniform(*cfg.robot.pan_range),
                           HEAD_JOINTS[1]: rng.uniform(*cfg.robot.tilt_range)})
@@ -54,7 +55,7 @@ def bare_render(cfg, root: Path, renderer: str) -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--frames", type=int, default=200)
+    ap.add_argument("--frames", type=int, default=300)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--width", type=int, default=320)
     ap.add_argument("--height", type=int, default=240)

@@ -1,7 +1,8 @@
 """Camera effects and PNG encoding of one rendered stereo frame.
 
-Runs in a thread pool beside the renderer (cv2 releases the GIL while encoding), so
-encoding overlaps rendering instead of following it. Sensor noise is cut from a per-episode
+Runs in a separate encoder process beside the renderer, so encoding overlaps rendering
+instead of following it (a thread would not do: PyBullet holds the GIL while it renders,
+measured with a spinning thread that got 14 % of its idle rate during getCameraImage). Sensor noise is cut from a per-episode
 bank of Gaussian noise at offsets drawn from a generator seeded by (episode noise seed,
 frame): the bytes do not depend on thread timing, and a frame costs an addition instead
 of half a million fresh normal draws (which took as long as the PNG encoding).
@@ -60,8 +61,23 @@ def png(img: np.ndarray) -> bytes:
     return buf.tobytes()
 
 
+_BANK: tuple[tuple, NoiseBank] | None = None  # the encoder process's bank for its current episode
+
+
+def _noise_bank(seed: int, n_pixels: int, sigma: float) -> NoiseBank | None:
+    global _BANK
+    if sigma <= 0:
+        return None
+    key = (seed, n_pixels, sigma)
+    if _BANK is None or _BANK[0] != key:
+        _BANK = (key, NoiseBank(seed, n_pixels, sigma))
+    return _BANK[1]
+
+
 def encode_frame(sf: StereoFrame, *, episode: int, frame: int, t_ns: int, joints: np.ndarray,
-                 base_pose: np.ndarray, gain: float, noise: NoiseBank | None, noise_seed: int) -> EncodedFrame:
+                 base_pose: np.ndarray, gain: float, sigma: float, noise_seed: int) -> EncodedFrame:
+    """Camera effects + PNG encoding of one frame (run in the encoder process)."""
+    noise = _noise_bank(noise_seed, sf.left_rgb.size, sigma)
     rng = np.random.default_rng([noise_seed, frame])
     left = apply_camera(sf.left_rgb, gain, noise.draw(rng) if noise else None)
     right = apply_camera(sf.right_rgb, gain, noise.draw(rng) if noise else None)

@@ -2,7 +2,8 @@
 from __future__ import annotations
 
 from collections import deque
-from concurrent.futures import ThreadPoolExecutor
+import multiprocessing as mp
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -11,7 +12,7 @@ import numpy as np
 
 from generate import seeds
 from generate.config import GeneratorConfig
-from generate.encode import NoiseBank, encode_frame
+from generate.encode import encode_frame
 from generate.robot import ARM_JOINTS, HEAD_JOINTS, arm_limits, link_parents
 from generate.scene import Scene
 from generate.world import sample_world
@@ -19,6 +20,16 @@ from generate.writers import writers
 from generate.writers.base import ShardContext, ShardInfo
 
 CENTRE = 8  # px: the paper's centre region, used for the body-at-centre statistic
+PIPELINE = 4  # frames rendered ahead of the encoder
+
+
+
+def encoder() -> ProcessPoolExecutor:
+    """An encoder process for one episode, forked (and warmed up) before this episode's
+    PyBullet client exists, so the child inherits no live renderer."""
+    pool = ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("fork"))
+    pool.submit(int).result()
+    return pool
 
 
 @dataclass
@@ -44,6 +55,7 @@ def generate_episode(cfg: GeneratorConfig, root: Path, episode: int, renderer: s
     world = sample_world(cfg, world_rng)
     noise_seed = int(ep_rng.integers(0, 2**63))
     room_seed = int(np.random.default_rng(seeds.world_seed(cfg.seed)).integers(0, 2**63))
+    pool = encoder()
     scene = Scene(cfg, root, renderer)
     active = []
     try:
@@ -58,33 +70,30 @@ def generate_episode(cfg: GeneratorConfig, root: Path, episode: int, renderer: s
         base_pose = np.asarray(world.base_pose, np.float32)
         scene.set_joints(dict(zip(ARM_JOINTS, r.arm_posture)))
         hits = 0
-        cam = cfg.camera
-        noise = (NoiseBank(noise_seed, cam.width * cam.height * 3, cfg.noise.sensor_sigma)
-                 if cfg.noise.sensor_sigma > 0 else None)
         pending: deque = deque()
-        with ThreadPoolExecutor(max_workers=2) as pool:
-            def drain(keep: int) -> None:
-                while len(pending) > keep:
-                    ef = pending.popleft().result()
-                    for wr in active:
-                        wr.write(ef)
-                    on_frame()
 
-            for i in range(cfg.frames_per_episode):
-                posture = {HEAD_JOINTS[0]: ep_rng.uniform(*r.pan_range), HEAD_JOINTS[1]: ep_rng.uniform(*r.tilt_range)}
-                if r.arm_moves:
-                    posture.update({n: ep_rng.uniform(*lim) for n, lim in zip(ARM_JOINTS, arm_lims)})
-                scene.set_joints(posture)
-                joints = np.array([posture.get(n, r.arm_posture[ARM_JOINTS.index(n)] if n in ARM_JOINTS else 0.0)
-                                   for n in scene.joint_names])
-                sf = scene.render_stereo()
-                hits += body_at_centre(sf.left_mask)
-                pending.append(pool.submit(
-                    encode_frame, sf, episode=episode, frame=i, t_ns=i * cfg.frame_period_ns, joints=joints,
-                    base_pose=base_pose, gain=world.exposure_gain, noise=noise,
-                    noise_seed=noise_seed))
-                drain(keep=4)
-            drain(keep=0)
+        def drain(keep: int) -> None:
+            while len(pending) > keep:
+                ef = pending.popleft().result()
+                for wr in active:
+                    wr.write(ef)
+                on_frame()
+
+        for i in range(cfg.frames_per_episode):
+            posture = {HEAD_JOINTS[0]: ep_rng.uniform(*r.pan_range), HEAD_JOINTS[1]: ep_rng.uniform(*r.tilt_range)}
+            if r.arm_moves:
+                posture.update({n: ep_rng.uniform(*lim) for n, lim in zip(ARM_JOINTS, arm_lims)})
+            scene.set_joints(posture)
+            joints = np.array([posture.get(n, r.arm_posture[ARM_JOINTS.index(n)] if n in ARM_JOINTS else 0.0)
+                               for n in scene.joint_names])
+            sf = scene.render_stereo()
+            hits += body_at_centre(sf.left_mask)
+            pending.append(pool.submit(
+                encode_frame, sf, episode=episode, frame=i, t_ns=i * cfg.frame_period_ns, joints=joints,
+                base_pose=base_pose, gain=world.exposure_gain, sigma=cfg.noise.sensor_sigma,
+                noise_seed=noise_seed))
+            drain(keep=PIPELINE)
+        drain(keep=0)
         shards = [wr.close() for wr in active]
         active = []
         return EpisodeResult(episode, shards, cfg.frames_per_episode, hits)
@@ -92,3 +101,4 @@ def generate_episode(cfg: GeneratorConfig, root: Path, episode: int, renderer: s
         for wr in active:
             wr.abort()
         scene.close()
+        pool.shutdown(cancel_futures=True)
