@@ -11,7 +11,6 @@ import hashlib
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
 
 from generate.config import GeneratorConfig
 from generate.meshes import box_obj
@@ -65,7 +64,7 @@ def _visual(mesh: str | None, size, xyz=(0, 0, 0), rgba=(0.55, 0.55, 0.58, 1)) -
     origin = f'<origin xyz="{xyz[0]:.4f} {xyz[1]:.4f} {xyz[2]:.4f}" rpy="0 0 0"/>'
     colour = " ".join(f"{c:.3f}" for c in rgba)
     return (f"<visual>{origin}<geometry>{geom}</geometry>"
-            f'<material name="m{abs(hash((mesh, tuple(size), tuple(xyz)))) % 10**8}"><color rgba="{colour}"/></material></visual>')
+            f'<material name="rgba {colour}"><color rgba="{colour}"/></material></visual>')
 
 
 def _link(name: str, visuals: list[str]) -> str:
@@ -148,7 +147,3 @@ def link_parents() -> dict[str, str]:
             "left_camera": "head_tilt_link", "right_camera": "head_tilt_link",
             "shoulder_link": "base", "upper_arm": "shoulder_link", "forearm": "upper_arm", "hand": "forearm"}
 
-
-def nominal_distance(link_world_pos: np.ndarray, head_pos: np.ndarray) -> float:
-    """Distance from the head to a part: sets the image scale of that part's texture."""
-    return float(np.linalg.norm(np.asarray(link_world_pos) - np.asarray(head_pos)))

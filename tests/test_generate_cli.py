@@ -35,6 +35,8 @@ def test_same_seed_same_bytes_with_other_worker_count(tiny_dataset, tmp_path):
     out = tmp_path / "again"
     run_generate("--preset", "tiny", "--seed", "0", "--out", str(out), "--workers", "2")
     assert shard_hashes(out) == shard_hashes(tiny_dataset)
+    for asset in ("robot.urdf", "textures/robot_fine.png", "textures/robot_coarse.png", "meshes/forearm.obj"):
+        assert (out / asset).read_bytes() == (tiny_dataset / asset).read_bytes(), asset
     other = tmp_path / "seed1"
     run_generate("--preset", "tiny", "--seed", "1", "--out", str(other), "--episodes", "1")
     assert shard_hashes(other)["frames/episode-000000.parquet"] != shard_hashes(tiny_dataset)["frames/episode-000000.parquet"]
