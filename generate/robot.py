@@ -53,7 +53,6 @@ JOINT_ORDER = HEAD_JOINTS + ARM_JOINTS  # movable joints in URDF order = the `jo
 
 @dataclass
 class RobotFiles:
-    urdf_path: Path
     urdf_text: str
     sha256: str
 
@@ -138,7 +137,7 @@ def write_robot(cfg: GeneratorConfig, root: Path, uv_periods: dict[str, float]) 
             + "\n  ".join(links + joints) + "\n</robot>\n")
     path = root / "robot.urdf"
     path.write_text(text)
-    return RobotFiles(path, text, hashlib.sha256(text.encode()).hexdigest())
+    return RobotFiles(text, hashlib.sha256(text.encode()).hexdigest())
 
 
 def link_parents() -> dict[str, str]:
