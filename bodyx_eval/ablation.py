@@ -1,21 +1,28 @@
-"""The ablation: every dataset × every non-empty subset of the attributes × every classifier.
+"""The ablation: every dataset × attribute subset × classifier × failure policy × normalization.
 
 Per dataset the attributes are computed once, into one `CellTable` (the expensive
 part: decoding frames, stereo matching); each subset is a choice of columns of its z,
-since each attribute is normalized on its own. Tables are built in a process pool (one
-dataset per worker) and cached as .npz under the output directory, keyed by the dataset's
-manifest, the shard format read (Parquet or MCAP: the same frames, but a table is only
-reused for the format it was built from) and the build settings, so an interrupted run
-resumes where it stopped and a rerun with other classifiers recomputes nothing.
-Evaluating subsets × classifiers on a table is cheap and runs in the same worker right
-after the table is ready. Workers report frames read through a queue, so one bar shows
-the frames of every dataset being built (rate and ETA over all workers).
+since each attribute is normalized on its own, and each failure policy and
+normalization is derived from the table's statistics without another pass. Tables are
+built in a process pool (one dataset per worker) and cached as .npz under the output
+directory, keyed by `cell_table_key` (the shards' sha256, the resolved config, the build
+settings and the evaluation code), so an interrupted run resumes where it stopped and a
+rerun with other classifiers recomputes nothing. Evaluating on a table is cheap and runs
+in the same worker right after the table is ready. Workers report frames read through a
+queue, so one bar shows the frames of every dataset being built.
+
+Every classifier runs under the first normalization (the primary one, the paper's
+min-max by default); the others are a sensitivity analysis of the paper's own method and
+run `SENSITIVITY_CLASSIFIERS` only (a forest, chance or a rank rule would not change).
+Rows carry the metrics on all cells and on pure cells (`<metric>_pure`,
+bodyx_eval.groundtruth.pure_cells), and for the mixture classifiers the fit's stability
+and evidence for two components. Datasets are grouped into scenes by their generator
+preset: the aggregates are per scene, so a control scene (e.g. `static`) sits beside the
+reference without mixing into it.
 """
 from __future__ import annotations
 
-import hashlib
 import itertools
-import json
 import os
 import sys
 import warnings
@@ -33,51 +40,77 @@ from tqdm import tqdm
 
 import bodyx_eval
 from bodyx_eval.attributes import ATTRIBUTES, PAPER_ATTRIBUTES
-from bodyx_eval.cells import TABLE_FORMAT, CellTable, build_cell_table
+from bodyx_eval.cells import CellTable, build_cell_table, cell_table_key, evaluation_code_version
 from bodyx_eval.classifiers import classifier_names, get_classifier
 from bodyx_eval.classifiers._base import DegenerateInputWarning
-from bodyx_eval.classifiers.protocol import score_cells
-from bodyx_eval.dataset import Dataset, get_frame_source, sha256_file
+from bodyx_eval.classifiers.protocol import CellScores, score_cells
+from bodyx_eval.dataset import Dataset, get_frame_source
 from bodyx_eval.errors import BodyxError
+from bodyx_eval.groundtruth import pure_cells
 from bodyx_eval.metrics import METRICS, cell_metrics, mean_and_ci, texture_of_cells
 from bodyx_eval.quantizer import get_quantizer
+from bodyx_eval.variance import DEFAULT_MIN_VALID, FAILURE_POLICIES, NORMALIZATIONS
 
 # The attribute sets the paper shows (Figs. 5-10), reported first.
 PAPER_SETS: tuple[tuple[str, ...], ...] = (
     ("disparity",), ("luminance",), ("disparity", "luminance"), tuple(PAPER_ATTRIBUTES),
 )
+DEFAULT_ATTRIBUTES = (*PAPER_ATTRIBUTES, "match_failure")
+SENSITIVITY_CLASSIFIERS = ("paper", "gmm-map")
 AGGREGATE = "ALL"   # the `dataset` value of aggregate rows
 CACHE_DIR = "cache"
+DIAGNOSTICS = ("fit_stability", "n_proper", "bic_gain", "separated")
+ROW_METRICS = (*METRICS, *(f"{m}_pure" for m in METRICS))
+WORLD_CHANGE_MIN = 0.1
+"""Least world change (CellTable.world_change, the largest over a subset's attributes)
+for a mixture split to count as a body/world separation: the cue's premise, that the
+world changed between visits, must be visible in the data before any split of z is read
+as body vs world."""
+SEPARATION = ("world_change", "separation")
 
 
 @dataclass(frozen=True)
 class AblationSettings:
-    """What a run computes; everything that changes a cell table is in `build_key`."""
+    """What a run computes; everything that changes a cell table is in `table_build`."""
 
-    attributes: tuple[str, ...] = tuple(PAPER_ATTRIBUTES)
+    attributes: tuple[str, ...] = DEFAULT_ATTRIBUTES
     classifiers: tuple[str, ...] = ()          # empty = every registered classifier
     quantizer: str | dict[str, Any] = "grid"
-    seed: int = 0                               # classifiers' random_state, CV folds, bootstrap
+    seed: int = 0                               # classifiers' random_state, CV folds, `random` draws
     max_frames: int | None = None
     build: dict[str, Any] = field(default_factory=dict)   # extra build_cell_table arguments
     prefer_format: str = "parquet"              # shard format read when an episode has several
+    failure_policies: tuple[str, ...] = FAILURE_POLICIES
+    normalizations: tuple[str, ...] = NORMALIZATIONS   # the first is the primary one
+    min_valid: int = DEFAULT_MIN_VALID          # `exclude`: fewer valid visits = no value
 
     def __post_init__(self) -> None:
         if not self.classifiers:
             object.__setattr__(self, "classifiers", tuple(classifier_names()))
         check_names(self.attributes, self.classifiers)
+        for what, given, valid in (("--failure-policy", self.failure_policies, FAILURE_POLICIES),
+                                   ("--normalization", self.normalizations, NORMALIZATIONS)):
+            bad = [g for g in given if g not in valid]
+            if not given or bad:
+                raise BodyxError(f"{what}: expected one or more of {', '.join(valid)}, got {', '.join(given) or 'none'}")
+        if self.min_valid < 1:
+            raise BodyxError(f"--min-valid must be >= 1, got {self.min_valid}")
         get_quantizer(self.quantizer)   # a bad quantizer spec fails here, before any work
         if get_frame_source(self.prefer_format) is None:
             raise BodyxError(f"--format: no reader for shard format {self.prefer_format!r}")
 
-    def build_key(self, manifest_sha256: str, shard_formats: Sequence[str]) -> str:
-        """Identity of a cell table: the data (its manifest lists every shard's sha256),
-        the shard formats actually read, the build settings and the code's version."""
-        ident = {"manifest": manifest_sha256, "shard_formats": sorted(shard_formats),
-                 "attributes": list(self.attributes),
-                 "quantizer": self.quantizer, "max_frames": self.max_frames, "build": self.build,
-                 "format": TABLE_FORMAT, "bodyx": bodyx_eval.__version__}
-        return hashlib.sha256(json.dumps(ident, sort_keys=True, default=str).encode()).hexdigest()[:16]
+    def table_build(self) -> dict[str, Any]:
+        """Everything `build_cell_table` is given, i.e. what a cache key must cover."""
+        return {"attributes": list(self.attributes), "quantizer": self.quantizer,
+                "max_frames": self.max_frames, "build": self.build}
+
+    def evaluations(self) -> list[tuple[str, str, tuple[str, ...]]]:
+        """(failure policy, normalization, classifiers) to run on every subset."""
+        primary, *others = self.normalizations
+        sensitivity = tuple(c for c in self.classifiers if c in SENSITIVITY_CLASSIFIERS)
+        return [(policy, norm, self.classifiers if norm == primary else sensitivity)
+                for policy in self.failure_policies for norm in (primary, *others)
+                if norm == primary or sensitivity]
 
 
 @dataclass
@@ -85,11 +118,17 @@ class AblationResult:
     settings: AblationSettings
     datasets: list[str]            # short names, in the order given
     table_paths: list[Path]        # the cached CellTable of each dataset
-    rows: list[dict[str, Any]]     # one per dataset × subset × classifier
-    aggregates: list[dict[str, Any]]   # one per subset × classifier, over datasets
+    rows: list[dict[str, Any]]     # one per dataset × subset × classifier × policy × normalization
+    aggregates: list[dict[str, Any]]   # one per scene × subset × classifier × policy × normalization
+    scenes: dict[str, str] = field(default_factory=dict)   # dataset -> scene, in order given
 
     def tables(self) -> list[CellTable]:
         return [CellTable.load(p) for p in self.table_paths]
+
+    @property
+    def reference_scene(self) -> str:
+        """The scene of the first dataset given: the one the claims are judged on."""
+        return self.scenes[self.datasets[0]]
 
 
 def check_names(attributes: Sequence[str], classifiers: Sequence[str]) -> None:
@@ -124,65 +163,150 @@ def dataset_label(table_or_path: CellTable | str | Path) -> str:
 
 
 # ------------------------------------------------------------------ one table, all rows
-def evaluate_table(table: CellTable, subsets: Sequence[Sequence[str]], classifiers: Sequence[str],
-                   seed: int = 0) -> list[dict[str, Any]]:
-    """One row per subset × classifier on one dataset's cells. A single-attribute
-    classifier (hebbian) is run on single-attribute subsets only."""
+def _judge(name: str, z: np.ndarray, table: CellTable, seed: int) -> CellScores:
+    """Scores of `name` on every cell. Cells without a value for some attribute of the
+    subset (NaN in z: the `exclude` policy with too few valid visits) are not judged:
+    the classifier is fitted on the others, and they get score -inf, i.e. no body claim
+    (the robot has nothing to judge them by). For out-of-fold scores they are spread
+    over the folds so that every fold's AUROC sees its share of them."""
+    judged = ~np.isnan(z).any(axis=1)
+    if judged.all():
+        return score_cells(name, z, table.is_body, table.cell_coords, random_state=seed)
+    if judged.sum() < 2:
+        return CellScores(np.full(table.q, np.nan), "fewer than 2 posture cells have a value for every attribute")
+    inner = score_cells(name, z[judged], table.is_body[judged], table.cell_coords[judged], random_state=seed)
+    score = np.full(table.q, -np.inf)
+    score[judged] = inner.score
+    fold = None
+    if inner.fold is not None:
+        folds = np.unique(inner.fold)
+        fold = np.empty(table.q, dtype=inner.fold.dtype)
+        fold[judged] = inner.fold
+        fold[~judged] = folds[np.arange(int((~judged).sum())) % len(folds)]
+    return CellScores(score, inner.note, fold=fold, diagnostics=inner.diagnostics)
+
+
+def evaluate_table(table: CellTable, settings: AblationSettings, scene: str = "") -> list[dict[str, Any]]:
+    """One row per subset × classifier × failure policy × normalization on one dataset's
+    cells (`AblationSettings.evaluations`). A single-attribute classifier (hebbian) runs
+    on single-attribute subsets only. Identical inputs are scored once (a subset without
+    an attribute that can fail has the same z under every failure policy)."""
     if table.q < 2:
         raise BodyxError(f"{table.dataset}: only {table.q} posture cell(s) kept; telling body from world "
                          f"needs at least 2 (use a coarser quantizer or lower min_visits)")
+    seed = settings.seed
     texture = texture_of_cells(table.dominant_part, table.parts)
+    pure = pure_cells(table.body_share)
     common = {
-        "dataset": dataset_label(table), "n_cells": table.q, "n_body": int(table.is_body.sum()),
+        "scene": scene, "dataset": dataset_label(table), "n_cells": table.q, "n_body": int(table.is_body.sum()),
         "n_fine": int((table.is_body & (texture == "fine")).sum()),
         "n_coarse": int((table.is_body & (texture == "coarse")).sum()),
+        "n_pure": int(pure.sum()), "n_pure_body": int((pure & table.is_body).sum()),
     }
+    subsets = attribute_subsets(settings.attributes)
+    change = table.world_change()
+    memo: dict[tuple[str, bytes], tuple[CellScores, list[str]]] = {}
     rows = []
-    for subset in subsets:
-        z = table.subset(subset)
-        for name in classifiers:
-            spec = get_classifier(name)
-            if spec.single_attribute and len(subset) > 1:
-                continue
-            with warnings.catch_warnings(record=True) as caught:
-                warnings.simplefilter("always", DegenerateInputWarning)
-                warnings.simplefilter("always", ConvergenceWarning)
-                scores = score_cells(name, z, table.is_body, table.cell_coords, random_state=seed)
-            notes = [scores.note] if scores.note else []
-            notes += sorted({str(w.message) for w in caught
-                             if issubclass(w.category, (DegenerateInputWarning, ConvergenceWarning))})
-            rows.append({
-                **common, "attributes": subset_label(subset), "n_attributes": len(subset),
-                "classifier": name, "uses_labels": spec.uses_labels,
-                "predicted_body": int(np.sum(scores.predicted)),
-                **cell_metrics(table.is_body, scores.predicted, scores.score, texture),
-                "note": "; ".join(notes),
-            })
+    for policy, normalization, classifiers in settings.evaluations():
+        z_all = table.normalized(policy, normalization, seed=seed, min_valid=settings.min_valid)
+        for subset in subsets:
+            columns = [table.attributes.index(a) for a in subset]
+            z = z_all[:, columns]
+            no_value = int(np.isnan(z).any(axis=1).sum())
+            world_change = float(np.nanmax(change[columns])) if np.isfinite(change[columns]).any() else float("nan")
+            for name in classifiers:
+                spec = get_classifier(name)
+                if spec.single_attribute and len(subset) > 1:
+                    continue
+                key = (name, z.tobytes())
+                if key not in memo:
+                    with warnings.catch_warnings(record=True) as caught:
+                        warnings.simplefilter("always", DegenerateInputWarning)
+                        warnings.simplefilter("always", ConvergenceWarning)
+                        scores = _judge(name, z, table, seed)
+                    notes = [scores.note] if scores.note else []
+                    notes += sorted({str(w.message) for w in caught
+                                     if issubclass(w.category, (DegenerateInputWarning, ConvergenceWarning))})
+                    memo[key] = scores, notes
+                scores, notes = memo[key]
+                fold = scores.fold
+                diagnostics = {d: float(scores.diagnostics[d]) if d in scores.diagnostics else float("nan")
+                               for d in DIAGNOSTICS}
+                metrics = cell_metrics(table.is_body, scores.predicted, scores.score, texture, fold=fold)
+                on_pure = cell_metrics(table.is_body[pure], scores.predicted[pure], scores.score[pure],
+                                       texture[pure], fold=None if fold is None else fold[pure])
+                rows.append({
+                    **common, "attributes": subset_label(subset), "n_attributes": len(subset),
+                    "classifier": name, "uses_labels": spec.uses_labels,
+                    "failure_policy": policy, "normalization": normalization, "n_no_value": no_value,
+                    "predicted_body": int(np.sum(scores.predicted)),
+                    **metrics, **{f"{m}_pure": v for m, v in on_pure.items()},
+                    **diagnostics, "world_change": world_change,
+                    "separation": (float(bool(diagnostics["separated"]) and world_change >= WORLD_CHANGE_MIN)
+                                   if not np.isnan(diagnostics["separated"]) else float("nan")),
+                    "note": "; ".join(notes),
+                })
     return rows
 
 
-def aggregate(rows: Sequence[dict[str, Any]], seed: int = 0) -> list[dict[str, Any]]:
-    """Per subset × classifier: the mean over datasets of every metric and its
-    bootstrap 95 % interval (`<metric>_ci_low`, `<metric>_ci_high`)."""
-    groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
+GROUP = ("scene", "attributes", "classifier", "failure_policy", "normalization")
+
+
+def aggregate(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per scene × subset × classifier × policy × normalization: the mean over datasets
+    of every metric and diagnostic with its t interval over datasets
+    (`<metric>_ci_low`, `<metric>_ci_high`, `<metric>_n`), then the comparison with the
+    best supervised ceiling (`compare_with_ceiling`)."""
+    groups: dict[tuple[str, ...], list[dict[str, Any]]] = {}
     for row in rows:
-        groups.setdefault((row["attributes"], row["classifier"]), []).append(row)
+        groups.setdefault(tuple(row[k] for k in GROUP), []).append(row)
     out = []
-    for (attributes, classifier), members in groups.items():
+    for key, members in groups.items():
         agg: dict[str, Any] = {
-            "dataset": AGGREGATE, "attributes": attributes, "n_attributes": members[0]["n_attributes"],
-            "classifier": classifier, "uses_labels": members[0]["uses_labels"],
-            "n_datasets": len(members),
+            **dict(zip(GROUP, key)), "dataset": AGGREGATE, "n_attributes": members[0]["n_attributes"],
+            "uses_labels": members[0]["uses_labels"], "n_datasets": len(members),
         }
-        for key in ("n_cells", "n_body", "n_fine", "n_coarse", "predicted_body"):
-            agg[key] = int(sum(m[key] for m in members))
-        for metric in METRICS:
-            mean, low, high, n = mean_and_ci([m[metric] for m in members], seed=seed)
+        for k in ("n_cells", "n_body", "n_fine", "n_coarse", "n_pure", "n_pure_body", "n_no_value",
+                  "predicted_body"):
+            agg[k] = int(sum(m[k] for m in members))
+        for metric in (*ROW_METRICS, *DIAGNOSTICS, *SEPARATION):
+            mean, low, high, n = mean_and_ci([m[metric] for m in members])
             agg[metric], agg[f"{metric}_ci_low"], agg[f"{metric}_ci_high"] = mean, low, high
             agg[f"{metric}_n"] = n
         agg["note"] = "; ".join(sorted({m["note"] for m in members if m["note"]}))
         out.append(agg)
+    compare_with_ceiling(rows, out)
     return out
+
+
+def compare_with_ceiling(rows: Sequence[dict[str, Any]], aggregates: list[dict[str, Any]],
+                         metric: str = "balanced_accuracy") -> None:
+    """Add to every unsupervised aggregate its paired difference to the best supervised
+    ceiling on the same scene, subset and failure policy (the ceiling with the highest
+    mean `metric`; ceilings run under the primary normalization only, and the forest's
+    splits do not change under a monotone rescaling of z): `ceiling`, `ceiling_gap`
+    (unsupervised − ceiling, mean of the per-dataset differences) with its t interval,
+    and `beats_ceiling` = the whole interval lies above 0. A ceiling that is beaten is
+    not a ceiling: the report says so."""
+    per_dataset = {(tuple(r[k] for k in GROUP), r["dataset"]): r[metric] for r in rows}
+    best: dict[tuple[str, ...], dict[str, Any]] = {}
+    for agg in aggregates:
+        if agg["uses_labels"] and not np.isnan(agg[metric]):
+            where = (agg["scene"], agg["attributes"], agg["failure_policy"])
+            if where not in best or agg[metric] > best[where][metric]:
+                best[where] = agg
+    for agg in aggregates:
+        ceiling = best.get((agg["scene"], agg["attributes"], agg["failure_policy"]))
+        if agg["uses_labels"] or ceiling is None:
+            agg.update(ceiling="", ceiling_gap=np.nan, ceiling_gap_ci_low=np.nan, ceiling_gap_ci_high=np.nan,
+                       beats_ceiling=False)
+            continue
+        own, theirs = tuple(agg[k] for k in GROUP), tuple(ceiling[k] for k in GROUP)
+        gaps = [v - per_dataset[(theirs, d)] for (g, d), v in per_dataset.items()
+                if g == own and (theirs, d) in per_dataset]
+        mean, low, high, _ = mean_and_ci(gaps)
+        agg.update(ceiling=ceiling["classifier"], ceiling_gap=mean, ceiling_gap_ci_low=low,
+                   ceiling_gap_ci_high=high, beats_ceiling=bool(not np.isnan(low) and low > 0))
 
 
 # ------------------------------------------------------------------ datasets in a pool
@@ -195,33 +319,42 @@ class _Planned:
     table_path: Path
     shard_formats: tuple[str, ...]
     frames: int
+    key: str
+    scene: str
 
 
 def _plan(dataset_dir: Path, out: Path, settings: AblationSettings) -> _Planned:
     """Open the dataset without checksums (the worker checks them before reading frames)."""
     ds = Dataset.open(dataset_dir, verify_checksums=False, prefer_format=settings.prefer_format)
     formats = tuple(sorted({str(s["format"]) for s in ds.shards}))
-    key = settings.build_key(sha256_file(Path(dataset_dir) / "manifest.json"), formats)
+    key = cell_table_key(ds.manifest, formats, settings.table_build())
     episodes = settings.build.get("episodes")
     frames = sum(int(s["rows"]) for s in ds.shards if episodes is None or int(s["episode"]) in set(episodes))
     frames = frames if settings.max_frames is None else min(frames, settings.max_frames)
-    return _Planned(Path(dataset_dir), out / CACHE_DIR / f"{dataset_label(dataset_dir)}-{key}.npz", formats, frames)
+    scene = str((ds.manifest.get("config") or {}).get("preset") or dataset_label(dataset_dir))
+    return _Planned(Path(dataset_dir), out / CACHE_DIR / f"{dataset_label(dataset_dir)}-{key}.npz", formats, frames,
+                    key, scene)
 
 
 def _dataset_task(plan: _Planned, settings: AblationSettings,
                   on_frames: Callable[[int], None]) -> list[dict[str, Any]]:
-    """Worker: load the cached table (if it was built from the same shard formats) or
-    build and cache it, then evaluate every row. `on_frames` gets the frames read: the
+    """Worker: load the cached table if it was built under this plan's key, else build
+    and cache it, then evaluate every row. `on_frames` gets the frames read: the
     bar itself in-process, a Manager queue's `put` from a worker process."""
-    table = CellTable.load(plan.table_path) if plan.table_path.is_file() else None
-    if table is None or tuple(table.shard_formats) != plan.shard_formats:
+    table = None
+    if plan.table_path.is_file():
+        try:
+            table = CellTable.load(plan.table_path, expect_key=plan.key)
+        except BodyxError:
+            table = None   # stale or unreadable: rebuilt below, never reused
+    if table is None:
         ds = Dataset.open(plan.dataset, prefer_format=settings.prefer_format)
         table = build_cell_table(ds, list(settings.attributes), quantizer=settings.quantizer,
-                                 max_frames=settings.max_frames, on_frames=on_frames, **settings.build)
+                                 max_frames=settings.max_frames, on_frames=on_frames, key=plan.key,
+                                 **settings.build)
         plan.table_path.parent.mkdir(parents=True, exist_ok=True)
         table.save(plan.table_path)
-    return evaluate_table(table, attribute_subsets(settings.attributes), settings.classifiers,
-                          seed=settings.seed)
+    return evaluate_table(table, settings, scene=plan.scene)
 
 
 def run_ablation(dataset_dirs: Sequence[str | Path], out: str | Path, settings: AblationSettings,
@@ -271,8 +404,8 @@ def run_ablation(dataset_dirs: Sequence[str | Path], out: str | Path, settings: 
     finally:
         bar.close()
     rows = [row for i in range(len(dirs)) for row in results[i]]
-    return AblationResult(settings, labels, [p.table_path for p in plans], rows,
-                          aggregate(rows, seed=settings.seed))
+    return AblationResult(settings, labels, [p.table_path for p in plans], rows, aggregate(rows),
+                          scenes={label: plan.scene for label, plan in zip(labels, plans)})
 
 
 def _drain(queue: Queue, bar: tqdm) -> None:
@@ -288,7 +421,8 @@ def settings_record(result: AblationResult, out: Path) -> dict[str, Any]:
     """What `run.json` holds: how the run was made and where each dataset's table is."""
     return {
         "settings": asdict(result.settings),
-        "datasets": [{"name": n, "table": os.path.relpath(p, out)}
+        "datasets": [{"name": n, "scene": result.scenes[n], "table": os.path.relpath(p, out)}
                      for n, p in zip(result.datasets, result.table_paths)],
         "bodyx": bodyx_eval.__version__,
+        "evaluation_code": evaluation_code_version(),
     }

@@ -8,13 +8,22 @@ image"). Memory grows with the number of cells, not with the number of frames (a
 from the joint matrix and one cell id per frame: 8 (N + 2) bytes a frame).
 
 The resulting `CellTable` is a plain dataclass of numpy arrays, saved to / loaded from
-one .npz, so an ablation over attribute subsets and classifiers can reuse it: z for a
-subset of attributes is just a subset of z's columns, because each attribute is
-normalized on its own.
+one .npz, so an ablation over attribute subsets and classifiers can reuse it. It keeps
+sufficient statistics rather than one answer: per cell and attribute the moments of the
+visits whose measurement succeeded, the number that failed, and the within-episode part
+of the variance. Every failure policy and normalization (bodyx_eval.variance) is derived
+from them without another pass, and z for a subset of attributes is a subset of z's
+columns, because each attribute is normalized on its own.
+
+A table is identified by `cell_table_key`: the shards' sha256, the resolved generator
+config, the build settings and `evaluation_code_version()` (a hash of the code that
+computes a table), so a resumed dataset keeps its cache while a changed attribute, quantizer
+or ground truth never reuses a stale one.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import sys
@@ -36,9 +45,19 @@ from bodyx_eval.groundtruth import (
     GroundTruthAccumulator,
 )
 from bodyx_eval.quantizer import Quantizer, get_quantizer
-from bodyx_eval.variance import DEFAULT_FLOOR_RATIO, CellWelford, log_normalize
+from bodyx_eval.variance import (
+    DEFAULT_FLOOR_RATIO,
+    DEFAULT_MIN_VALID,
+    CellWelford,
+    apply_failure_policy,
+    normalize,
+)
 
-TABLE_FORMAT = "bodyx.celltable/1"
+TABLE_FORMAT = "bodyx.celltable/2"
+# The code that decides a table's contents (paths relative to the package): changing any
+# of it changes evaluation_code_version() and so every cache key.
+TABLE_CODE = ("attributes", "cells.py", "variance.py", "groundtruth.py", "quantizer.py", "dataset.py",
+              "dataset_mcap.py")
 DEFAULT_MIN_VISITS = 5
 PROGRESS_EVERY = 16  # frames between `on_frames` calls: a few calls a second, cheap across processes
 
@@ -48,9 +67,10 @@ _ARRAYS = (
     "counts",
     "cell_coords",
     "cell_centres",
-    "variance",
-    "z",
-    "failed_match_share",
+    "valid_counts",
+    "valid_variance",
+    "within_variance",
+    "episode_counts",
     "body_share",
     "is_body",
     "dominant_part",
@@ -64,12 +84,18 @@ class CellTable:
     """One row per posture cell kept (>= min_visits visits), in cell-id order.
 
     q = kept cells, D = attributes, J = varying joints, M = an attribute's length.
-    `variance` is the raw observing variance sigma^2 (mean squared distance to the mean,
-    ddof 0), `z` its log-normalization (bodyx_eval.variance.log_normalize).
-    Truth: `body_share`, `is_body`, `dominant_part`, `part_share` (bodyx_eval.groundtruth).
-    `failed_match_share` is the share of visits on which stereo matching failed (the
-    disparity attribute; NaN when it was not computed). `shard_formats`: the shard
-    formats the frames were read from (empty in tables saved before it was recorded).
+    Per cell and attribute, over the visits whose measurement succeeded (all visits for
+    an attribute that cannot fail): `valid_counts`, `valid_variance` (sigma^2, the mean
+    squared distance to the mean, ddof 0; NaN with no valid visit) and `within_variance`
+    (the mean squared distance to each episode's own mean: the part of sigma^2 that
+    arises within one world, from gaze jitter and noise; sigma^2 - within is the part
+    between episodes, from the world changing), and `episode_counts` (episodes with a
+    valid visit). `failing`: the attributes that can fail,
+    with the range a naive measurement would return (`failure_ranges`). The observing
+    variance under a failure policy and its normalization z come from
+    `observing_variance` and `normalized`. Truth: `body_share`, `is_body`,
+    `dominant_part`, `part_share` (bodyx_eval.groundtruth). `key`: the cache identity
+    it was built under (`cell_table_key`). `shard_formats`: the formats read.
     """
 
     dataset: str
@@ -80,9 +106,10 @@ class CellTable:
     counts: np.ndarray  # (q,) int64 visits
     cell_coords: np.ndarray  # (q, J) int64 grid index per varying joint ((q, 0) without a grid)
     cell_centres: np.ndarray  # (q, J) float64 joint values at the cell centre (rad)
-    variance: np.ndarray  # (q, D) float64
-    z: np.ndarray  # (q, D) float64 in [0, 1]
-    failed_match_share: np.ndarray  # (q,) float64
+    valid_counts: np.ndarray  # (q, D) int64
+    valid_variance: np.ndarray  # (q, D) float64
+    within_variance: np.ndarray  # (q, D) float64
+    episode_counts: np.ndarray  # (q, D) int64 episodes with at least one valid visit
     body_share: np.ndarray  # (q,) float64
     is_body: np.ndarray  # (q,) bool
     dominant_part: np.ndarray  # (q,) int64, 0 = world
@@ -96,19 +123,79 @@ class CellTable:
     n_frames: int
     params: dict[str, Any] = field(default_factory=dict)
     shard_formats: list[str] = field(default_factory=list)
+    failing: list[str] = field(default_factory=list)
+    failure_ranges: dict[str, list[float]] = field(default_factory=dict)
+    key: str = ""
 
     @property
     def q(self) -> int:
         return len(self.cell_ids)
 
-    def subset(self, attributes: Sequence[str]) -> np.ndarray:
-        """(q, len(attributes)) columns of z, in the order asked."""
+    @property
+    def failed_match_share(self) -> np.ndarray:
+        """(q,) share of visits on which the first attribute that can fail (stereo
+        matching) failed; NaN when no such attribute was computed."""
+        if not self.failing:
+            return np.full(self.q, np.nan)
+        k = self.attributes.index(self.failing[0])
+        return 1.0 - self.valid_counts[:, k] / self.counts
+
+    def observing_variance(self, failure_policy: str = "zero", seed: int = 0,
+                           min_valid: int = DEFAULT_MIN_VALID) -> np.ndarray:
+        """(q, D) sigma^2 per cell and attribute under a failure policy
+        (bodyx_eval.variance.FAILURE_POLICIES); NaN = no value (`exclude`, too few
+        valid visits). The `random` draws are seeded by (seed, attribute index)."""
+        variance = self.valid_variance.copy()
+        for name in self.failing:
+            k = self.attributes.index(name)
+            variance[:, k] = apply_failure_policy(
+                self.valid_counts[:, k], self.mean_attribute[name], self.valid_variance[:, k],
+                self.counts - self.valid_counts[:, k], failure_policy,
+                value_range=tuple(self.failure_ranges[name]), rng=np.random.default_rng([seed, k]),
+                min_valid=min_valid)
+        return variance
+
+    def normalized(self, failure_policy: str = "zero", normalization: str = "minmax", seed: int = 0,
+                   min_valid: int = DEFAULT_MIN_VALID) -> np.ndarray:
+        """(q, D) z: the observing variance under `failure_policy`, log-normalized per
+        attribute by `normalization` (bodyx_eval.variance.normalize); NaN = no value."""
+        return normalize(self.observing_variance(failure_policy, seed, min_valid), normalization,
+                         float(self.params.get("floor_ratio", DEFAULT_FLOOR_RATIO)))
+
+    def subset(self, attributes: Sequence[str], failure_policy: str = "zero", normalization: str = "minmax",
+               seed: int = 0, min_valid: int = DEFAULT_MIN_VALID) -> np.ndarray:
+        """(q, len(attributes)) columns of z, in the order asked (see `normalized`)."""
         missing = [a for a in attributes if a not in self.attributes]
         if missing:
             raise BodyxError(
                 f"cell table of {self.dataset}: no attribute(s) {', '.join(missing)}; it has {', '.join(self.attributes)}"
             )
-        return self.z[:, [self.attributes.index(a) for a in attributes]]
+        z = self.normalized(failure_policy, normalization, seed, min_valid)
+        return z[:, [self.attributes.index(a) for a in attributes]]
+
+    def between_share(self) -> np.ndarray:
+        """(q, D) share of each cell's observing variance (over its valid visits) that lies
+        between episodes, 1 - within / sigma^2: near 1 when the attribute varies because
+        the world changed, near 0 when it varies within one world (gaze jitter, noise).
+        NaN where sigma^2 is 0 or undefined."""
+        with np.errstate(invalid="ignore", divide="ignore"):
+            share = 1.0 - self.within_variance / self.valid_variance
+        return np.where(self.valid_variance > 0, np.clip(share, 0.0, 1.0), np.nan)
+
+    def world_change(self) -> np.ndarray:
+        """(D,) per attribute: the median over cells of the between-episode share in excess
+        of what chance alone gives. If visits were exchangeable across episodes (a world
+        that never changes), n visits in k episodes would put on average (k - 1)/(n - 1)
+        of the variance between episodes (the ANOVA expectation of SS_between/SS_total);
+        the excess over that is the part due to the world changing. The invariance cue
+        needs it: without world change, body and world vary alike (gaze jitter, noise) and
+        any split of z is not a body/world split. Uses only what the robot knows (when it
+        drove to a new place), never the labels."""
+        n, k = self.valid_counts, self.episode_counts
+        with np.errstate(invalid="ignore", divide="ignore"):
+            chance = np.where(n > 1, (k - 1) / np.maximum(n - 1, 1), np.nan)
+        excess = self.between_share() - chance
+        return np.array([float(np.nanmedian(col)) if np.isfinite(col).any() else float("nan") for col in excess.T])
 
     def save(self, path: str | Path) -> Path:
         """Write one .npz atomically (a temporary file renamed into place)."""
@@ -126,6 +213,9 @@ class CellTable:
             "n_frames": self.n_frames,
             "params": self.params,
             "shard_formats": self.shard_formats,
+            "failing": self.failing,
+            "failure_ranges": self.failure_ranges,
+            "key": self.key,
         }
         arrays = {name: getattr(self, name) for name in _ARRAYS}
         arrays.update({f"mean_attribute/{k}": v for k, v in self.mean_attribute.items()})
@@ -136,7 +226,9 @@ class CellTable:
         return path
 
     @classmethod
-    def load(cls, path: str | Path) -> "CellTable":
+    def load(cls, path: str | Path, expect_key: str | None = None) -> "CellTable":
+        """Read a table; with `expect_key`, a table built under another key (other data,
+        settings or evaluation code) is refused with a BodyxError naming both keys."""
         path = Path(path)
         try:
             with np.load(path, allow_pickle=False) as data:
@@ -147,7 +239,7 @@ class CellTable:
                 means = {k.split("/", 1)[1]: data[k] for k in data.files if k.startswith("mean_attribute/")}
         except (OSError, ValueError, KeyError, zipfile.BadZipFile) as exc:
             raise BodyxError(f"{path}: not a readable cell table ({exc})") from None
-        return cls(
+        table = cls(
             dataset=meta["dataset"],
             attributes=list(meta["attributes"]),
             quantizer=meta["quantizer"],
@@ -159,9 +251,16 @@ class CellTable:
             varying_joints=list(meta["varying_joints"]),
             n_frames=int(meta["n_frames"]),
             params=meta["params"],
-            shard_formats=list(meta.get("shard_formats", [])),
+            shard_formats=list(meta["shard_formats"]),
+            failing=list(meta["failing"]),
+            failure_ranges={k: list(v) for k, v in meta["failure_ranges"].items()},
+            key=str(meta["key"]),
             **arrays,
         )
+        if expect_key is not None and table.key != expect_key:
+            raise BodyxError(f"{path}: a stale cell table (built under key {table.key or 'none'}, "
+                             f"expected {expect_key}); rebuild it")
+        return table
 
 
 def build_cell_table(
@@ -179,6 +278,7 @@ def build_cell_table(
     visit_threshold: float = VISIT_THRESHOLD,
     cell_threshold: float = CELL_THRESHOLD,
     on_frames: Callable[[int], None] | None = None,
+    key: str = "",
 ) -> CellTable:
     """Quantize postures, then stream the frames once into a CellTable.
 
@@ -188,7 +288,8 @@ def build_cell_table(
     `min_visits` visits are dropped and counted (`excluded_cells`, `excluded_visits`).
     Progress: `on_frames(n)` is called with the frames read since its last call (every
     `PROGRESS_EVERY` frames and at the end), so a caller can feed one bar from several
-    processes; without it, `progress` shows this pass's own bar.
+    processes; without it, `progress` shows this pass's own bar. `key`: the cache
+    identity to record (`cell_table_key`; the ablation passes it).
     """
     ds = dataset if isinstance(dataset, Dataset) else Dataset.open(dataset)
     attrs = _instantiate(attributes, attribute_params or {})
@@ -211,13 +312,20 @@ def build_cell_table(
         attr.prepare(cameras, region)
 
     welford = [CellWelford(n_cells, attr.dim) for attr in attrs]
-    failures = np.zeros((n_cells, len(attrs)), dtype=np.int64)
+    episode_welford: list[CellWelford] = []
+    within_m2 = np.zeros((n_cells, len(attrs)), dtype=np.float64)
+    episode_counts = np.zeros((n_cells, len(attrs)), dtype=np.int64)
     truth = GroundTruthAccumulator(n_cells, ds.parts, visit_threshold)
     patch_sum = np.zeros((n_cells, patch_region.height, patch_region.width, 3), dtype=np.float64)
 
+    def close_episode() -> None:
+        for k, w in enumerate(episode_welford):
+            within_m2[:, k] += w.m2
+            episode_counts[:, k] += w.count > 0
+
     columns = sorted({"left_rgb", "left_mask", *(c for a in attrs for c in a.columns)})
     frames = ds.iter_frames(columns, episodes=episodes, max_frames=len(joints))
-    n = 0
+    n, episode = 0, None
     own_bar = on_frames is None and progress
     with tqdm(total=len(joints), desc=f"cells {ds.name}", unit="frame", file=sys.stderr,
               disable=not own_bar, leave=False) as bar:
@@ -228,11 +336,17 @@ def build_cell_table(
             where = f"{ds.root} episode {frame['episode']} frame {frame['frame']}"
             if n == 0:
                 _check_shape(frame, width, height, where)
+            if frame["episode"] != episode:
+                close_episode()
+                episode = frame["episode"]
+                episode_welford = [CellWelford(n_cells, attr.dim) for attr in attrs]
             cell = int(dense[n])
             for k, attr in enumerate(attrs):
                 value, failed = attr.evaluate(frame, region)
-                welford[k].update(cell, np.asarray(value, dtype=np.float64))
-                failures[cell, k] += failed
+                if not failed:   # a failure policy decides later what a failed visit contributes
+                    value = np.asarray(value, dtype=np.float64)
+                    welford[k].update(cell, value)
+                    episode_welford[k].update(cell, value)
             truth.update(cell, frame["left_mask"], region, where)
             patch_sum[cell] += patch_region.crop(frame["left_rgb"])
             n += 1
@@ -240,6 +354,7 @@ def build_cell_table(
                 report(PROGRESS_EVERY)
         if n % PROGRESS_EVERY:
             report(n % PROGRESS_EVERY)
+        close_episode()
     if n != len(joints):
         raise BodyxError(f"{ds.root}: the joints column has {len(joints)} rows but only {n} frames were read")
 
@@ -250,9 +365,9 @@ def build_cell_table(
             f"{ds.root}: no posture cell has >= {min_visits} visits ({n_cells} cells, {n} frames); "
             f"use fewer cells or lower min_visits"
         )
-    variance = np.stack([w.variance() for w in welford], axis=1)[keep]
-    failing = [k for k, a in enumerate(attrs) if a.can_fail]
-    failed_share = (failures[keep, failing[0]] / counts[keep]) if failing else np.full(int(keep.sum()), np.nan)
+    valid_counts = np.stack([w.count for w in welford], axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        within = np.where(valid_counts > 0, within_m2 / np.maximum(valid_counts, 1), np.nan)
     kept_ids = cell_ids[keep]
     return CellTable(
         dataset=str(ds.root),
@@ -263,21 +378,26 @@ def build_cell_table(
         counts=counts[keep],
         cell_coords=quant.cell_coords(kept_ids),
         cell_centres=quant.cell_centres(kept_ids),
-        variance=variance,
-        z=log_normalize(variance, floor_ratio),
-        failed_match_share=failed_share.astype(np.float64),
+        valid_counts=valid_counts[keep],
+        valid_variance=np.stack([w.variance() for w in welford], axis=1)[keep],
+        within_variance=within[keep],
+        episode_counts=episode_counts[keep],
         body_share=truth.body_share()[keep],
         is_body=truth.is_body(cell_threshold)[keep],
         dominant_part=truth.dominant_part(cell_threshold)[keep],
         part_share=truth.part_share()[keep],
         mean_patch=np.clip(np.rint(patch_sum[keep] / counts[keep, None, None, None]), 0, 255).astype(np.uint8),
-        mean_attribute={a.name: w.mean[keep] for a, w in zip(attrs, welford)},
+        mean_attribute={a.name: np.where(w.count[keep, None] > 0, w.mean[keep], np.nan)
+                        for a, w in zip(attrs, welford)},
         excluded_cells=int((~keep).sum()),
         excluded_visits=int(counts[~keep].sum()),
         parts=ds.parts,
         varying_joints=list(quant.varying_joints or []),
         n_frames=n,
         shard_formats=sorted({str(s["format"]) for s in ds.shards}),
+        failing=[a.name for a in attrs if a.can_fail],
+        failure_ranges={a.name: [float(v) for v in a.failure_range()] for a in attrs if a.can_fail},
+        key=key,
         params={
             "centre": centre,
             "patch": patch,
@@ -290,6 +410,35 @@ def build_cell_table(
             "attribute_params": {a.name: a.params for a in attrs},
         },
     )
+
+
+def evaluation_code_version() -> str:
+    """sha256 (16 hex digits) of the source of every module that decides what a cell table
+    holds (TABLE_CODE): attributes, quantizer, ground truth, the pass, the readers. A
+    package version number would not change when an attribute does; this does."""
+    root = Path(__file__).resolve().parent
+    files = sorted(f for name in TABLE_CODE
+                   for f in ((root / name).rglob("*.py") if (root / name).is_dir() else [root / name]))
+    digest = hashlib.sha256()
+    for f in files:
+        digest.update(f.relative_to(root).as_posix().encode() + b"\0" + f.read_bytes() + b"\0")
+    return digest.hexdigest()[:16]
+
+
+def cell_table_key(manifest: dict[str, Any], shard_formats: Sequence[str], build: dict[str, Any]) -> str:
+    """The identity of a cell table (16 hex digits): the data (every shard's path and
+    sha256, the resolved generator config and seed), the shard formats read, the build
+    settings and the evaluation code. Nothing that varies between two runs over the same
+    data enters it (not the manifest's wall-clock totals), so a dataset finished with
+    --resume keeps its cache."""
+    ident = {
+        "shards": sorted((str(s["path"]), str(s["sha256"])) for s in manifest["shards"]
+                         if str(s.get("format", "parquet")) in set(shard_formats)),
+        "config": manifest.get("config"), "seed": manifest.get("seed"),
+        "shard_formats": sorted(shard_formats), "build": build,
+        "format": TABLE_FORMAT, "code": evaluation_code_version(),
+    }
+    return hashlib.sha256(json.dumps(ident, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
 def _instantiate(attributes: Sequence[str | Attribute], params: dict[str, dict[str, Any]]) -> list[Attribute]:

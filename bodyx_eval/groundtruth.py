@@ -69,3 +69,18 @@ class GroundTruthAccumulator:
     def part_share(self) -> np.ndarray:
         """(q, max part + 1) share of centre-region pixels of each mask value over the visits."""
         return self.part_pixels / np.maximum(self.part_pixels.sum(axis=1, keepdims=True), 1)
+
+
+PURE_BODY = 0.9
+PURE_WORLD = 0.1
+"""A cell is *pure* when its body share is >= PURE_BODY or <= PURE_WORLD: (almost) every
+visit saw the same class. The rest are boundary cells, where gaze jitter inside the cell
+moves the centre region across the body's outline: their observing variance is
+world-like by construction (half the visits see the body, half the world), so no
+invariance cue can call them body, and scores are also reported on pure cells alone."""
+
+
+def pure_cells(body_share: np.ndarray) -> np.ndarray:
+    """(q,) True where the cell is pure (see PURE_BODY, PURE_WORLD)."""
+    share = np.asarray(body_share, dtype=np.float64)
+    return (share >= PURE_BODY) | (share <= PURE_WORLD)

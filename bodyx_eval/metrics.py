@@ -12,9 +12,9 @@ from __future__ import annotations
 from collections.abc import Mapping
 
 import numpy as np
-from scipy.stats import bootstrap, rankdata
+from scipy.stats import rankdata
 
-METRICS = ("balanced_accuracy", "mcc", "precision", "recall", "iou", "auroc",
+METRICS = ("balanced_accuracy", "mcc", "precision", "recall", "fpr", "iou", "auroc",
            "recall_fine", "recall_coarse")
 TEXTURES = ("fine", "coarse")
 
@@ -23,12 +23,25 @@ def _ratio(num: float, den: float) -> float:
     return float(num / den) if den > 0 else float("nan")
 
 
-def auroc(is_body: np.ndarray, score: np.ndarray) -> float:
+def auroc(is_body: np.ndarray, score: np.ndarray, fold: np.ndarray | None = None) -> float:
     """Area under the ROC curve of `score` for the body class: the probability that a
     random body cell scores above a random world cell (ties count half), via the
-    Mann-Whitney rank sum. NaN without both classes or with a NaN score."""
+    Mann-Whitney rank sum. NaN without both classes or with a NaN score.
+
+    With `fold` (the test-fold index of each cell, for out-of-fold scores): the mean of
+    the per-fold AUROCs over the folds that hold both classes (NaN if none). Scores of
+    different fold models are not on one scale (each model has its own offset and
+    spread), so ranking the pooled scores would compare cells across models and
+    understate (or overstate) how well each model ranks the cells it was judged on."""
     y = np.asarray(is_body, dtype=bool)
     s = np.asarray(score, dtype=np.float64)
+    if fold is not None:
+        f = np.asarray(fold)
+        if np.isnan(s).any():
+            return float("nan")
+        per_fold = [auroc(y[f == k], s[f == k]) for k in np.unique(f)]
+        per_fold = [a for a in per_fold if not np.isnan(a)]
+        return float(np.mean(per_fold)) if per_fold else float("nan")
     n_pos, n_neg = int(y.sum()), int((~y).sum())
     if n_pos == 0 or n_neg == 0 or np.isnan(s).any():
         return float("nan")
@@ -44,8 +57,13 @@ def texture_of_cells(dominant_part: np.ndarray, parts: Mapping[int, Mapping[str,
 
 
 def cell_metrics(is_body: np.ndarray, predicted: np.ndarray, score: np.ndarray,
-                 texture: np.ndarray | None = None) -> dict[str, float]:
+                 texture: np.ndarray | None = None,
+                 fold: np.ndarray | None = None) -> dict[str, float]:
     """Every metric of METRICS for one judgement of q cells.
+
+    fold (`CellScores.fold`, out-of-fold scores only) makes `auroc` the mean of the
+    per-fold AUROCs (see `auroc`); the other metrics read the decisions, which are
+    comparable across folds, and are computed over all cells either way.
 
     texture (from `texture_of_cells`) restricts recall to the true body cells whose
     dominant part has the fine or the coarse texture. A NaN score (a classifier that
@@ -66,8 +84,9 @@ def cell_metrics(is_body: np.ndarray, predicted: np.ndarray, score: np.ndarray,
         "mcc": float((tp * tn - fp * fn) / np.sqrt(margins)) if margins > 0 else 0.0,
         "precision": _ratio(tp, tp + fp),
         "recall": tpr,
+        "fpr": _ratio(fp, fp + tn),   # world cells called body: the extraction's false positives
         "iou": _ratio(tp, tp + fp + fn),
-        "auroc": auroc(y, s),
+        "auroc": auroc(y, s, fold),
     }
     for kind in TEXTURES:
         part = y & (texture == kind) if texture is not None else np.zeros_like(y)
@@ -75,15 +94,25 @@ def cell_metrics(is_body: np.ndarray, predicted: np.ndarray, score: np.ndarray,
     return out
 
 
-def mean_and_ci(values, confidence: float = 0.95, n_resamples: int = 9999,
-                seed: int = 0) -> tuple[float, float, float, int]:
-    """(mean, low, high, n) over datasets, ignoring NaN (undefined) values.
+def mean_and_ci(values, confidence: float = 0.95) -> tuple[float, float, float, int]:
+    """(mean, low, high, n) over datasets (seeds), ignoring NaN (undefined) values.
 
-    The interval is the percentile bootstrap of the mean (scipy.stats.bootstrap):
-    with the handful of seeds a benchmark has, BCa's corrections are themselves noisy.
+    The interval is the Student t interval of the mean: mean -/+ t * s / sqrt(n), with
+    s the sample standard deviation (ddof = 1) and t the two-sided `confidence`
+    quantile of Student's t with n - 1 degrees of freedom (scipy.stats.t).
+    Why not the percentile bootstrap (used before): with n = 3 seeds the bootstrap
+    distribution of the mean cannot leave [min, max] of the seeds and returns about
+    that range, roughly a 75 % interval whatever `confidence` says. The t interval has
+    its nominal coverage for roughly normal per-seed values and is honest about small n
+    (it is wide: t = 4.30 for n = 3 at 95 %).
     Fewer than 2 values give no interval (NaN bounds); identical values give a
-    zero-width one.
+    zero-width one. A paired difference between two configurations run on the same
+    seeds is just mean_and_ci of the per-seed differences.
     """
+    from scipy.stats import t as student_t
+
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"confidence must be in (0, 1), got {confidence}")
     v = np.asarray(values, dtype=np.float64)
     v = v[~np.isnan(v)]
     n = int(v.size)
@@ -94,6 +123,5 @@ def mean_and_ci(values, confidence: float = 0.95, n_resamples: int = 9999,
         return mean, float("nan"), float("nan"), n
     if np.ptp(v) == 0:
         return mean, mean, mean, n
-    ci = bootstrap((v,), np.mean, confidence_level=confidence, n_resamples=n_resamples,
-                   method="percentile", rng=np.random.default_rng(seed)).confidence_interval
-    return mean, float(ci.low), float(ci.high), n
+    half = float(student_t.ppf(0.5 + confidence / 2, df=n - 1) * v.std(ddof=1) / np.sqrt(n))
+    return mean, mean - half, mean + half, n

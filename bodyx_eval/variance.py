@@ -1,17 +1,46 @@
-"""Observing variance: per posture cell and attribute, in one streaming pass, then log-normalized.
+"""Observing variance: per posture cell and attribute, in one streaming pass, then
+log-normalized into z.
 
 The paper's sigma_i^2(theta_j) is the variance of attribute i over all visits to cell j;
 for a vector attribute, the mean squared distance of the visits to their mean (the
 trace of the covariance). It is computed with Welford's update, one frame at a time,
 so memory grows with cells x attribute length and never with frames, and the result
 equals the batch computation (population variance, ddof = 0) to rounding.
+
+Two choices inside this stage decide verdicts, so both are explicit options here
+rather than fixed in the code:
+
+- **the failure policy** (`FAILURE_POLICIES`): what a visit on which an attribute
+  could not be measured (a failed stereo match) contributes. The pass keeps the
+  moments of the successful visits and the number of failed ones, so every policy is
+  derived afterwards from the same pass (`apply_failure_policy`);
+- **the normalization** (`NORMALIZATIONS`): how the log variances of different
+  attributes are brought to a common scale (`normalize`).
 """
 
 from __future__ import annotations
 
 import numpy as np
+from scipy.stats import rankdata
 
 DEFAULT_FLOOR_RATIO = 1e-3
+DEFAULT_MIN_VALID = 5
+
+FAILURE_POLICIES = ("zero", "exclude", "random")
+"""- `zero`: a failed visit counts as 0 px, "no measurable parallax" (the disparity of a
+  point at infinity). Its term grows with the square of the cell's mean disparity, so
+  it penalises near surfaces (the body) more than far ones.
+- `exclude`: the variance over the successful visits only; a cell with fewer than
+  `min_valid` successful visits has no value for that attribute (NaN) and is counted.
+- `random`: each failed visit is a uniform draw over the attribute's `failure_range`
+  (a naive matcher's answer on a surface it cannot match), drawn reproducibly from a seed.
+The share of failed visits is an attribute of its own (`match_failure`, whose observing
+variance is f(1 - f)), so "failures add variance" can be tested apart from the values."""
+
+NORMALIZATIONS = ("minmax", "standardize", "rank")
+"""How each attribute's log variance l is scaled across cells: `minmax` to [0, 1] (the
+paper's "normalized in the logarithmic scale", the default), `standardize` to mean 0 and
+standard deviation 1, `rank` to its empirical quantile in [0, 1]."""
 
 
 class CellWelford:
@@ -41,34 +70,95 @@ class CellWelford:
             return np.where(self.count > 0, self.m2 / np.maximum(self.count, 1), np.nan)
 
 
-def log_normalize(variance: np.ndarray, floor_ratio: float = DEFAULT_FLOOR_RATIO) -> np.ndarray:
-    """z (q, D): each column (attribute) log-scaled, then min-max scaled to [0, 1] across cells.
+def merge_moments(n_a: np.ndarray, mean_a: np.ndarray, m2_a: np.ndarray,
+                  n_b: np.ndarray, mean_b: np.ndarray, m2_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(n, m2) of the union of two groups of visits per cell (Chan et al. 1979):
+    m2 = m2_a + m2_b + |mean_b - mean_a|^2 n_a n_b / n. Shapes: n (q,), mean (q, M), m2 (q,).
+    An empty group (n = 0) contributes nothing, whatever its mean holds."""
+    n = n_a + n_b
+    mean_a = np.where(n_a[:, None] > 0, mean_a, 0.0)
+    mean_b = np.where(n_b[:, None] > 0, mean_b, 0.0)
+    gap = ((mean_b - mean_a) ** 2).sum(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cross = np.where(n > 0, gap * n_a * n_b / np.maximum(n, 1), 0.0)
+    return n, m2_a + m2_b + cross
 
-    For attribute i over the cells j:
+
+def apply_failure_policy(valid_count: np.ndarray, valid_mean: np.ndarray, valid_variance: np.ndarray,
+                         failed: np.ndarray, policy: str, value_range: tuple[float, float] | None = None,
+                         rng: np.random.Generator | None = None,
+                         min_valid: int = DEFAULT_MIN_VALID) -> np.ndarray:
+    """(q,) observing variance of one attribute under a failure policy.
+
+    valid_count, valid_variance (q,), valid_mean (q, M): the moments of the successful
+    visits; failed (q,): the number of failed visits. With no failures every policy
+    gives the plain variance. `random` needs `value_range` and `rng`.
+    """
+    if policy not in FAILURE_POLICIES:
+        raise ValueError(f"failure policy must be one of {', '.join(FAILURE_POLICIES)}, got {policy!r}")
+    valid_count = np.asarray(valid_count, dtype=np.int64)
+    failed = np.asarray(failed, dtype=np.int64)
+    valid_m2 = np.where(valid_count > 0, np.nan_to_num(valid_variance) * valid_count, 0.0)
+    if policy == "exclude":
+        return np.where(valid_count >= min_valid, np.where(valid_count > 0, valid_m2 / np.maximum(valid_count, 1), 0.0),
+                        np.nan)
+    dim = valid_mean.shape[1]
+    if policy == "zero":
+        fill_mean, fill_m2 = np.zeros((len(failed), dim)), np.zeros(len(failed))
+    else:
+        if value_range is None or rng is None:
+            raise ValueError("the 'random' failure policy needs the attribute's value_range and a random generator")
+        low, high = value_range
+        fill_mean, fill_m2 = np.zeros((len(failed), dim)), np.zeros(len(failed))
+        for cell in np.flatnonzero(failed):
+            draws = rng.uniform(low, high, size=(int(failed[cell]), dim))
+            fill_mean[cell] = draws.mean(axis=0)
+            fill_m2[cell] = ((draws - fill_mean[cell]) ** 2).sum()
+    n, m2 = merge_moments(valid_count, valid_mean, valid_m2, failed, fill_mean, fill_m2)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(n > 0, m2 / np.maximum(n, 1), np.nan)
+
+
+def normalize(variance: np.ndarray, method: str = "minmax", floor_ratio: float = DEFAULT_FLOOR_RATIO) -> np.ndarray:
+    """z (q, D): each column (attribute) log-scaled, then scaled across cells by `method`.
+
+    For attribute i over the cells j with a value (NaN cells stay NaN):
         eps_i  = floor_ratio * median_j { sigma_ij^2 : sigma_ij^2 > 0 }
         l_ij   = log10(sigma_ij^2 + eps_i)
-        z_ij   = (l_ij - min_j l_ij) / (max_j l_ij - min_j l_ij)
-    The floor eps_i keeps a cell whose attribute never changed (variance exactly 0, e.g.
-    disparity that failed on every visit) from sitting at log 0 = -inf and squashing all
-    other cells into one end of the range; relative to the attribute's own median it
-    is unit-free, so it treats every attribute alike (default: three decades below the
-    median). Min-max to [0, 1] gives every attribute the same range, which the
-    paper's "normalized in the logarithmic scale" asks for. A column whose cells all
-    have the same value maps to 0; a column with no positive variance is all 0.
+    then `minmax`: (l - min l) / (max l - min l); `standardize`: (l - mean l) / std l;
+    `rank`: (rank of l - 1) / (cells - 1), ties averaged. The floor eps_i keeps a cell
+    whose attribute never changed (variance exactly 0) from sitting at log 0 = -inf and
+    squashing every other cell into one end of the range; relative to the attribute's
+    own median it is unit-free. A column whose cells all have the same value maps to 0;
+    a column with no positive variance is all 0.
     """
+    if method not in NORMALIZATIONS:
+        raise ValueError(f"normalization must be one of {', '.join(NORMALIZATIONS)}, got {method!r}")
     variance = np.asarray(variance, dtype=np.float64)
     if variance.ndim != 2:
         raise ValueError(f"variance must be (cells, attributes), got shape {variance.shape}")
-    if np.isnan(variance).any() or (variance < 0).any():
-        raise ValueError("variance must be finite and non-negative")
-    z = np.zeros_like(variance)
+    if (variance < 0).any() or np.isinf(variance).any():
+        raise ValueError("variance must be non-negative (NaN = no value)")
+    z = np.full_like(variance, np.nan)
     for i in range(variance.shape[1]):
-        column = variance[:, i]
+        has = ~np.isnan(variance[:, i])
+        column = variance[has, i]
+        z[has, i] = 0.0
         positive = column[column > 0]
         if positive.size == 0:
             continue
         logged = np.log10(column + floor_ratio * np.median(positive))
-        span = logged.max() - logged.min()
-        if span > 0:
-            z[:, i] = (logged - logged.min()) / span
+        if np.ptp(logged) == 0:
+            continue
+        if method == "minmax":
+            z[has, i] = (logged - logged.min()) / np.ptp(logged)
+        elif method == "standardize":
+            z[has, i] = (logged - logged.mean()) / logged.std()
+        else:
+            z[has, i] = (rankdata(logged) - 1) / max(len(logged) - 1, 1)
     return z
+
+
+def log_normalize(variance: np.ndarray, floor_ratio: float = DEFAULT_FLOOR_RATIO) -> np.ndarray:
+    """The paper's normalization: `normalize(variance, "minmax", floor_ratio)`."""
+    return normalize(variance, "minmax", floor_ratio)

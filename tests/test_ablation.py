@@ -12,16 +12,28 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from bodyx_eval.ablation import AGGREGATE, attribute_subsets, dataset_label, evaluate_table
-from bodyx_eval.cells import CellTable
+import bodyx_eval.cells
+from bodyx_eval.ablation import AGGREGATE, AblationSettings, attribute_subsets, dataset_label, evaluate_table
+from bodyx_eval.ablation import _plan as plan_dataset
+from bodyx_eval.cells import CellTable, cell_table_key
+from bodyx_eval.classifiers import classifier_names, get_classifier
 from bodyx_eval.cli import main
+from bodyx_eval.dataset import Dataset
+from bodyx_eval.errors import BodyxError
 from bodyx_eval.metrics import METRICS
 
 PAPER4 = ["disparity", "luminance", "chroma", "edge"]
-ROWS_PER_DATASET = 15 * 6 + 4     # 15 subsets × 6 classifiers + hebbian on 4 singles
+# what the `ablated` fixture runs: the paper's four, every failure policy, two normalizations
+NORMS = ["minmax", "rank"]
+SETTINGS = AblationSettings(attributes=tuple(PAPER4), quantizer={"name": "grid", "bins": [4, 3]},
+                            normalizations=tuple(NORMS))
+ROWS_PER_DATASET = sum(
+    1 for _, _, classifiers in SETTINGS.evaluations() for subset in attribute_subsets(PAPER4)
+    for c in classifiers if len(subset) == 1 or not get_classifier(c).single_attribute)
 # the tiny preset has 120 frames: a coarse grid keeps ≥ 5 visits per posture cell
 TINY_GRID = '{"name": "grid", "bins": [4, 3]}'
-FIGURES = ({f"hist-{a}" for a in PAPER4}
+FIGURES = ({f"hist-disparity-{p}" for p in ("zero", "exclude", "random")}
+           | {f"hist-{a}" for a in PAPER4[1:]}
            | {"scatter-disparity-luminance", "correction-image", "truth", "extracted-disparity",
               "extracted-luminance", "extracted-disparity+luminance",
               "extracted-disparity+luminance+chroma+edge"})
@@ -46,9 +58,16 @@ def two_datasets(tiny_dataset, tmp_path_factory) -> list[Path]:
 def ablated(two_datasets, tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("reports") / "tiny"
     rc = main(["ablate", *map(str, two_datasets), "--out", str(out), "--quantizer", TINY_GRID,
-               "--workers", "2"])
+               "--attributes", *PAPER4, "--normalization", *NORMS, "--workers", "2"])
     assert rc == 0
     return out
+
+
+def test_settings_run_every_classifier_under_the_primary_normalization_only():
+    runs = SETTINGS.evaluations()
+    assert [(p, n) for p, n, _ in runs] == [(p, n) for p in ("zero", "exclude", "random") for n in NORMS]
+    assert all(set(c) == set(classifier_names()) for _, n, c in runs if n == "minmax")
+    assert all(c == ("paper", "gmm-map") for _, n, c in runs if n == "rank")
 
 
 def test_ablate_writes_every_file(ablated, two_datasets):
@@ -72,28 +91,72 @@ def test_csv_has_every_row_and_matches_the_cached_tables(ablated):
     run = json.loads((ablated / "run.json").read_text())
     table = CellTable.load(ablated / run["datasets"][0]["table"])
     assert table.attributes == PAPER4 and table.q > 0
-    recomputed = {(r["attributes"], r["classifier"]): r
-                  for r in evaluate_table(table, attribute_subsets(PAPER4), ["paper", "lda-oracle"])}
-    for (attributes, classifier), row in recomputed.items():
-        written = per_dataset[(per_dataset["dataset"] == "tiny") & (per_dataset["attributes"] == attributes)
-                              & (per_dataset["classifier"] == classifier)].iloc[0]
-        for m in METRICS:
-            np.testing.assert_allclose(written[m], row[m], equal_nan=True, err_msg=f"{attributes} {classifier} {m}")
+    settings = AblationSettings(attributes=tuple(PAPER4), classifiers=("paper", "lda-oracle"),
+                                quantizer=SETTINGS.quantizer, normalizations=tuple(NORMS))
+    recomputed = evaluate_table(table, settings, scene="tiny")
+    for row in recomputed:
+        key = ("attributes", "classifier", "failure_policy", "normalization")
+        written = per_dataset[(per_dataset["dataset"] == "tiny")
+                              & np.logical_and.reduce([per_dataset[k] == row[k] for k in key])].iloc[0]
+        for m in (*METRICS, *(f"{m}_pure" for m in METRICS)):
+            np.testing.assert_allclose(written[m], row[m], equal_nan=True, err_msg=f"{row} {m}")
+    assert set(per_dataset["scene"]) == {"tiny"}
     # the two datasets are the same data, so the aggregate is their common value
     agg = frame[(frame["dataset"] == AGGREGATE) & (frame["classifier"] == "paper")
-                & (frame["attributes"] == "disparity+luminance")].iloc[0]
-    one = per_dataset[(per_dataset["classifier"] == "paper")
-                      & (per_dataset["attributes"] == "disparity+luminance")]
+                & (frame["attributes"] == "disparity+luminance") & (frame["failure_policy"] == "zero")
+                & (frame["normalization"] == "minmax")].iloc[0]
+    one = per_dataset[(per_dataset["classifier"] == "paper") & (per_dataset["attributes"] == "disparity+luminance")
+                      & (per_dataset["failure_policy"] == "zero") & (per_dataset["normalization"] == "minmax")]
     assert agg["n_datasets"] == 2
     np.testing.assert_allclose(agg["balanced_accuracy"], one["balanced_accuracy"].iloc[0])
     np.testing.assert_allclose(agg["balanced_accuracy_ci_low"], agg["balanced_accuracy_ci_high"])
 
 
-def test_lda_oracle_is_marked_as_using_labels(ablated):
+def test_ceilings_are_marked_as_using_labels_and_compared_with(ablated):
     md = (ablated / "ablation.md").read_text()
-    assert "lda-oracle †" in md and "uses the ground-truth labels" in md
+    assert "lda-oracle †" in md and "forest-oracle †" in md and "uses the ground-truth labels" in md
+    assert "## Ceilings" in md and "## Is there a separation at all?" in md
     frame = pd.read_csv(ablated / "ablation.csv")
-    assert set(frame.loc[frame["uses_labels"], "classifier"]) == {"lda-oracle"}
+    assert set(frame.loc[frame["uses_labels"], "classifier"]) == {"lda-oracle", "forest-oracle"}
+    agg = frame[(frame["dataset"] == AGGREGATE) & ~frame["uses_labels"]]
+    ceilings = agg["ceiling"].fillna("")   # empty where no ceiling could be scored (tiny data)
+    assert ceilings.isin(["lda-oracle", "forest-oracle", ""]).all() and (ceilings != "").mean() > 0.5
+    flagged = agg[agg["beats_ceiling"].astype(bool)]
+    assert flagged.empty or "beat the best supervised ceiling" in md
+    for column in ("fit_stability", "bic_gain", "separated", "n_pure", "balanced_accuracy_pure"):
+        assert column in frame.columns
+    paper = frame[(frame["classifier"] == "paper") & (frame["dataset"] != AGGREGATE)]
+    assert paper["fit_stability"].dropna().between(0, 1).all() and paper["fit_stability"].notna().any()
+
+
+def test_cache_key_ignores_wall_clock_totals_but_not_data_or_code(tiny_dataset, tmp_path, monkeypatch):
+    manifest = Dataset.open(tiny_dataset, verify_checksums=False).manifest
+    build = SETTINGS.table_build()
+    key = cell_table_key(manifest, ["parquet"], build)
+    resumed = json.loads(json.dumps(manifest))
+    resumed["totals"]["seconds"] = 12345.0          # a --resume rerun rewrites the manifest's totals
+    assert cell_table_key(resumed, ["parquet"], build) == key
+    changed = json.loads(json.dumps(manifest))
+    changed["shards"][0]["sha256"] = "0" * 64       # other data
+    assert cell_table_key(changed, ["parquet"], build) != key
+    assert cell_table_key(manifest, ["parquet"], {**build, "max_frames": 10}) != key
+    monkeypatch.setattr(bodyx_eval.cells, "evaluation_code_version", lambda: "another-version")
+    assert cell_table_key(manifest, ["parquet"], build) != key   # an attribute / quantizer / truth changed
+
+
+def test_a_stale_cache_is_rejected_and_rebuilt(tiny_dataset, tmp_path):
+    out = tmp_path / "stale"
+    plan = plan_dataset(tiny_dataset, out, SETTINGS)
+    assert main(["ablate", str(tiny_dataset), "--out", str(out), "--quantizer", TINY_GRID, "--attributes", *PAPER4,
+                 "--classifiers", "paper", "--normalization", "minmax", "--figures", "none"]) == 0
+    table = CellTable.load(plan.table_path, expect_key=plan.key)
+    table.key = "0123456789abcdef"                   # e.g. a committed cache from older evaluation code
+    table.save(plan.table_path)
+    with pytest.raises(BodyxError, match="stale"):
+        CellTable.load(plan.table_path, expect_key=plan.key)
+    assert main(["ablate", str(tiny_dataset), "--out", str(out), "--quantizer", TINY_GRID, "--attributes", *PAPER4,
+                 "--classifiers", "paper", "--normalization", "minmax", "--figures", "none"]) == 0
+    assert CellTable.load(plan.table_path).key == plan.key
 
 
 def test_rerun_reuses_the_cached_table_and_gives_the_same_numbers(ablated, tiny_dataset, tmp_path, capsys):
@@ -102,12 +165,13 @@ def test_rerun_reuses_the_cached_table_and_gives_the_same_numbers(ablated, tiny_
     cached = [p for p in (out / "cache").glob("*.npz") if p.name.startswith("tiny-") and "copy" not in p.name]
     assert len(cached) == 1
     before = cached[0].stat().st_mtime_ns
-    rc = main(["ablate", str(tiny_dataset), "--out", str(out), "--quantizer", TINY_GRID, "--figures", "none"])
+    rc = main(["ablate", str(tiny_dataset), "--out", str(out), "--quantizer", TINY_GRID, "--figures", "none",
+               "--attributes", *PAPER4, "--normalization", *NORMS])
     assert rc == 0
     assert cached[0].stat().st_mtime_ns == before          # loaded, not rebuilt
     first, second = pd.read_csv(ablated / "ablation.csv"), pd.read_csv(out / "ablation.csv")
     assert len(second) == 2 * ROWS_PER_DATASET             # one dataset's rows + the aggregates
-    columns = ["attributes", "classifier", *METRICS]
+    columns = ["attributes", "classifier", "failure_policy", "normalization", *METRICS]
     pd.testing.assert_frame_equal(second[second["dataset"] == "tiny"].reset_index(drop=True)[columns],
                                   first[first["dataset"] == "tiny"].reset_index(drop=True)[columns])
     assert "ablate" in capsys.readouterr().err               # the progress bar, on stderr
@@ -116,7 +180,8 @@ def test_rerun_reuses_the_cached_table_and_gives_the_same_numbers(ablated, tiny_
 def test_one_frame_bar_counts_the_frames_of_every_worker(two_datasets, tmp_path, capsys):
     out = tmp_path / "bar"
     assert main(["ablate", *map(str, two_datasets), "--out", str(out), "--quantizer", TINY_GRID,
-                 "--classifiers", "paper", "--figures", "none", "--workers", "2"]) == 0
+                 "--classifiers", "paper", "--figures", "none", "--workers", "2", "--attributes", *PAPER4,
+                 "--normalization", "minmax"]) == 0
     err = capsys.readouterr().err
     frames = 2 * CellTable.load(next((out / "cache").glob("*.npz"))).n_frames
     final = err.replace("\r", "\n").strip().splitlines()[-2]   # the bar's last state, before "wrote"
@@ -159,7 +224,8 @@ def test_paper_scale_data_finds_the_body_far_better_than_chance(tmp_path):
                      "--frames-per-episode", "250", "--workers", "2")
     out = tmp_path / "paper"
     assert main(["ablate", str(dataset), "--out", str(out), "--classifiers", "paper", "chance",
-                 "--quantizer", '{"name": "grid", "bins": 10}', "--figures", "none"]) == 0
+                 "--quantizer", '{"name": "grid", "bins": 10}', "--figures", "none", "--attributes", *PAPER4,
+                 "--failure-policy", "zero", "--normalization", "minmax"]) == 0
     frame = pd.read_csv(out / "ablation.csv")
     def row(classifier):
         return frame[(frame["dataset"] != AGGREGATE) & (frame["classifier"] == classifier)

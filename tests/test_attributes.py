@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import inspect
+
 import cv2
 import numpy as np
 import pytest
@@ -13,7 +15,9 @@ from bodyx_eval.attributes import (
     get_attribute,
 )
 from bodyx_eval.attributes.edge import EdgeDirection
+from bodyx_eval.attributes.edge_tensor import EdgeTensor
 from bodyx_eval.errors import BodyxError
+from bodyx_eval.variance import CellWelford
 
 W, H = 96, 72
 REGION = CentreRegion.centred(W, H, 8)
@@ -47,6 +51,17 @@ def edge_frame(phi: float, contrast: float = 120.0) -> dict:
     return {"left_rgb": rgb(128 + 0.5 * contrast * np.tanh(signed / 1.5))}
 
 
+def noise_pair(seed: int, sigma: float = 2.0) -> dict:
+    """Sensor noise only, no texture: stereo matching must fail."""
+    rng = np.random.default_rng(seed)
+    return {"left_rgb": rgb(128 + rng.normal(0, sigma, (H, W))), "right_rgb": rgb(128 + rng.normal(0, sigma, (H, W)))}
+
+
+def observing_variance(vectors) -> float:
+    x = np.asarray(vectors, dtype=np.float64)
+    return float(((x - x.mean(axis=0)) ** 2).sum(axis=1).mean())
+
+
 def prepared(name: str, **params):
     attr = get_attribute(name, **params)
     attr.prepare(CAMERAS, REGION)
@@ -62,11 +77,21 @@ def test_registry_holds_the_paper_attributes_and_at_least_two_more():
 
 
 @pytest.mark.parametrize("name", sorted(ATTRIBUTES))
-def test_every_attribute_returns_a_finite_float64_vector_of_its_dim(name):
+@pytest.mark.parametrize("textured", [True, False])
+def test_every_attribute_returns_a_float64_vector_of_its_dim_finite_unless_failed(name, textured):
     attr = prepared(name)
-    frame = random_dot_pair(5)
+    frame = random_dot_pair(5) if textured else noise_pair(4)
+    value, failed = attr.evaluate(frame, REGION)
     x = attr(frame, REGION)
-    assert x.dtype == np.float64 and x.shape == (attr.dim,) and np.isfinite(x).all()
+    assert x.dtype == np.float64 and x.shape == (attr.dim,)
+    np.testing.assert_array_equal(x, value)
+    if failed:  # NaN only together with failed=True, and only for attributes that can fail
+        assert attr.can_fail and np.isnan(x).all()
+    else:
+        assert np.isfinite(x).all()
+    if textured:
+        assert not failed
+    assert (attr.failure_range() is None) == (not attr.can_fail)
     assert set(attr.columns) <= set(frame)
 
 
@@ -102,17 +127,56 @@ def test_disparity_of_a_shifted_random_dot_pair_is_the_shift(matcher, d):
 
 
 @pytest.mark.parametrize("matcher", ["sgbm", "bm"])
-def test_disparity_fails_explicitly_on_an_untextured_pair(matcher):
-    rng = np.random.default_rng(1)
-    frame = {
-        "left_rgb": rgb(128 + rng.normal(0, 2.0, (H, W))),  # sensor noise only, no texture
-        "right_rgb": rgb(128 + rng.normal(0, 2.0, (H, W))),
-    }
-    attr = prepared("disparity", matcher=matcher, failed_value=0.0)
+def test_disparity_reports_a_failure_on_an_untextured_pair_and_fills_nothing_in(matcher):
+    frame = noise_pair(1)
+    attr = prepared("disparity", matcher=matcher)
     value, failed = attr.evaluate(frame, REGION)
-    assert failed and value[0] == 0.0
-    # the call interface returns the same sentinel
-    assert attr(frame, REGION)[0] == 0.0
+    assert failed and value.shape == (1,) and np.isnan(value[0])
+    # the call interface and measure say the same
+    assert np.isnan(attr(frame, REGION)[0]) and np.isnan(attr.measure(frame, REGION)[0])
+    with pytest.raises(BodyxError, match="unknown parameter"):
+        get_attribute("disparity", failed_value=0.0)
+
+
+def test_disparity_failure_range_is_its_search_range_after_prepare():
+    attr = get_attribute("disparity", min_depth=0.5)
+    with pytest.raises(RuntimeError, match="prepare"):
+        attr.failure_range()
+    attr.prepare(CAMERAS, REGION)
+    assert attr.failure_range() == (0.0, float(attr.num_disparities)) == (0.0, 16.0)
+    assert prepared("luminance").failure_range() is None
+
+
+# --- match failure ---------------------------------------------------------------------
+@pytest.mark.parametrize("matcher", ["sgbm", "bm"])
+def test_match_failure_is_one_on_an_untextured_pair_and_zero_on_a_textured_one(matcher):
+    attr = prepared("match_failure", matcher=matcher)
+    assert not attr.can_fail and attr.dim == 1 and attr.failure_range() is None
+    assert attr.evaluate(noise_pair(1), REGION) == (pytest.approx([1.0]), False)
+    np.testing.assert_array_equal(attr(noise_pair(1), REGION), [1.0])
+    np.testing.assert_array_equal(attr(random_dot_pair(7, noise=1.0), REGION), [0.0])
+
+
+def test_match_failure_follows_disparitys_rule_and_parameters():
+    assert inspect.signature(ATTRIBUTES["match_failure"].__init__).parameters.keys() == \
+        inspect.signature(ATTRIBUTES["disparity"].__init__).parameters.keys()
+    params = {"matcher": "bm", "texture_threshold": 0.0, "min_valid_fraction": 0.3, "min_depth": 0.5}
+    mf, disp = prepared("match_failure", **params), prepared("disparity", **params)
+    assert mf.params == disp.params
+    for frame in (noise_pair(2), noise_pair(3, sigma=6.0), random_dot_pair(4)):
+        assert mf(frame, REGION)[0] == float(disp.evaluate(frame, REGION)[1])
+
+
+def test_match_failure_variance_is_the_bernoulli_variance_of_the_failure_share():
+    attr = prepared("match_failure")
+    frames = [noise_pair(10 + k) for k in range(3)] + [random_dot_pair(k, seed=k) for k in range(7)]
+    welford = CellWelford(n_cells=2, dim=1)
+    for frame in frames:
+        welford.update(0, attr(frame, REGION))
+    for frame in frames[:3]:  # a cell on which matching always fails
+        welford.update(1, attr(frame, REGION))
+    f = 3 / 10
+    np.testing.assert_allclose(welford.variance(), [f * (1 - f), 0.0], atol=1e-12)
 
 
 def test_disparity_texture_threshold_is_what_rejects_noise():
@@ -158,20 +222,62 @@ def test_chroma_of_grey_is_zero_and_of_red_is_positive_v():
     assert u == pytest.approx(0.492 * (0 - y)) and v == pytest.approx(0.877 * (255 - y))
 
 
-# --- edge direction --------------------------------------------------------------------
+# --- edge direction (edge: the paper's mean orientation; edge_tensor: coherence-weighted) ---
+EDGES = ("edge", "edge_tensor")
+
+
+@pytest.mark.parametrize("name", EDGES)
 @pytest.mark.parametrize("phi", np.deg2rad([0, 20, 45, 90, 133, 170]))
-def test_edge_direction_recovers_the_angle_and_ignores_pi(phi):
-    attr = prepared("edge")
+def test_edge_direction_recovers_the_angle_and_ignores_pi(name, phi):
+    attr = prepared(name)
     e = attr(edge_frame(phi), REGION)
     e_flipped = attr(edge_frame(phi + np.pi), REGION)
     np.testing.assert_allclose(e, e_flipped, atol=1e-9)  # phi and phi + pi: the same edge
     assert np.linalg.norm(e) > 0.9  # a single straight edge is fully coherent
-    err = abs((EdgeDirection.angle(e) - phi + np.pi / 2) % np.pi - np.pi / 2)
+    err = abs((ATTRIBUTES[name].angle(e) - phi + np.pi / 2) % np.pi - np.pi / 2)
     assert err < np.deg2rad(2.0)
 
 
-def test_edge_variance_is_zero_across_pi_and_large_for_random_directions():
+@pytest.mark.parametrize("phi", np.deg2rad([0, 20, 45, 90, 133, 170]))
+def test_edge_is_the_unit_doubled_angle_vector_of_a_straight_edge(phi):
     attr = prepared("edge")
+    e = attr(edge_frame(phi), REGION)
+    assert np.linalg.norm(e) == pytest.approx(1.0, abs=1e-12)
+    np.testing.assert_allclose(e, [np.cos(2 * phi), np.sin(2 * phi)], atol=0.05)
+    np.testing.assert_allclose(attr(edge_frame(phi + np.pi), REGION), e, atol=1e-9)
+
+
+@pytest.mark.parametrize("phi", np.deg2rad([0, 20, 45, 90, 133, 170]))
+def test_edge_does_not_depend_on_contrast(phi):
+    attr = prepared("edge")
+    low, high = attr(edge_frame(phi, contrast=30.0), REGION), attr(edge_frame(phi, contrast=240.0), REGION)
+    assert np.linalg.norm(low) == pytest.approx(1.0) and np.linalg.norm(high) == pytest.approx(1.0)
+    np.testing.assert_allclose(low, high, atol=0.05)  # equal up to the 8-bit rounding of the edge
+
+
+def test_noise_has_a_random_mean_orientation_under_edge_but_a_small_vector_under_edge_tensor():
+    # A patch without structure: `edge` sees a random orientation per draw (world-like),
+    # `edge_tensor` a near-zero vector per draw, i.e. a low variance (the difference
+    # that made `edge` follow the paper's unweighted mean).
+    rng = np.random.default_rng(5)
+    draws = [{"left_rgb": rgb(128 + rng.normal(0, 20.0, (H, W)))} for _ in range(60)]
+    edge, tensor = prepared("edge"), prepared("edge_tensor")
+    assert observing_variance([edge(f, REGION) for f in draws]) > 0.5
+    assert observing_variance([tensor(f, REGION) for f in draws]) < 0.15
+
+
+def test_edge_skips_pixels_without_gradient():
+    # A vertical step in one corner of the patch: the flat rest of the patch has no
+    # orientation, so the mean is the step's orientation at full length.
+    g = np.full((H, W), 100.0)
+    g[:, REGION.x0 + 6 :] = 160.0
+    e = prepared("edge")({"left_rgb": rgb(g)}, REGION)
+    np.testing.assert_allclose(e, [np.cos(np.pi), np.sin(np.pi)], atol=1e-12)  # phi = 90 deg
+
+
+@pytest.mark.parametrize("name", EDGES)
+def test_edge_variance_is_zero_across_pi_and_large_for_random_directions(name):
+    attr = prepared(name)
     same = np.stack([attr(edge_frame(0.3 + k * np.pi), REGION) for k in range(4)])
     assert ((same - same.mean(axis=0)) ** 2).sum(axis=1).mean() < 1e-12
     angles = np.linspace(0, np.pi, 8, endpoint=False)
@@ -179,8 +285,15 @@ def test_edge_variance_is_zero_across_pi_and_large_for_random_directions():
     assert ((spread - spread.mean(axis=0)) ** 2).sum(axis=1).mean() > 0.8
 
 
-def test_edge_of_a_uniform_patch_is_no_direction():
-    np.testing.assert_array_equal(prepared("edge")(uniform_frame(), REGION), [0.0, 0.0])
+@pytest.mark.parametrize("name", EDGES)
+def test_edge_of_a_uniform_patch_is_no_direction(name):
+    np.testing.assert_array_equal(prepared(name)(uniform_frame(), REGION), [0.0, 0.0])
+
+
+def test_edge_classes_keep_the_angle_helper_and_period():
+    for cls in (EdgeDirection, EdgeTensor):
+        assert cls.period == np.pi and cls.fixed_dim == 2
+        assert cls.angle(np.array([np.cos(2.4), np.sin(2.4)])) == pytest.approx(1.2)
 
 
 # --- extensions ------------------------------------------------------------------------

@@ -15,7 +15,7 @@ from bodyx_eval.dataset import Dataset
 from bodyx_eval.errors import BodyxError
 from bodyx_eval.quantizer import get_quantizer
 
-ATTRS = ["disparity", "luminance", "chroma", "edge", "lbp"]
+ATTRS = ["disparity", "luminance", "chroma", "edge", "lbp", "match_failure"]
 QUANT = {"name": "grid", "bins": 3}
 
 
@@ -35,17 +35,19 @@ def batch(tiny_dataset) -> dict:
         a.prepare(ds.cameras, region)
     cells = get_quantizer(QUANT).fit_transform(ds.joints())
     values = {a.name: [] for a in attrs}
-    failed, masks, patches = [], [], []
+    failed, masks, patches, episodes = [], [], [], []
     for frame in ds.iter_frames(["left_rgb", "right_rgb", "left_mask"]):
         for a in attrs:
             values[a.name].append(a.evaluate(frame, region)[0])
         failed.append(attrs[0].evaluate(frame, region)[1])
+        episodes.append(frame["episode"])
         masks.append(region.crop(frame["left_mask"]).copy())
         patches.append(patch.crop(frame["left_rgb"]).astype(np.float64))
     return {
         "cells": cells,
         "values": {k: np.stack(v) for k, v in values.items()},
         "failed": np.array(failed),
+        "episodes": np.array(episodes),
         "masks": np.stack(masks),
         "patches": np.stack(patches),
     }
@@ -53,7 +55,7 @@ def batch(tiny_dataset) -> dict:
 
 def test_table_shapes_and_bookkeeping(table, tiny_dataset):
     q, d = table.q, len(ATTRS)
-    assert table.attributes == ATTRS and table.variance.shape == (q, d) and table.z.shape == (q, d)
+    assert table.attributes == ATTRS and table.valid_variance.shape == (q, d) and table.normalized().shape == (q, d)
     assert table.grid_shape == (3, 3) and table.cell_coords.shape == (q, 2)
     assert table.varying_joints == [0, 1]  # the head; found from the data, the arm is held still
     assert table.counts.min() >= 3
@@ -65,8 +67,11 @@ def test_table_shapes_and_bookkeeping(table, tiny_dataset):
         "chroma": (q, 2),
         "edge": (q, 2),
         "lbp": (q, 10),
+        "match_failure": (q, 1),
     }
-    assert ((table.z >= 0) & (table.z <= 1)).all()
+    z = table.normalized()
+    assert ((z >= 0) & (z <= 1)).all()
+    assert table.failing == ["disparity"] and table.failure_ranges["disparity"][0] == 0.0
     assert np.all(np.diff(table.cell_ids) > 0)
 
 
@@ -75,10 +80,21 @@ def test_streaming_variance_and_means_equal_the_batch_computation(table, batch):
         visits = batch["cells"] == cell
         assert table.counts[i] == visits.sum()
         for k, name in enumerate(ATTRS):
-            x = batch["values"][name][visits]
-            assert table.variance[i, k] == pytest.approx(np.var(x, axis=0).sum(), rel=1e-9, abs=1e-12)
+            valid = visits & ~batch["failed"] if name == "disparity" else visits
+            x = batch["values"][name][valid]
+            assert table.valid_counts[i, k] == valid.sum()
+            if not valid.any():
+                assert np.isnan(table.valid_variance[i, k]) and np.isnan(table.mean_attribute[name][i]).all()
+                continue
+            assert table.valid_variance[i, k] == pytest.approx(np.var(x, axis=0).sum(), rel=1e-9, abs=1e-12)
             np.testing.assert_allclose(table.mean_attribute[name][i], x.mean(axis=0), rtol=1e-9, atol=1e-12)
+            # within-episode part: squared distances to each episode's own mean
+            within = sum(((x[e == batch["episodes"][valid]] - x[e == batch["episodes"][valid]].mean(axis=0)) ** 2).sum()
+                         for e in np.unique(batch["episodes"][valid])) / valid.sum()
+            assert table.within_variance[i, k] == pytest.approx(within, rel=1e-9, abs=1e-12)
         assert table.failed_match_share[i] == pytest.approx(batch["failed"][visits].mean())
+        f = batch["failed"][visits].mean()
+        assert table.valid_variance[i, ATTRS.index("match_failure")] == pytest.approx(f * (1 - f))
         mean_patch = np.clip(np.rint(batch["patches"][visits].mean(axis=0)), 0, 255)
         np.testing.assert_array_equal(table.mean_patch[i], mean_patch)
 
@@ -127,13 +143,29 @@ def test_save_load_round_trip(table, tmp_path):
     assert not list(tmp_path.glob("*.tmp"))
 
 
+def test_the_zero_policy_equals_the_variance_with_failures_as_zero(table, batch):
+    zero = table.observing_variance("zero")[:, 0]
+    for i, cell in enumerate(table.cell_ids):
+        x = np.where(batch["failed"], 0.0, batch["values"]["disparity"][:, 0])[batch["cells"] == cell]
+        assert zero[i] == pytest.approx(np.var(x), rel=1e-9, abs=1e-12)
+
+
+def test_policies_only_change_the_attributes_that_can_fail(table):
+    zero, exclude, rand = (table.observing_variance(p) for p in ("zero", "exclude", "random"))
+    np.testing.assert_array_equal(zero[:, 1:], exclude[:, 1:])
+    np.testing.assert_array_equal(zero[:, 1:], rand[:, 1:])
+    few = table.valid_counts[:, 0] < 5
+    assert np.array_equal(np.isnan(exclude[:, 0]), few)
+    np.testing.assert_array_equal(table.observing_variance("random", seed=1), table.observing_variance("random", seed=1))
+
+
 def test_subset_picks_z_columns_and_failed_share_needs_disparity(table, tiny_dataset):
-    np.testing.assert_array_equal(table.subset(["edge", "disparity"]), table.z[:, [3, 0]])
+    np.testing.assert_array_equal(table.subset(["edge", "disparity"]), table.normalized()[:, [3, 0]])
     with pytest.raises(BodyxError, match="no attribute"):
         table.subset(["depth"])
     without = build_cell_table(tiny_dataset, ["luminance"], quantizer=QUANT, min_visits=3, progress=False)
     assert np.isnan(without.failed_match_share).all()
-    np.testing.assert_allclose(without.z[:, 0], table.subset(["luminance"])[:, 0])
+    np.testing.assert_allclose(without.normalized()[:, 0], table.subset(["luminance"])[:, 0])
 
 
 def test_joint_names_do_not_change_the_result(table, tiny_dataset, tmp_path):
@@ -144,7 +176,7 @@ def test_joint_names_do_not_change_the_result(table, tiny_dataset, tmp_path):
     (renamed / "manifest.json").write_text(json.dumps(manifest))
     other = build_cell_table(renamed, ATTRS, quantizer=QUANT, min_visits=3, progress=False)
     np.testing.assert_array_equal(other.cell_ids, table.cell_ids)
-    np.testing.assert_array_equal(other.variance, table.variance)
+    np.testing.assert_array_equal(other.valid_variance, table.valid_variance)
 
 
 def test_progress_goes_to_the_callback_in_steps_and_adds_up(tiny_dataset, capsys):
@@ -162,3 +194,18 @@ def test_bad_attribute_requests_are_refused(tiny_dataset):
         build_cell_table(tiny_dataset, ["chroma", "chroma"], progress=False)
     with pytest.raises(BodyxError, match="not requested"):
         build_cell_table(tiny_dataset, ["chroma"], attribute_params={"disparity": {}}, progress=False)
+
+
+def test_world_change_is_the_between_episode_share_beyond_chance(table, batch):
+    """The median over cells of 1 - within/total minus (k - 1)/(n - 1), by hand."""
+    k = ATTRS.index("chroma")
+    excess = []
+    for i, cell in enumerate(table.cell_ids):
+        visits = batch["cells"] == cell
+        x, ep = batch["values"]["chroma"][visits], batch["episodes"][visits]
+        total = ((x - x.mean(axis=0)) ** 2).sum()
+        within = sum(((x[ep == e] - x[ep == e].mean(axis=0)) ** 2).sum() for e in np.unique(ep))
+        if total > 0:
+            excess.append(1 - within / total - (len(np.unique(ep)) - 1) / (len(x) - 1))
+        assert table.episode_counts[i, k] == len(np.unique(ep))
+    assert table.world_change()[k] == pytest.approx(np.median(excess))

@@ -7,13 +7,21 @@ import warnings
 import numpy as np
 import pytest
 from sklearn.metrics import balanced_accuracy_score, roc_auc_score
+from sklearn.mixture import GaussianMixture
 from sklearn.utils.estimator_checks import parametrize_with_checks
 from threadpoolctl import threadpool_limits
 
 from bodyx_eval.classifiers import classifier_names, get_classifier, make_classifier
 from bodyx_eval.classifiers._base import DegenerateInputWarning
+from bodyx_eval.classifiers._mixture import (
+    SEPARATION_BIC,
+    SEPARATION_STABILITY,
+    em_restarts,
+    sigma_floor,
+)
 from bodyx_eval.classifiers.otsu import otsu_threshold
-from bodyx_eval.classifiers.protocol import score_cells, spatial_groups
+from bodyx_eval.classifiers.protocol import DIAGNOSTICS, score_cells, spatial_groups
+from bodyx_eval.metrics import cell_metrics
 from bodyx_eval.errors import BodyxError
 
 
@@ -25,7 +33,9 @@ def one_blas_thread():
 
 
 UNSUPERVISED = [n for n in classifier_names() if not get_classifier(n).uses_labels]
+ORACLES = [n for n in classifier_names() if get_classifier(n).uses_labels]
 LEARNED_SPLIT = ["paper", "gmm-map", "kmeans", "otsu"]
+MIXTURES = ["paper", "gmm-map"]
 
 
 def two_gaussians(n_body=120, n_world=200, dim=2, seed=0):
@@ -149,6 +159,18 @@ def test_nan_is_a_clear_error(name):
         clf.fit(z, y) if get_classifier(name).uses_labels else clf.fit(z)
 
 
+@pytest.mark.parametrize("name", MIXTURES)
+def test_cells_on_few_distinct_values_are_degenerate_not_collapsed(name):
+    # two spikes of identical cells: every component of every restart sits on a spike
+    z = np.repeat([[0.1, 0.2], [0.8, 0.9]], [30, 50], axis=0)
+    with pytest.warns(DegenerateInputWarning, match="every EM restart collapsed a component"):
+        clf = make_classifier(name, random_state=0).fit(z)
+    assert clf.degenerate_ and clf.n_proper_ == 0 and clf.mixture_ is None
+    assert not clf.separated_
+    np.testing.assert_array_equal(clf.decision_function(z), 0.0)
+    np.testing.assert_array_equal(clf.predict(z), 0)
+
+
 def test_unknown_classifier_lists_the_valid_ones():
     with pytest.raises(BodyxError, match="unknown classifier 'gmm'.*paper.*lda-oracle"):
         get_classifier("gmm")
@@ -157,9 +179,114 @@ def test_unknown_classifier_lists_the_valid_ones():
 def test_registry_order_puts_the_method_first_and_the_bounds_last():
     names = classifier_names()
     assert names[0] == "paper"
-    assert names[-2:] == ["chance", "lda-oracle"]
-    assert set(names) == {"paper", "gmm-map", "kmeans", "otsu", "hebbian", "lda-oracle", "chance"}
-    assert [n for n in names if get_classifier(n).uses_labels] == ["lda-oracle"]
+    assert names[-3:] == ["chance", "forest-oracle", "lda-oracle"]
+    assert set(names) == {"paper", "gmm-map", "kmeans", "otsu", "hebbian", "chance",
+                          "forest-oracle", "lda-oracle"}
+    assert ORACLES == ["forest-oracle", "lda-oracle"]
+    assert all(get_classifier(n).summary.startswith("USES LABELS:") for n in ORACLES)
+
+
+# ---- the mixture cannot collapse onto a spike ------------------------------------------
+def spike_and_two_gaussians(dim, seed=0):
+    """The failure the audit found: 40 always-failed cells with identical z (= 0, a spike),
+    60 body cells N(0.4, 0.04²) and 100 world cells N(0.7, 0.08²) in every attribute.
+    Returns z and the part of each cell (0 spike, 1 low Gaussian, 2 high Gaussian)."""
+    rng = np.random.default_rng(seed)
+    z = np.vstack([np.zeros((40, dim)), rng.normal(0.4, 0.04, (60, dim)),
+                   rng.normal(0.7, 0.08, (100, dim))])
+    return z, np.repeat([0, 1, 2], [40, 60, 100])
+
+
+@pytest.mark.parametrize("dim", [1, 2])
+def test_plain_em_collapses_onto_the_spike(dim):
+    """What the floor guards against: scikit-learn's best-likelihood mixture puts one
+    component on the spike (variance = reg_covar) and lumps both Gaussians together."""
+    z, part = spike_and_two_gaussians(dim)
+    plain = GaussianMixture(n_components=2, n_init=50, reg_covar=1e-6, random_state=0).fit(z)
+    smallest = np.linalg.eigvalsh(plain.covariances_).min(axis=1)
+    assert smallest.min() == pytest.approx(1e-6, rel=1e-3)
+    on_spike = plain.predict(z) == np.argmin(smallest)
+    assert on_spike[part == 0].all() and not on_spike[part > 0].any()
+    # a floor alone does not help: the likelihood is still highest at the floor
+    floor_var = sigma_floor(z, 0.05) ** 2
+    floored = GaussianMixture(n_components=2, n_init=50, reg_covar=floor_var,
+                              random_state=0).fit(z)
+    assert np.linalg.eigvalsh(floored.covariances_).min() == pytest.approx(floor_var, rel=1e-3)
+    chosen = make_classifier("paper", random_state=0).fit(z).mixture_
+    assert floored.score(z) > chosen.score(z)   # so it must be rejected, not out-scored
+
+
+@pytest.mark.parametrize("dim", [1, 2])
+def test_mixture_rejects_the_collapse_and_tells_the_gaussians_apart(dim):
+    z, part = spike_and_two_gaussians(dim)
+    clf = make_classifier("paper", random_state=0).fit(z)
+    assert clf.degenerate_ is None
+    assert clf.sigma_floor_ == pytest.approx(0.05 * np.median(z.std(axis=0)))
+    smallest = np.linalg.eigvalsh(clf.mixture_.covariances_).min(axis=1)
+    assert smallest.min() > 2 * clf.sigma_floor_ ** 2          # no component at the floor
+    assert clf.mixture_.weights_.min() > 0.2
+    pred = clf.predict(z)
+    assert (pred[part == 2] == 0).mean() >= 0.95                # the high Gaussian is world
+    assert (pred[part == 1] == 1).mean() >= 0.90                # the low Gaussian is body
+    assert 0 < clf.n_proper_ < clf.n_init                       # some restarts did collapse
+    assert clf.separated_
+
+
+def test_variance_floor_falls_back_to_the_largest_spread():
+    z = np.c_[np.zeros(10), np.zeros(10), np.linspace(0, 1, 10)]   # median column std is 0
+    assert sigma_floor(z, 0.05) == pytest.approx(0.05 * z[:, 2].std())
+
+
+@pytest.mark.parametrize("data", ["spike", "blob"])
+def test_batched_em_restarts_are_scikit_learns_restarts(data):
+    """em_restarts runs all restarts at once for speed; each must be the fit that
+    GaussianMixture(n_init=1, init_params="random_from_data", random_state=seed) makes."""
+    rng = np.random.default_rng(3)
+    z = spike_and_two_gaussians(2)[0] if data == "spike" else rng.normal(size=(150, 4))
+    reg = sigma_floor(z, 0.05) ** 2
+    seeds = np.array([0, 1, 2, 3, 11, 12345, 2**31 - 2])
+    runs = em_restarts(z, seeds, reg_covar=reg, max_iter=500, tol=1e-4)
+    assert not runs.failed.any()
+    for r, seed in enumerate(seeds):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            gm = GaussianMixture(n_components=2, covariance_type="full", n_init=1,
+                                 init_params="random_from_data", reg_covar=reg, max_iter=500,
+                                 tol=1e-4, random_state=int(seed)).fit(z)
+        np.testing.assert_allclose(runs.weights[r], gm.weights_, rtol=1e-6, atol=1e-9)
+        np.testing.assert_allclose(runs.means[r], gm.means_, rtol=1e-6, atol=1e-9)
+        np.testing.assert_allclose(runs.covariances[r], gm.covariances_, rtol=1e-6, atol=1e-9)
+
+
+def test_one_gaussian_blob_is_not_separated():
+    rng = np.random.default_rng(10)
+    z = rng.multivariate_normal([0.5, 0.4], [[0.010, 0.004], [0.004, 0.008]], 300)
+    clf = make_classifier("paper", random_state=0).fit(z)
+    assert clf.bic_gain_ < SEPARATION_BIC
+    assert not clf.separated_
+
+
+def test_two_separated_gaussians_are_separated_and_stable():
+    z, _ = two_gaussians(seed=11)
+    clf = make_classifier("paper", random_state=0).fit(z)
+    assert clf.bic_gain_ >= SEPARATION_BIC and clf.fit_stability_ >= 0.9
+    assert clf.fit_stability_ >= SEPARATION_STABILITY and clf.separated_
+
+
+@pytest.mark.parametrize("name", MIXTURES)
+@pytest.mark.parametrize("data", ["two", "blob", "spike", "wide"])
+def test_fit_diagnostics_are_in_range(name, data):
+    rng = np.random.default_rng(12)
+    z = {"two": two_gaussians(seed=12)[0], "blob": rng.normal(size=(100, 2)),
+         "spike": spike_and_two_gaussians(1)[0], "wide": rng.normal(size=(150, 4))}[data]
+    clf = make_classifier(name, random_state=1).set_params(n_init=13).fit(z)
+    assert 0.0 <= clf.fit_stability_ <= 1.0
+    assert isinstance(clf.n_proper_, int) and 0 <= clf.n_proper_ <= 13
+    assert np.isfinite(clf.bic_gain_) and isinstance(clf.separated_, bool)
+    assert clf.separated_ == (clf.bic_gain_ >= SEPARATION_BIC
+                              and clf.fit_stability_ >= SEPARATION_STABILITY)
+    assert set(clf.get_params()) == {"n_init", "variance_floor", "max_iter", "tol",
+                                     "agreement", "random_state"}
 
 
 # ---- scikit-learn's estimator checks --------------------------------------------------
@@ -176,10 +303,16 @@ _IGNORES_Y = {
 
 
 def _expected_failures(estimator):
-    return {} if type(estimator).__name__ == "LdaOracle" else _IGNORES_Y
+    return {} if type(estimator).__name__ in {"LdaOracle", "ForestOracle"} else _IGNORES_Y
 
 
-@parametrize_with_checks([make_classifier(n, random_state=0) for n in classifier_names()],
+def _for_checks(name):
+    """The registered estimator; the forest with fewer trees (same code, ~100 fits)."""
+    estimator = make_classifier(name, random_state=0)
+    return estimator.set_params(n_estimators=20) if name == "forest-oracle" else estimator
+
+
+@parametrize_with_checks([_for_checks(n) for n in classifier_names()],
                          expected_failed_checks=_expected_failures)
 def test_sklearn_estimator_checks(estimator, check):
     with warnings.catch_warnings():
@@ -202,28 +335,89 @@ def test_spatial_groups_are_contiguous_blocks():
     np.testing.assert_array_equal(spatial_groups(np.zeros((5, 0), int)), np.arange(5))
 
 
-def test_oracle_scores_are_out_of_fold():
-    # labels unrelated to z: in-sample LDA would look better than chance, out-of-fold not
+@pytest.mark.parametrize("name", ORACLES)
+def test_oracle_scores_are_out_of_fold(name):
+    # labels unrelated to z: in-sample fits would look better than chance, out-of-fold not
     rng = np.random.default_rng(0)
     coords = grid_coords(16, 10)
     z = rng.normal(size=(len(coords), 4))
     y = rng.random(len(coords)) < 0.3
-    scores = score_cells("lda-oracle", z, y, coords, random_state=0)
+    scores = score_cells(name, z, y, coords, random_state=0)
     assert not np.isnan(scores.score).any() and scores.note == ""
     assert roc_auc_score(y, scores.score) < 0.65
+    assert cell_metrics(y, scores.predicted, scores.score, fold=scores.fold)["auroc"] < 0.65
 
 
-def test_oracle_separates_a_real_split_out_of_fold():
+@pytest.mark.parametrize("name", ORACLES)
+def test_oracle_separates_a_real_split_out_of_fold(name):
     z, y = two_gaussians(n_body=60, n_world=100, seed=8)
     coords = grid_coords(16, 10)
-    scores = score_cells("lda-oracle", z, y, coords)
+    scores = score_cells(name, z, y, coords)
     assert balanced_accuracy_score(y, scores.predicted) >= 0.95
 
 
-def test_oracle_without_two_classes_is_not_evaluated_and_says_why():
+@pytest.mark.parametrize("name", ORACLES)
+def test_oracle_without_two_classes_is_not_evaluated_and_says_why(name):
     z, _ = two_gaussians(n_body=60, n_world=100, seed=8)
-    scores = score_cells("lda-oracle", z, np.zeros(160, bool), grid_coords(16, 10))
+    scores = score_cells(name, z, np.zeros(160, bool), grid_coords(16, 10))
     assert np.isnan(scores.score).all() and "body and world" in scores.note
+
+
+def test_oracle_reports_the_fold_of_every_cell():
+    z, y = two_gaussians(n_body=60, n_world=100, seed=8)
+    groups = spatial_groups(grid_coords(16, 10))
+    scores = score_cells("lda-oracle", z, y, grid_coords(16, 10))
+    assert scores.fold is not None and scores.fold.shape == (160,)
+    assert set(np.unique(scores.fold)) == set(range(5))
+    for g in np.unique(groups):                  # a spatial block is never split
+        assert len(np.unique(scores.fold[groups == g])) == 1
+    assert scores.diagnostics == {}
+
+
+def test_unsupervised_scores_carry_the_fit_diagnostics():
+    z, y = two_gaussians(seed=9)
+    coords = grid_coords(16, 20)
+    paper = score_cells("paper", z, y, coords)
+    assert paper.fold is None and set(paper.diagnostics) == set(DIAGNOSTICS)
+    clf = make_classifier("paper", random_state=0).fit(z)
+    assert paper.diagnostics == {n: getattr(clf, f"{n}_") for n in DIAGNOSTICS}
+    assert type(paper.diagnostics["separated"]) is bool
+    assert score_cells("kmeans", z, y, coords).diagnostics == {}
+
+
+def test_lda_oracle_uses_equal_priors():
+    z, y = two_gaussians(n_body=60, n_world=140, seed=13)
+    clf = make_classifier("lda-oracle").fit(z, y)
+    np.testing.assert_array_equal(clf.lda_.priors_, [0.5, 0.5])
+
+
+def test_forest_oracle_decision_is_the_body_probability_minus_a_half():
+    z, y = two_gaussians(n_body=60, n_world=100, seed=14)
+    z[:20] += np.random.default_rng(0).normal(0, 0.3, (20, 2))   # some overlap
+    clf = make_classifier("forest-oracle", random_state=0).fit(z, y)
+    assert list(clf.classes_) == [0, 1]
+    np.testing.assert_allclose(clf.decision_function(z), clf.predict_proba(z)[:, 1] - 0.5)
+    np.testing.assert_array_equal(clf.predict(z), (clf.decision_function(z) > 0).astype(int))
+    forest = clf.forest_
+    assert (forest.n_estimators, forest.class_weight, forest.min_samples_leaf,
+            forest.n_jobs) == (100, "balanced", 2, 1)
+
+
+def test_forest_oracle_is_a_ceiling_where_the_truth_is_not_linear():
+    """Body cells in two clusters on either side of the world (in 2-D): no line
+    separates them, so the linear oracle is near chance and only the forest is a real
+    ceiling. Both out of fold over spatial blocks."""
+    rng = np.random.default_rng(15)
+    coords = grid_coords(16, 12)
+    n = len(coords)
+    y = rng.random(n) < 0.35
+    side = rng.random(n) < 0.5
+    centre = np.where(y[:, None], np.where(side[:, None], [0.15, 0.2], [0.85, 0.8]), [0.5, 0.5])
+    z = centre + rng.normal(0, 0.07, (n, 2))
+    ba = {name: balanced_accuracy_score(y, score_cells(name, z, y, coords).predicted)
+          for name in ORACLES}
+    assert ba["forest-oracle"] >= 0.9
+    assert ba["forest-oracle"] > ba["lda-oracle"] + 0.25
 
 
 @pytest.mark.parametrize("name", UNSUPERVISED)

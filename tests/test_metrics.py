@@ -1,9 +1,10 @@
 """The metrics equal scikit-learn's on the same labels; undefined cases are explicit;
-the bootstrap interval behaves."""
+the t interval over seeds behaves."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy import stats as scipy_stats
 from sklearn import metrics as skm
 
 from bodyx_eval.metrics import METRICS, auroc, cell_metrics, mean_and_ci, texture_of_cells
@@ -26,6 +27,7 @@ def test_metrics_equal_scikit_learn(seed):
     assert m["precision"] == pytest.approx(skm.precision_score(y, pred))
     assert m["recall"] == pytest.approx(skm.recall_score(y, pred))
     assert m["iou"] == pytest.approx(skm.jaccard_score(y, pred))
+    assert m["fpr"] == pytest.approx(1 - skm.recall_score(~y.astype(bool), ~pred.astype(bool)))
     assert m["auroc"] == pytest.approx(skm.roc_auc_score(y, score))
 
 
@@ -67,6 +69,44 @@ def test_a_nan_score_makes_every_metric_nan():
     assert set(cell_metrics(y, pred, np.zeros(len(y)))) == set(METRICS)
 
 
+def two_folds_on_different_scales():
+    """Two fold models that each rank their own cells well but output scores on
+    different scales: fold 1's scores are all far above fold 0's."""
+    rng = np.random.default_rng(2)
+    y = np.r_[rng.random(60) < 0.3, rng.random(60) < 0.3]
+    score = rng.normal(size=120) + 2.0 * y
+    fold = np.repeat([0, 1], 60)
+    score[fold == 1] = 10 + 0.01 * score[fold == 1]   # fold 1: world cells above fold 0's body
+    return y, score, fold
+
+
+def test_out_of_fold_auroc_is_the_mean_over_folds_not_pooled():
+    y, score, fold = two_folds_on_different_scales()
+    per_fold = [skm.roc_auc_score(y[fold == k], score[fold == k]) for k in (0, 1)]
+    pooled = skm.roc_auc_score(y, score)
+    assert pooled < np.mean(per_fold) - 0.1
+    assert auroc(y, score, fold) == pytest.approx(np.mean(per_fold))
+    m = cell_metrics(y, score > 0.5, score, fold=fold)
+    assert m["auroc"] == pytest.approx(np.mean(per_fold))
+    assert cell_metrics(y, score > 0.5, score)["auroc"] == pytest.approx(pooled)
+    # the decision metrics do not depend on the folds
+    without = cell_metrics(y, score > 0.5, score)
+    assert {k: v for k, v in m.items() if k != "auroc"} == pytest.approx(
+        {k: v for k, v in without.items() if k != "auroc"}, nan_ok=True)
+
+
+def test_out_of_fold_auroc_skips_folds_with_one_class():
+    y, score, fold = two_folds_on_different_scales()
+    fold = fold.copy()
+    fold[(fold == 1) & ~y] = 2                 # fold 1 is all body, fold 2 all world
+    assert auroc(y, score, fold) == pytest.approx(skm.roc_auc_score(y[fold == 0], score[fold == 0]))
+    one_class_folds = np.where(y, 0, 1)
+    assert np.isnan(auroc(y, score, one_class_folds))
+    assert auroc(y, score, np.zeros(len(y), int)) == pytest.approx(skm.roc_auc_score(y, score))
+    score[3] = np.nan
+    assert np.isnan(auroc(y, score, fold))
+
+
 def test_mean_and_ci_brackets_the_mean_and_narrows_with_agreement():
     rng = np.random.default_rng(1)
     wide = rng.normal(0.7, 0.1, 8)
@@ -78,4 +118,28 @@ def test_mean_and_ci_brackets_the_mean_and_narrows_with_agreement():
     m1, l1, h1, n1 = mean_and_ci([0.6, np.nan])
     assert (m1, n1) == (0.6, 1) and np.isnan(l1) and np.isnan(h1)
     assert mean_and_ci([np.nan])[3] == 0
-    assert mean_and_ci(wide, seed=5) == mean_and_ci(wide, seed=5)
+
+
+@pytest.mark.parametrize("confidence", [0.9, 0.95, 0.99])
+def test_mean_and_ci_is_the_student_t_interval(confidence):
+    sample = np.array([0.61, 0.74, 0.58, 0.69, 0.80, np.nan])
+    v = sample[~np.isnan(sample)]
+    n, mean, s = len(v), v.mean(), v.std(ddof=1)
+    half = scipy_stats.t.ppf(0.5 + confidence / 2, n - 1) * s / np.sqrt(n)
+    got = mean_and_ci(sample, confidence=confidence)
+    assert got == pytest.approx((mean, mean - half, mean + half, n), rel=1e-12)
+    lo, hi = scipy_stats.t.interval(confidence, n - 1, loc=mean, scale=scipy_stats.sem(v))
+    assert got[1:3] == pytest.approx((lo, hi), rel=1e-12)
+
+
+def test_mean_and_ci_is_honest_about_three_seeds_and_undefined_for_one():
+    mean, lo, hi, n = mean_and_ci([0.5, 0.6, 0.7])
+    assert n == 3 and mean == pytest.approx(0.6)
+    assert lo < 0.5 and hi > 0.7          # wider than [min, max], which a bootstrap returns
+    assert hi - lo == pytest.approx(2 * 4.302652729911275 * 0.1 / np.sqrt(3))
+    m1, l1, h1, n1 = mean_and_ci([0.42])
+    assert (m1, n1) == (0.42, 1) and np.isnan(l1) and np.isnan(h1)
+    with pytest.raises(TypeError):
+        mean_and_ci([0.5, 0.6], seed=0)     # no resampling, so no seed
+    with pytest.raises(ValueError, match="confidence"):
+        mean_and_ci([0.5, 0.6], confidence=95)

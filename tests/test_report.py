@@ -28,22 +28,26 @@ from bodyx_eval.ablation import (
 from bodyx_eval.cells import CellTable
 from bodyx_eval.errors import BodyxError
 from bodyx_eval.report import write_report
-from bodyx_eval.report.claims import CLAIMS, Condition, Term, claims_markdown, judge, verdict
+from bodyx_eval.report.claims import CLAIMS_V1, CLAIMS_V2, Condition, Term, claims_markdown, judge, verdict
 from bodyx_eval.report.figures import EMPTY_CELL, cell_origins, mosaic
-from bodyx_eval.report.tables import ordered_subsets
+from bodyx_eval.report.tables import present_subsets, pure_perfect
 
 PAPER4 = ("disparity", "luminance", "chroma", "edge")
 NX, NY, PATCH = 16, 10, 4
 FINE = [(i, j) for i in range(2, 6) for j in range(5, 10)]      # 20 cells, part 1
 COARSE = [(i, j) for i in range(9, 13) for j in range(5, 10)]   # 20 cells, part 2
-WORLD_EDGE_FP = [(i, 0) for i in range(12)]                     # world cells edge finds invariant
+WORLD_EDGE_FP = [(i, j) for i in range(10) for j in (0, 1)]     # world cells edge finds invariant
+BOUNDARY = [(i, 5) for i in range(2, 6)]                          # fine cells on the outline
 
 
-def synthetic_table(seed: int = 0, story: bool = True, drop: tuple[int, int] | None = (15, 0)) -> CellTable:
+def synthetic_table(seed: int = 0, story: bool | None = True, drop: tuple[int, int] | None = (15, 0)) -> CellTable:
     """A 16 × 10 grid of posture cells with a fine and a coarse body part.
 
     story=False makes disparity as variable on the fine part as on the world (C1 must
-    then fail). `drop` leaves one grid cell out (an excluded cell, grey in the mosaic).
+    then fail); story=None gives every cell the world's variation in every attribute
+    (nothing to separate: a negative control). `drop` leaves one grid cell out (an
+    excluded cell, grey in the mosaic). The top row of the fine part are boundary
+    cells (body share 0.6). No measurement fails, so every failure policy agrees.
     """
     rng = np.random.default_rng(seed)
     coords = [(i, j) for j in range(NY) for i in range(NX) if (i, j) != drop]
@@ -60,6 +64,8 @@ def synthetic_table(seed: int = 0, story: bool = True, drop: tuple[int, int] | N
 
     z = high((q, 4))
     fine, coarse = part == 1, part == 2
+    if story is None:
+        fine = coarse = np.zeros(q, bool)
     z[fine, 0] = low(fine.sum()) if story else high(fine.sum())       # disparity
     z[coarse, 0] = mid(coarse.sum())
     z[coarse, 1] = low(coarse.sum())                                   # luminance
@@ -67,49 +73,70 @@ def synthetic_table(seed: int = 0, story: bool = True, drop: tuple[int, int] | N
     z[coarse, 2] = low(coarse.sum())                                   # chroma: fine part lost
     z[fine, 2] = mid(fine.sum())
     z[fine | coarse, 3] = low((fine | coarse).sum())                   # edge: the body ...
-    edge_fp = np.array([c in WORLD_EDGE_FP for c in coords])
+    edge_fp = np.array([c in WORLD_EDGE_FP for c in coords]) & (story is not None)
     z[edge_fp, 3] = low(edge_fp.sum())                                 # ... and some world
     z = np.clip(z, 0.0, 1.0)
     colours = np.where(part[:, None] == 1, [200, 40, 40], np.where(part[:, None] == 2, [40, 40, 200], [90, 160, 90]))
     patches = np.broadcast_to(colours[:, None, None, :], (q, PATCH, PATCH, 3)).astype(np.uint8)
     is_body = part > 0
+    body_share = np.where(np.array([c in BOUNDARY for c in coords]), 0.6, is_body.astype(float))
+    variance = 10.0 ** (3 * z)
     return CellTable(
         dataset=f"/data/synthetic-seed{seed}", attributes=list(PAPER4),
         quantizer={"name": "grid", "bins": [NX, NY]}, grid_shape=(NX, NY),
         cell_ids=np.arange(q, dtype=np.int64), counts=np.full(q, 12, dtype=np.int64),
         cell_coords=np.array(coords, dtype=np.int64), cell_centres=np.array(coords, dtype=np.float64) * 0.1,
-        variance=10.0 ** (3 * z), z=z, failed_match_share=np.zeros(q), body_share=is_body.astype(float),
-        is_body=is_body, dominant_part=part.astype(np.int64),
+        valid_counts=np.full((q, 4), 12, dtype=np.int64), valid_variance=variance,
+        episode_counts=np.full((q, 4), 4, dtype=np.int64),
+        # the world changes between episodes (most of its variance lies between them), the body does not
+        within_variance=variance * np.where(is_body[:, None] | (story is None), 0.75, 0.1),
+        body_share=body_share, is_body=is_body, dominant_part=part.astype(np.int64),
         part_share=np.column_stack([~is_body, fine, coarse]).astype(float),
         mean_patch=np.ascontiguousarray(patches), mean_attribute={a: np.zeros((q, 1)) for a in PAPER4},
         excluded_cells=0 if drop is None else 1, excluded_visits=0 if drop is None else 3,
         parts={1: {"name": "forearm", "texture": "fine"}, 2: {"name": "upper_arm", "texture": "coarse"},
                3: {"name": "base", "texture": "plain"}},
-        varying_joints=[4, 5], n_frames=12 * q,
+        varying_joints=[4, 5], n_frames=12 * q, failing=["disparity"], failure_ranges={"disparity": [0.0, 32.0]},
     )
 
 
-def synthetic_result(tmp_path, seeds=(0, 1, 2), story=True, classifiers=()) -> AblationResult:
-    settings = AblationSettings(attributes=PAPER4, classifiers=classifiers)
-    paths, rows = [], []
-    for s in seeds:
-        table = synthetic_table(s, story)
-        paths.append(table.save(tmp_path / f"table-{s}.npz"))
-        rows += evaluate_table(table, attribute_subsets(PAPER4), settings.classifiers, seed=0)
-    return AblationResult(settings, [f"synthetic-seed{s}" for s in seeds], paths, rows, aggregate(rows))
+def synthetic_result(tmp_path, seeds=(0, 1, 2), story=True, classifiers=(), control_seeds=(),
+                     normalizations=("minmax", "rank")) -> AblationResult:
+    """Datasets of the scene `synthetic` (telling `story`), then, with `control_seeds`,
+    datasets of a scene `control` with nothing to separate."""
+    settings = AblationSettings(attributes=PAPER4, classifiers=classifiers, normalizations=normalizations)
+    paths, rows, names, scenes = [], [], [], {}
+    for scene, seed_list, kind in (("synthetic", seeds, story), ("control", control_seeds, None)):
+        for s in seed_list:
+            table = synthetic_table(s, kind)
+            table.dataset = f"/data/{scene}-seed{s}"
+            paths.append(table.save(tmp_path / f"table-{scene}-{s}.npz"))
+            rows += evaluate_table(table, settings, scene=scene)
+            names.append(f"{scene}-seed{s}")
+            scenes[names[-1]] = scene
+    return AblationResult(settings, names, paths, rows, aggregate(rows), scenes=scenes)
+
+
+def _agg(result, attributes, classifier, policy="zero", normalization="minmax", scene="synthetic"):
+    return next(r for r in result.aggregates if (r["attributes"], r["classifier"], r["failure_policy"],
+                                                 r["normalization"], r["scene"])
+                == (attributes, classifier, policy, normalization, scene))
 
 
 @pytest.fixture(scope="module")
 def story(tmp_path_factory) -> AblationResult:
-    """Three synthetic datasets that tell the paper's story, every classifier."""
-    return synthetic_result(tmp_path_factory.mktemp("story"))
+    """Three synthetic datasets that tell the paper's story and two of a control scene
+    with nothing to separate, every classifier."""
+    return synthetic_result(tmp_path_factory.mktemp("story"), control_seeds=(0, 1))
 
 
-def test_rows_cover_every_subset_and_classifier_once(tmp_path):
+def test_rows_cover_every_subset_classifier_policy_and_normalization_once(tmp_path):
     result = synthetic_result(tmp_path, seeds=(0,))
-    # 15 subsets × 6 classifiers, + hebbian on the 4 single attributes only
-    assert len(result.rows) == 15 * 6 + 4
-    keys = [(r["attributes"], r["classifier"]) for r in result.rows]
+    n_classifiers = len(result.settings.classifiers)
+    # primary normalization: 15 subsets × every classifier but hebbian, + hebbian on the 4 singles;
+    # secondary: the paper's mixture classifiers only; each under 3 failure policies
+    assert len(result.rows) == 3 * (15 * (n_classifiers - 1) + 4 + 15 * 2)
+    keys = [(r["attributes"], r["classifier"], r["failure_policy"], r["normalization"]) for r in result.rows]
     assert len(set(keys)) == len(keys)
     assert {r["attributes"] for r in result.rows if r["classifier"] == "hebbian"} == set(PAPER4)
     assert len(result.aggregates) == len(result.rows)
@@ -117,43 +144,82 @@ def test_rows_cover_every_subset_and_classifier_once(tmp_path):
 
 def test_the_paper_story_is_measured(story):
     result = story
-    agg = {(r["attributes"], r["classifier"]): r for r in result.aggregates}
-    d, lum = agg[("disparity", "paper")], agg[("luminance", "paper")]
-    assert d["recall_fine"] > 0.9 and d["recall_coarse"] < 0.2
-    assert lum["recall_coarse"] > 0.9 and lum["recall_fine"] < 0.2
-    both = agg[("disparity+luminance", "paper")]
-    assert both["recall_fine"] > 0.9 and both["recall_coarse"] > 0.9
-    chance = agg[("disparity+luminance+chroma+edge", "chance")]
+    d, lum = _agg(result, "disparity", "paper"), _agg(result, "luminance", "paper")
+    assert d["recall_fine_pure"] > 0.9 and d["recall_coarse_pure"] < 0.2
+    assert lum["recall_coarse_pure"] > 0.9 and lum["recall_fine_pure"] < 0.2
+    both = _agg(result, "disparity+luminance", "paper")
+    assert both["recall_fine_pure"] > 0.9 and both["recall_coarse_pure"] > 0.9
+    chance = _agg(result, "disparity+luminance+chroma+edge", "chance")
     assert abs(chance["balanced_accuracy"] - 0.5) < 0.15
-    assert agg[("disparity+luminance+chroma+edge", "lda-oracle")]["balanced_accuracy"] > 0.9
+    assert _agg(result, "disparity+luminance+chroma+edge", "forest-oracle")["balanced_accuracy"] > 0.9
     assert d["balanced_accuracy_ci_low"] <= d["balanced_accuracy"] <= d["balanced_accuracy_ci_high"]
-    assert d["n_datasets"] == 3
+    assert d["n_datasets"] == 3 and d["n_pure"] == 3 * (d["n_cells"] // 3 - len(BOUNDARY))
+
+
+def test_pure_cell_scores_leave_the_boundary_out(story):
+    table = synthetic_table(0)
+    ceiling = pure_perfect(table)
+    n_body = int(table.is_body.sum())
+    assert ceiling["recall"] == pytest.approx((n_body - len(BOUNDARY)) / n_body)
+    assert ceiling["recall_coarse"] == 1.0 and ceiling["recall_fine"] == pytest.approx(16 / 20)
+    row = next(r for r in story.rows if (r["attributes"], r["classifier"], r["dataset"], r["failure_policy"],
+                                         r["normalization"]) == ("luminance", "paper", "synthetic-seed0", "zero",
+                                                                 "minmax"))
+    assert row["n_pure_body"] == n_body - len(BOUNDARY)
+    # luminance misses the fine part, boundary cells included: on pure cells fewer fine cells are counted
+    assert row["recall_fine_pure"] <= 0.2
 
 
 def test_claims_hold_when_the_data_tell_the_story(story):
-    result = story
-    for claim in CLAIMS:
-        judged = [judge(result, c) for c in claim.conditions]
-        assert verdict(judged).startswith("holds"), (claim.key, judged)
-    text = claims_markdown(result)
-    assert "| C1 |" in text and "**does not hold" not in text
+    """Every v1 claim holds on the story. So does every v2 claim but C4: in the story,
+    edge direction is invariant on 20 world cells, which the four-attribute mixture
+    takes for body while disparity + luminance does not, so all four fall below the
+    best pair, which is exactly what v2's C4 tests and v1's cannot see."""
+    for version, claims in (("v1", CLAIMS_V1), ("v2", CLAIMS_V2)):
+        for claim in claims:
+            for policy in story.settings.failure_policies:
+                judged = [judge(story, c, policy) for c in claim.conditions]
+                expected = "does not hold" if (version, claim.key) == ("v2", "C4") else "holds"
+                assert verdict(judged).startswith(expected), (version, claim.key, policy, judged)
+                if expected == "does not hold":
+                    assert [j.holds for j in judged] == [False, True, True]
+    text = claims_markdown(story)
+    summary = [line for line in text.splitlines() if line.startswith("| C")]
+    assert len(summary) == 6 and all(line.count("**holds**") >= 3 for line in summary)
+    assert "v2 · `exclude`" in text
 
 
 def test_claim_c1_fails_when_disparity_does_not_find_the_fine_part(tmp_path):
     result = synthetic_result(tmp_path, story=False, classifiers=("paper",))
-    c1 = next(c for c in CLAIMS if c.key == "C1")
-    judged = [judge(result, c) for c in c1.conditions]
-    assert verdict(judged).startswith("does not hold")
-    assert judged[0].mean < 0.3 and judged[0].n == 3
+    for claims in (CLAIMS_V1, CLAIMS_V2):
+        c1 = next(c for c in claims if c.key == "C1")
+        judged = [judge(result, c, "zero") for c in c1.conditions]
+        assert verdict(judged).startswith("does not hold")
+        assert judged[0].mean < 0.3 and judged[0].n == 3
+
+
+def test_v2_c3_needs_complementarity_not_just_recall(tmp_path):
+    """Disparity + luminance no better than disparity alone: v2's C3 must fail on its
+    complementarity condition (here luminance carries no information at all)."""
+    result = synthetic_result(tmp_path, classifiers=("paper",), normalizations=("minmax",))
+    for r in result.rows:
+        if r["attributes"] == "disparity+luminance":
+            twin = next(x for x in result.rows if (x["attributes"], x["dataset"], x["classifier"],
+                                                   x["failure_policy"]) == ("disparity", r["dataset"],
+                                                                            r["classifier"], r["failure_policy"]))
+            r["balanced_accuracy"] = twin["balanced_accuracy"]
+    c3 = next(c for c in CLAIMS_V2 if c.key == "C3")
+    assert not judge(result, c3.conditions[0], "zero").holds
 
 
 def test_claim_needing_a_missing_attribute_is_undetermined(tmp_path):
     settings = AblationSettings(attributes=("disparity", "luminance"), classifiers=("paper",))
     table = synthetic_table(0)
-    rows = evaluate_table(table, attribute_subsets(settings.attributes), settings.classifiers)
-    result = AblationResult(settings, ["s0"], [table.save(tmp_path / "t.npz")], rows, aggregate(rows))
-    c4 = next(c for c in CLAIMS if c.key == "C4")
-    judged = [judge(result, c) for c in c4.conditions]
+    rows = evaluate_table(table, settings, scene="s")
+    result = AblationResult(settings, ["s0"], [table.save(tmp_path / "t.npz")], rows, aggregate(rows),
+                            scenes={"s0": "s"})
+    c4 = next(c for c in CLAIMS_V1 if c.key == "C4")
+    judged = [judge(result, c, "zero") for c in c4.conditions]
     assert verdict(judged) == "undetermined" and all(j.missing for j in judged)
     assert "not in this run" in claims_markdown(result)
 
@@ -161,13 +227,27 @@ def test_claim_needing_a_missing_attribute_is_undetermined(tmp_path):
 def test_an_interval_containing_the_threshold_is_flagged_not_robust(story):
     result = story
     per_dataset = [r["recall_fine"] for r in result.rows
-                   if r["attributes"] == "disparity" and r["classifier"] == "paper"]
+                   if r["attributes"] == "disparity" and r["classifier"] == "paper" and r["scene"] == "synthetic"
+                   and r["failure_policy"] == "zero" and r["normalization"] == "minmax"]
     threshold = float(np.mean(per_dataset))
     if np.ptp(per_dataset) == 0:   # identical values: a zero-width interval still contains it
         threshold = per_dataset[0]
-    j = judge(result, Condition(Term(("disparity",), "recall_fine"), ">=", threshold))
+    j = judge(result, Condition(Term(("disparity",), "recall_fine"), ">=", threshold), "zero")
     assert j.holds and not j.robust
     assert verdict([j]) == "holds (not robust)"
+
+
+def test_the_negative_control_shows_no_separation_and_the_story_does(story, tmp_path):
+    out = tmp_path / "report"
+    write_report(story, out, figures="none")
+    md = (out / "ablation.md").read_text()
+    section = md.split("## Is there a separation at all?")[1].split("\n## ")[0]
+    rows = [line for line in section.splitlines() if line.startswith("| `")]
+    story_rows = [r for r in rows if r.startswith("| `synthetic`") and "disparity+luminance+chroma+edge" in r]
+    control_rows = [r for r in rows if r.startswith("| `control`") and "disparity+luminance+chroma+edge" in r]
+    assert story_rows and all("**separation**" in r for r in story_rows)
+    assert control_rows and all("**no separation**" in r for r in control_rows)
+    assert _agg(story, "disparity+luminance+chroma+edge", "paper", scene="control")["separation"] < 0.5
 
 
 def test_mosaic_puts_each_patch_on_its_grid_cell():
@@ -189,34 +269,40 @@ def test_report_writes_every_file_and_they_read_back(story, tmp_path):
     for name in ("ablation.csv", "ablation.md", "claims.md", "run.json"):
         assert (out / name).is_file()
     frame = pd.read_csv(out / "ablation.csv")
-    assert len(frame) == 3 * 94 + 94
-    assert (frame["dataset"] == AGGREGATE).sum() == 94
-    assert {"recall_fine_ci_low", "auroc_ci_high", "note"} <= set(frame.columns)
+    n_rows = len(result.rows) // len(result.datasets)
+    assert len(frame) == len(result.rows) + 2 * n_rows     # per dataset, then one aggregate per scene
+    assert (frame["dataset"] == AGGREGATE).sum() == 2 * n_rows
+    assert {"recall_fine_ci_low", "auroc_ci_high", "fit_stability", "recall_pure", "note"} <= set(frame.columns)
     figures = out / "figures" / "synthetic-seed0"
-    expected = {f"hist-{a}" for a in PAPER4} | {"scatter-disparity-luminance", "correction-image", "truth"}
+    expected = ({f"hist-disparity-{p}" for p in ("zero", "exclude", "random")} | {f"hist-{a}" for a in PAPER4[1:]}
+                | {"scatter-disparity-luminance", "correction-image", "truth"})
     expected |= {f"extracted-{subset_label(s)}" for s in PAPER_SETS}
     assert {p.stem for p in figures.glob("*.png")} == expected
+    assert (out / "figures" / "control-seed0").is_dir()   # the first dataset of each scene
     for png in figures.glob("*.png"):
         assert mpimg.imread(png).ndim == 3
     md = (out / "ablation.md").read_text()
     first_table = md.split("## The paper's attribute sets, classifier `paper`")[1]
-    rows = [line.split("|")[1].strip() for line in first_table.splitlines() if line.startswith("| ")][1:5]
-    assert rows == ["disparity", "luminance", "disparity+luminance", "disparity+luminance+chroma+edge"]
+    rows = [line.split("|")[1].strip() for line in first_table.splitlines() if line.startswith("| ")][1:]
+    assert list(dict.fromkeys(rows))[:4] == ["disparity", "luminance", "disparity+luminance",
+                                             "disparity+luminance+chroma+edge"]
     assert "lda-oracle †" in md and "uses the ground-truth labels" in md
     assert not list(out.rglob(".*.tmp-*"))   # no temporary file left behind
 
 
-def test_ordered_subsets_put_the_papers_sets_first(tmp_path):
+def test_present_subsets_put_the_papers_sets_first(tmp_path):
     result = synthetic_result(tmp_path, seeds=(0,), classifiers=("paper",))
-    order = ordered_subsets(result)
+    order = present_subsets(result)
     assert order[:4] == [subset_label(s) for s in PAPER_SETS]
     assert sorted(order) == sorted(subset_label(s) for s in attribute_subsets(PAPER4))
 
 
 def test_degenerate_table_gives_clear_rows_not_a_crash(tmp_path):
     table = synthetic_table(0)
-    table.z[:, 0] = 0.0  # an attribute whose cells all have the same variance
-    rows = evaluate_table(table, [("disparity",)], ["paper", "otsu", "hebbian"])
+    table.valid_variance[:, 0] = 1.0  # an attribute whose cells all have the same variance
+    settings = AblationSettings(attributes=("disparity",), classifiers=("paper", "otsu", "hebbian"),
+                                failure_policies=("zero",), normalizations=("minmax",))
+    rows = evaluate_table(table, settings)
     paper = next(r for r in rows if r["classifier"] == "paper")
     assert paper["predicted_body"] == 0 and "identical observing variances" in paper["note"]
     assert math.isnan(paper["precision"]) and paper["recall"] == 0.0
@@ -226,8 +312,8 @@ def test_a_table_with_one_cell_is_a_clear_error():
     table = synthetic_table(0)
     keep = np.zeros(table.q, bool)
     keep[0] = True
-    for name in ("cell_ids", "counts", "cell_coords", "cell_centres", "variance", "z", "failed_match_share",
-                 "body_share", "is_body", "dominant_part", "part_share", "mean_patch"):
+    for name in ("cell_ids", "counts", "cell_coords", "cell_centres", "valid_counts", "valid_variance",
+                 "within_variance", "episode_counts", "body_share", "is_body", "dominant_part", "part_share", "mean_patch"):
         setattr(table, name, getattr(table, name)[keep])
     with pytest.raises(BodyxError, match="only 1 posture cell.*at least 2"):
-        evaluate_table(table, [("disparity",)], ["paper"])
+        evaluate_table(table, AblationSettings(attributes=("disparity",), classifiers=("paper",)))

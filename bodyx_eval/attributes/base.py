@@ -105,6 +105,12 @@ class Attribute(ABC):
         vector holds the attribute's documented stand-in value."""
         return self.measure(frame, region), False
 
+    def failure_range(self) -> tuple[float, float] | None:
+        """The range (low, high) of values a naive measurement returns on a failure, for
+        the `random` failure policy (a failed visit replaced by a uniform draw from it);
+        None for attributes that cannot fail."""
+        return None
+
     def __call__(self, frame: dict[str, Any], region: CentreRegion) -> np.ndarray:
         return np.asarray(self.evaluate(frame, region)[0], dtype=np.float64)
 

@@ -33,16 +33,17 @@ class Disparity(Attribute):
     the mean |dI/dx| that sensor noise of sigma = 2 grey levels produces on its own.
 
     A visit is a **failed match** when fewer than `min_valid_fraction` of the patch
-    pixels have a valid match (a median of a minority is not robust). It is never
-    dropped: it enters the observing variance with `failed_value` = 0 px, "no
-    measurable parallax" (the disparity of a point at infinity), and the builder counts
-    it, so every cell reports its failed-match share. Why a sentinel and not
-    exclusion: the robot observes "no match" as surely as it observes a disparity; a
-    surface on which matching always fails is perceived identically on every visit
-    (variance 0), while one on which it fails on some visits and not on others is
-    perceived inconsistently (large variance) -- which is the paper's own explanation of
-    why the coarse texture is missed by disparity (C1). Excluding failures would
-    instead leave cells with too few or no values and silently change what is compared.
+    pixels have a valid match (a median of a minority is not robust). Failures are
+    reported, not filled in: on a failed match `evaluate` returns ([nan], True) (and
+    `measure` / calling the attribute return [nan]); this attribute only says whether
+    the match failed. What a failed visit means for the observing variance -- the
+    failure policy `zero`, `exclude` or `random` -- is chosen at evaluation time (see
+    bodyx_eval.variance): the caller skips failed visits in the variance, counts them
+    (so every cell reports its failed-match share) and applies the policy afterwards.
+    `failure_range()` gives the range a naive matcher's output spans, [0,
+    num_disparities] px, for the `random` policy. Why failures matter at all: the paper
+    explains why the coarse texture is missed by disparity (C1) by matching that fails
+    on some visits and not on others; the `match_failure` attribute isolates that cue.
 
     `num_disparities` (a multiple of 16) defaults to the range needed for depths down to
     `min_depth` metres, f * B / min_depth from the manifest's K and baseline, capped so
@@ -62,7 +63,6 @@ class Disparity(Attribute):
         uniqueness_ratio: int = 10,
         texture_threshold: float = 2.0,
         min_valid_fraction: float = 0.5,
-        failed_value: float = 0.0,
     ) -> None:
         super().__init__()
         if matcher not in MATCHERS:
@@ -82,7 +82,6 @@ class Disparity(Attribute):
         self.uniqueness_ratio = uniqueness_ratio
         self.texture_threshold = texture_threshold
         self.min_valid_fraction = min_valid_fraction
-        self.failed_value = failed_value
         self._stereo: Any = None
         self._stereo_range: int | None = None
 
@@ -96,7 +95,6 @@ class Disparity(Attribute):
             "uniqueness_ratio": self.uniqueness_ratio,
             "texture_threshold": self.texture_threshold,
             "min_valid_fraction": self.min_valid_fraction,
-            "failed_value": self.failed_value,
         }
 
     def prepare(self, cameras: dict[str, Any], region: CentreRegion) -> None:
@@ -173,11 +171,19 @@ class Disparity(Attribute):
     def evaluate(self, frame: dict[str, Any], region: CentreRegion) -> tuple[np.ndarray, bool]:
         disparity, valid = self.patch_disparity(frame, region)
         if valid.mean() < self.min_valid_fraction:
-            return np.array([self.failed_value]), True
+            return np.array([np.nan]), True
         return np.array([float(np.median(disparity[valid]))]), False
 
     def measure(self, frame: dict[str, Any], region: CentreRegion) -> np.ndarray:
+        """The median disparity over the valid pixels, px; [nan] on a failed match."""
         return self.evaluate(frame, region)[0]
+
+    def failure_range(self) -> tuple[float, float]:
+        """(0, num_disparities) px: the range of the matcher's search, which a naive
+        measurement (e.g. the median of invalid matches) falls in on a failure."""
+        if self.num_disparities is None:
+            raise RuntimeError("disparity: call prepare(cameras, region) first or pass num_disparities")
+        return 0.0, float(self.num_disparities)
 
 
 def _to_u8(g: np.ndarray) -> np.ndarray:

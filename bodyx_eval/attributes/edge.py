@@ -10,25 +10,38 @@ import numpy as np
 from bodyx_eval.attributes import register
 from bodyx_eval.attributes.base import Attribute, CentreRegion, grey
 
+# A gradient magnitude (Sobel units) at or below this has no orientation.
+_NO_GRADIENT = 1e-9
+
 
 @register
 class EdgeDirection(Attribute):
-    """Direction of edges: the dominant edge orientation of the patch as a doubled-angle vector (M = 2).
+    """Direction of edges: the mean edge orientation over the centre patch as a unit doubled-angle vector (M = 2).
 
-    Orientations are periodic in pi (an edge at phi and at phi + pi is the same edge), so
-    averaging angles or taking their variance directly is meaningless near 0/pi. The
-    standard remedy is the doubled angle: from the structure tensor of the 3x3 Sobel
-    gradients over the patch, J = sum [gx^2, gx gy; gx gy, gy^2], the edge direction phi
-    (perpendicular to the dominant gradient) is returned as
+    The paper "averages the direction of edges over the centre region". Per pixel of the
+    patch: the 3x3 Sobel gradient (gx, gy); its edge orientation phi, perpendicular to
+    the gradient, is periodic in pi (an edge at phi and at phi + pi is the same edge),
+    so averaging angles directly is meaningless near 0/pi. Each pixel's orientation is
+    therefore embedded as the UNIT doubled-angle vector (cos 2 phi, sin 2 phi) -- not
+    weighted by gradient magnitude or coherence -- and pixels whose gradient magnitude
+    is numerically zero (<= 1e-9) have no orientation and are skipped. The attribute is
+    the mean orientation phi_bar, the angle of the mean of those unit vectors, returned
+    as the unit vector (cos 2 phi_bar, sin 2 phi_bar). Its observing variance (mean
+    squared distance to the mean over visits) is 0 for a constant orientation and near
+    1 for a random one.
 
-        e = c * (cos 2 phi, sin 2 phi),   c = (l1 - l2) / (l1 + l2) in [0, 1]
+    A patch where no pixel has a gradient (uniform), or whose unit vectors cancel
+    exactly (mean vector numerically zero), has no mean orientation and returns (0, 0),
+    which is at distance 1 from every orientation.
 
-    (l1 >= l2 the eigenvalues of J; c is the coherence). This is the gradient-energy
-    weighted mean of the per-pixel doubled-angle vectors, i.e. the paper's "averaged
-    direction of edges" done on the circle. Its variance is 0 for a constant direction
-    and grows to ~1 for a random one. A patch without any gradient (uniform) returns
-    (0, 0): no direction, not a spurious one. Image axes: x right, y down; phi is
-    measured from +x towards +y.
+    Why unit vectors: the previous version (kept as `edge_tensor`) weighted by
+    coherence, so a patch with no structure (fine noise, a plain floor) got a near-zero
+    vector on every visit and hence LOW variance: it measured the absence of structure,
+    not a stable direction. With unit vectors a patch of pure noise gets a random mean
+    orientation on each visit (variance near 1, world-like), while a stable edge gets
+    variance near 0, at any contrast.
+
+    Image axes: x right, y down; phi is measured from +x towards +y.
     """
 
     name = "edge"
@@ -38,15 +51,20 @@ class EdgeDirection(Attribute):
 
     def measure(self, frame: dict[str, Any], region: CentreRegion) -> np.ndarray:
         g = grey(region.crop(frame["left_rgb"], pad=1))
-        gx = cv2.Sobel(g, cv2.CV_64F, 1, 0, ksize=3)[1:-1, 1:-1]
-        gy = cv2.Sobel(g, cv2.CV_64F, 0, 1, ksize=3)[1:-1, 1:-1]
-        jxx, jyy, jxy = (gx * gx).sum(), (gy * gy).sum(), (gx * gy).sum()
-        energy = jxx + jyy
-        if energy <= 1e-9 * gx.size:
+        gx = cv2.Sobel(g, cv2.CV_64F, 1, 0, ksize=3)[1:-1, 1:-1].ravel()
+        gy = cv2.Sobel(g, cv2.CV_64F, 0, 1, ksize=3)[1:-1, 1:-1].ravel()
+        mag2 = gx * gx + gy * gy
+        has = mag2 > _NO_GRADIENT**2
+        if not has.any():
             return np.zeros(2)
-        # Gradient doubled angle is (jxx - jyy, 2 jxy); the edge is perpendicular (+pi/2),
-        # which flips the sign of the doubled-angle vector.
-        return np.array([jyy - jxx, -2.0 * jxy]) / energy
+        gx, gy, mag2 = gx[has], gy[has], mag2[has]
+        # The gradient's unit doubled-angle vector is ((gx^2 - gy^2), 2 gx gy) / |g|^2; the
+        # edge is perpendicular (+pi/2), which flips its sign.
+        mean = np.array([((gy * gy - gx * gx) / mag2).mean(), (-2.0 * gx * gy / mag2).mean()])
+        norm = float(np.hypot(mean[0], mean[1]))
+        if norm <= 1e-9:
+            return np.zeros(2)
+        return mean / norm
 
     @staticmethod
     def angle(vector: np.ndarray) -> np.ndarray:

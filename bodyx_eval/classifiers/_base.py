@@ -47,7 +47,9 @@ class UnsupervisedBodyClassifier(ClassifierMixin, BaseEstimator):
     that learns a split from the data (`learns_split`), one cell is a ValueError and
     cells that all have the same z give a `DegenerateInputWarning`, a zero score
     everywhere and hence no body cell (`degenerate_` says why); a fixed rule
-    (hebbian, chance) applies to any number of cells.
+    (hebbian, chance) applies to any number of cells. `_fit_cells` may also declare the
+    cells degenerate by returning the reason (e.g. the mixture when every EM restart
+    collapsed), with the same consequences.
     """
 
     learns_split: ClassVar[bool] = True
@@ -66,17 +68,24 @@ class UnsupervisedBodyClassifier(ClassifierMixin, BaseEstimator):
         self.classes_ = np.array([WORLD, BODY])
         if self.learns_split:
             min_two_cells(self, X)
+        self.degenerate_ = None
         if self.learns_split and no_spread(X):
             self.n_iter_ = 0
-            self.degenerate_ = (
+            self._declare_degenerate(
                 "all posture cells have identical observing variances: nothing to split, "
                 "no cell judged body"
             )
-            warnings.warn(f"{type(self).__name__}: {self.degenerate_}", DegenerateInputWarning)
         else:
-            self.degenerate_ = None
-            self._fit_cells(X)
+            reason = self._fit_cells(X)
+            if reason is not None:
+                self._declare_degenerate(reason)
         return self
+
+    def _declare_degenerate(self, reason: str) -> None:
+        """From now on judge no cell body (zero score everywhere), and say why: a
+        classifier that cannot find a split must not invent one."""
+        self.degenerate_ = reason
+        warnings.warn(f"{type(self).__name__}: {reason}", DegenerateInputWarning, stacklevel=3)
 
     def decision_function(self, X) -> np.ndarray:
         check_is_fitted(self, "classes_")
@@ -88,7 +97,9 @@ class UnsupervisedBodyClassifier(ClassifierMixin, BaseEstimator):
     def predict(self, X) -> np.ndarray:
         return np.where(self.decision_function(X) > 0, BODY, WORLD)
 
-    def _fit_cells(self, X: np.ndarray) -> None:  # pragma: no cover - abstract
+    def _fit_cells(self, X: np.ndarray) -> str | None:  # pragma: no cover - abstract
+        """Fit the rule on the cells. Return None, or the reason why the cells admit no
+        split (then the classifier is degenerate: `degenerate_`, a warning, no body)."""
         raise NotImplementedError
 
     def _score(self, X: np.ndarray) -> np.ndarray:  # pragma: no cover - abstract

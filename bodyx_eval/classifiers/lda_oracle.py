@@ -1,8 +1,9 @@
-"""`lda-oracle`: the upper bound. A linear discriminant trained on the ground truth
-(USES LABELS: no robot could do this). It answers "how well can ANY linear rule on
-these attributes separate body from world", so a gap between `paper` and the oracle is
-the price of learning without labels, and a low oracle means the attributes, not the
-method, fail. Evaluated with out-of-fold predictions over spatially grouped folds
+"""`lda-oracle`: the linear ceiling. A linear discriminant trained on the ground truth
+(USES LABELS: no robot could do this). It answers "how well can a linear rule on
+these attributes separate body from world", so a gap between `paper` (itself linear)
+and the oracle is the price of learning without labels. It bounds linear rules only:
+when the body is not on one side of a plane in z, `forest-oracle` is the ceiling, and
+only a low forest says the attributes, not the method, fail. Evaluated with out-of-fold predictions over spatially grouped folds
 (`bodyx_eval.classifiers.protocol`), so it is never scored on cells it was fitted on.
 """
 from __future__ import annotations
@@ -21,6 +22,12 @@ class LdaOracle(ClassifierMixin, BaseEstimator):
     pooled covariance well-conditioned with few cells or an attribute that barely
     varies; only classification is exposed (lsqr has no `transform`). Deterministic.
 
+    Equal class priors ([0.5, 0.5] for body/world), not the training shares (~30 %
+    body): with the training priors the threshold moves towards the minority class,
+    which lowers the body recall and hence balanced accuracy, the very metric the
+    oracle is a ceiling for. A ceiling of balanced accuracy must weigh both classes
+    alike (uniform priors also for the multi-class data of scikit-learn's checks).
+
     Trained on y = is_body (0/1), decision_function > 0 means body, as for every
     classifier here. Labels with a single class are a ValueError: a discriminant
     needs both classes.
@@ -28,10 +35,12 @@ class LdaOracle(ClassifierMixin, BaseEstimator):
 
     def fit(self, X, y):
         X, y = validate_data(self, X, y)
-        if unique_labels(y).size < 2:
+        n_classes = unique_labels(y).size
+        if n_classes < 2:
             raise ValueError("LdaOracle: the labels hold only one class; a discriminant "
                              "needs body and world cells")
-        self.lda_ = LinearDiscriminantAnalysis(solver="lsqr", shrinkage="auto").fit(X, y)
+        self.lda_ = LinearDiscriminantAnalysis(
+            solver="lsqr", shrinkage="auto", priors=np.full(n_classes, 1.0 / n_classes)).fit(X, y)
         self.classes_ = self.lda_.classes_
         return self
 
@@ -47,8 +56,8 @@ class LdaOracle(ClassifierMixin, BaseEstimator):
 register(ClassifierSpec(
     name="lda-oracle",
     factory=lambda random_state: LdaOracle(),  # deterministic: no seed
-    summary="USES LABELS: supervised linear discriminant, spatially grouped "
-            "cross-validation (upper bound)",
+    summary="USES LABELS: supervised linear discriminant (equal priors), spatially "
+            "grouped cross-validation (linear upper bound)",
     rank=99,
     uses_labels=True,
 ))

@@ -20,12 +20,13 @@ from bodyx_eval.classifiers.registry import ClassifierSpec, register
 class PaperClassifier(MixtureBodyClassifier):
     """Gaussian mixture by EM + Fisher discriminant through the midpoint of the means.
 
-    Fitted attributes: `mixture_` (sklearn GaussianMixture), `body_component_`,
-    `world_component_`, and g(z) = z·`coef_` + `intercept_` (eq. 6: κ and κ₀).
+    Fitted attributes: those of `MixtureBodyClassifier` (`mixture_`, the best EM
+    restart that did not collapse onto a spike of identical cells, `body_component_`,
+    `world_component_`, `fit_stability_`, `bic_gain_`, `separated_`, ...) and
+    g(z) = z·`coef_` + `intercept_` (eq. 6: κ and κ₀).
     """
 
-    def _fit_cells(self, X: np.ndarray) -> None:
-        super()._fit_cells(X)
+    def _fit_decision(self, X: np.ndarray) -> None:
         w, mu, cov = self.mixture_.weights_, self.mixture_.means_, self.mixture_.covariances_
         b, e = self.body_component_, self.world_component_
         pooled = w[b] * cov[b] + w[e] * cov[e]

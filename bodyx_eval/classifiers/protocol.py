@@ -2,7 +2,9 @@
 
 Unsupervised classifiers work as the robot does: fit on all cells of a dataset, judge
 those same cells (nothing is held out because no label is used). A classifier that
-uses labels is fitted on some cells and scored on the others (out-of-fold). Folds are
+uses labels is fitted on some cells and scored on the others (out-of-fold; the fold of
+each cell is returned, because the fold models' scores are not on one scale and a
+ranking metric such as AUROC must be computed within folds). Folds are
 groups of spatially contiguous posture cells (blocks of the quantizer grid), because
 neighbouring cells look at nearly the same thing: random folds would let the oracle
 read the answer off a neighbour.
@@ -14,7 +16,7 @@ and the ablation parallelizes across datasets instead.
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from sklearn.model_selection import StratifiedGroupKFold
@@ -24,14 +26,27 @@ from bodyx_eval.classifiers.registry import get_classifier
 
 BLOCKS_PER_AXIS = 4   # the grid is cut into about 4 × 4 blocks of cells (for 2 joints)
 MAX_FOLDS = 5
+DIAGNOSTICS = ("fit_stability", "n_proper", "bic_gain", "separated")
+"""Fit diagnostics copied from a fitted estimator's `<name>_` attribute when it has one
+(the mixture classifiers: see `bodyx_eval.classifiers._mixture`)."""
 
 
 @dataclass(frozen=True)
 class CellScores:
-    """Decision scores (> 0 = body) for every cell, or NaN with the reason in `note`."""
+    """Decision scores (> 0 = body) for every cell, or NaN with the reason in `note`.
+
+    `fold`: for out-of-fold scores, the test-fold index of each cell. Scores from
+    different fold models are not on one scale, so a ranking metric must be computed
+    per fold (`bodyx_eval.metrics.cell_metrics(..., fold=)`). None for unsupervised
+    classifiers, which are fitted and judged on all cells at once.
+    `diagnostics`: how trustworthy the fit is (DIAGNOSTICS that the estimator reports;
+    empty when it reports none).
+    """
 
     score: np.ndarray
     note: str = ""
+    fold: np.ndarray | None = None
+    diagnostics: dict = field(default_factory=dict)
 
     @property
     def predicted(self) -> np.ndarray:
@@ -58,9 +73,19 @@ def score_cells(name: str, z: np.ndarray, is_body: np.ndarray, cell_coords: np.n
     with threadpool_limits(limits=1):
         if not spec.uses_labels:
             estimator = spec.factory(random_state).fit(z)
-            return CellScores(estimator.decision_function(z))
+            return CellScores(estimator.decision_function(z), diagnostics=diagnostics(estimator))
         return _out_of_fold(spec.factory, z, np.asarray(is_body, dtype=int),
                             spatial_groups(cell_coords), random_state)
+
+
+def diagnostics(estimator) -> dict:
+    """The DIAGNOSTICS the fitted estimator has, as plain Python numbers."""
+    out = {}
+    for name in DIAGNOSTICS:
+        if hasattr(estimator, f"{name}_"):
+            value = getattr(estimator, f"{name}_")
+            out[name] = value.item() if isinstance(value, np.generic) else value
+    return out
 
 
 def _out_of_fold(factory, z, y, groups, random_state) -> CellScores:
@@ -69,12 +94,14 @@ def _out_of_fold(factory, z, y, groups, random_state) -> CellScores:
     if n_folds < 2 or len(np.unique(y)) < 2:
         return CellScores(nan, "needs body and world cells in at least 2 spatial blocks")
     score = nan.copy()
+    fold = np.full(len(y), -1)
     folds = StratifiedGroupKFold(n_splits=n_folds, shuffle=True, random_state=random_state)
     with warnings.catch_warnings():  # "least populated class has fewer members than n_splits"
         warnings.simplefilter("ignore", UserWarning)
         splits = list(folds.split(z, y, groups))
-    for train, test in splits:
+    for k, (train, test) in enumerate(splits):
         if len(np.unique(y[train])) < 2:
             return CellScores(nan, "a training fold has only one class (too few body blocks)")
         score[test] = factory(random_state).fit(z[train], y[train]).decision_function(z[test])
-    return CellScores(score)
+        fold[test] = k
+    return CellScores(score, fold=fold)

@@ -7,11 +7,12 @@ import json
 import sys
 from pathlib import Path
 
-from bodyx_eval.ablation import AblationSettings, attribute_subsets, run_ablation
-from bodyx_eval.attributes import ATTRIBUTES, PAPER_ATTRIBUTES
+from bodyx_eval.ablation import DEFAULT_ATTRIBUTES, AblationSettings, attribute_subsets, run_ablation
+from bodyx_eval.attributes import ATTRIBUTES
 from bodyx_eval.classifiers import classifier_names
 from bodyx_eval.errors import BodyxError
 from bodyx_eval.report import write_report
+from bodyx_eval.variance import DEFAULT_MIN_VALID, FAILURE_POLICIES, NORMALIZATIONS
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -21,15 +22,26 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("datasets", nargs="+", metavar="DIR", help="dataset directories (e.g. one per seed)")
     p.add_argument("--out", required=True, type=Path, help="report directory, e.g. reports/paper")
-    p.add_argument("--attributes", nargs="+", default=list(PAPER_ATTRIBUTES), metavar="NAME",
-                   help=f"attributes to combine (default: the paper's {' '.join(PAPER_ATTRIBUTES)}); "
-                        f"valid: {', '.join(sorted(ATTRIBUTES))}")
+    p.add_argument("--attributes", nargs="+", default=list(DEFAULT_ATTRIBUTES), metavar="NAME",
+                   help=f"attributes to combine (default: the paper's four and match_failure: "
+                        f"{' '.join(DEFAULT_ATTRIBUTES)}); valid: {', '.join(sorted(ATTRIBUTES))}")
     p.add_argument("--classifiers", nargs="+", default=None, metavar="NAME",
                    help=f"classifiers (default: all): {', '.join(classifier_names())}")
     p.add_argument("--quantizer", default="grid",
                    help="posture quantizer: a name (grid, kmeans) or a JSON object, "
                         "e.g. '{\"name\": \"grid\", \"bins\": [16, 10]}'")
-    p.add_argument("--seed", type=int, default=0, help="classifiers' random_state, CV folds, bootstrap")
+    p.add_argument("--failure-policy", nargs="+", default=list(FAILURE_POLICIES), choices=FAILURE_POLICIES,
+                   dest="failure_policies", metavar="POLICY",
+                   help=f"what a failed measurement (stereo match) contributes to the variance; each is "
+                        f"evaluated (default: all of {', '.join(FAILURE_POLICIES)})")
+    p.add_argument("--normalization", nargs="+", default=list(NORMALIZATIONS), choices=NORMALIZATIONS,
+                   dest="normalizations", metavar="NAME",
+                   help=f"log-variance scalings; the first is primary (every classifier), the others run "
+                        f"the paper's mixture only (default: {' '.join(NORMALIZATIONS)})")
+    p.add_argument("--min-valid", type=int, default=DEFAULT_MIN_VALID,
+                   help="failure policy 'exclude': a cell with fewer valid visits has no value "
+                        f"(default {DEFAULT_MIN_VALID})")
+    p.add_argument("--seed", type=int, default=0, help="classifiers' random_state, CV folds, 'random' draws")
     p.add_argument("--max-frames", type=int, default=None, help="use only the first N frames of each dataset")
     p.add_argument("--workers", type=int, default=None, help="parallel datasets (default: one per core)")
     p.add_argument("--format", choices=("parquet", "mcap"), default="parquet", dest="shard_format",
@@ -61,11 +73,13 @@ def run(args: argparse.Namespace) -> int:
     settings = AblationSettings(
         attributes=tuple(args.attributes), classifiers=tuple(args.classifiers or ()),
         quantizer=_quantizer(args.quantizer), seed=args.seed, max_frames=args.max_frames,
-        prefer_format=args.shard_format,
+        prefer_format=args.shard_format, failure_policies=tuple(args.failure_policies),
+        normalizations=tuple(args.normalizations), min_valid=args.min_valid,
     )
     n_subsets = len(attribute_subsets(settings.attributes))
     print(f"ablate: {len(args.datasets)} dataset(s) x {n_subsets} attribute subsets x "
-          f"{len(settings.classifiers)} classifiers -> {args.out}", file=sys.stderr)
+          f"{len(settings.classifiers)} classifiers x {len(settings.failure_policies)} failure policies x "
+          f"{len(settings.normalizations)} normalizations -> {args.out}", file=sys.stderr)
     result = run_ablation(args.datasets, args.out, settings, workers=args.workers, rebuild=args.rebuild)
     write_report(result, args.out, figures=args.figures)
     print(f"ablate: wrote {args.out / 'ablation.md'}, {args.out / 'ablation.csv'}, "

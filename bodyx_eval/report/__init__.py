@@ -22,15 +22,16 @@ from bodyx_eval.report.tables import write_csv_table, write_markdown
 def write_report(result: AblationResult, out: str | Path, figures: str = "first") -> list[Path]:
     """Write every report file under `out`; returns their paths.
 
-    figures: "first" draws the figures of the first dataset only (they show one
-    dataset each, and the first stands for the others at a fraction of the time),
-    "all" of every dataset, "none" skips them.
+    figures: "first" draws the figures of the first dataset of each scene only (they
+    show one dataset each, and the first stands for the others of its scene at a
+    fraction of the time), "all" of every dataset, "none" skips them.
     """
     if figures not in ("first", "all", "none"):
         raise ValueError(f"figures must be 'first', 'all' or 'none', got {figures!r}")
     out = Path(out)
     tables = result.tables()
-    drawn_tables = {"first": tables[:1], "all": tables, "none": []}[figures]
+    firsts = {result.scenes[name]: table for name, table in reversed(list(zip(result.datasets, tables)))}
+    drawn_tables = {"first": list(reversed(firsts.values())), "all": tables, "none": []}[figures]
     with warnings.catch_warnings():   # already recorded in the rows' notes
         warnings.simplefilter("ignore", DegenerateInputWarning)
         warnings.simplefilter("ignore", ConvergenceWarning)

@@ -1,26 +1,33 @@
 """claims.md: the paper's claims C1-C4 (METHOD.md) checked against the measured numbers.
 
-The decision rules are fixed here, in code, before any result was looked at, and must
-not be tuned to an outcome. Every claim is judged on the paper's own method (classifier
-`paper`) and on the mean over datasets; a rule compares either one metric of one
-attribute set, or the per-dataset difference of two (paired), with a threshold. The
-thresholds encode the paper's words:
+The decision rules are fixed here, in code, before the numbers they decide were looked
+at, and must not be tuned to an outcome. Two versions are kept side by side:
 
-- "extracts" a part = recall on it of at least 0.7 (most of its cells found);
-- "misses" a part = recall on it at least 0.3 below the part that is extracted (the
-  attribute clearly favours one part, whatever the absolute level);
+**Version 1** (the first rules, unchanged in substance): on all posture cells,
+- "extracts" a part = recall on it of at least 0.7;
+- "misses" a part = recall on it at least 0.3 below the part that is extracted;
 - "almost fully extracted" = recall of at least 0.8;
 - "still finds the body" = body recall and balanced accuracy of at least 0.8;
-- "wrongly extracts some of the world" / "loses some of the fine part" = more than
-  a tenth of what it extracts is world (precision ≤ 0.9) / more than a tenth of the
-  fine part is lost (fine-part recall ≤ 0.9). These two are absolute, not relative to
-  the four attributes, because the paper says the four together also extract some
-  world; C4 itself is the claim that the four still find the body.
+- "wrongly extracts some of the world" / "loses some of the fine part" = precision ≤ 0.9
+  / fine-part recall ≤ 0.9.
 
-A claim holds when every one of its conditions holds on the mean. When a condition's
-bootstrap 95 % interval contains its threshold, the verdict stands but is flagged as
-not robust: another set of seeds could turn it. A condition whose value is undefined
-(e.g. no coarse-part cell in any dataset) leaves the claim undetermined.
+**Version 2** answers what version 1 got wrong:
+- recall thresholds are judged on *pure* cells (bodyx_eval.groundtruth.pure_cells):
+  boundary cells are world-like by construction, so on all cells even a perfect
+  invariance detector cannot reach them;
+- "extracts the fine part" also means few world cells: at most `FEW_WORLD` of the pure
+  world cells called body (false-positive rate);
+- complementarity is tested directly: C3 is BA(disparity + luminance) > BA of the better
+  single attribute, C4 is BA(all four) ≥ BA of the best pair (the better alternative is
+  the one with the higher mean over datasets; the difference is then taken per dataset);
+- "wrongly extracts some of the world" = more than `SOME` of the pure world cells are
+  called body; "loses some of the fine part" = pure fine-part recall ≤ 1 − `SOME`.
+
+Every claim is judged on the paper's own method (classifier `paper`) on the reference
+scene, once per failure policy, under the primary normalization. A value is the mean over
+datasets with its t interval (a difference is taken per dataset first, i.e. paired). A
+claim holds when every condition holds on the mean; a verdict is "not robust" when a
+deciding interval contains its threshold; an undefined value leaves it undetermined.
 """
 from __future__ import annotations
 
@@ -39,24 +46,35 @@ EXTRACTED = 0.7
 MISSED_GAP = 0.3
 ALMOST_FULLY = 0.8
 FINDS_BODY = 0.8
-SOME_LOSS = 0.1
+SOME_LOSS = 0.1   # v1
+FEW_WORLD = 0.2   # v2: at most this share of the pure world cells called body
+SOME = 0.1        # v2: "some" world extracted / fine part lost
 
-D, L, ALL4 = ("disparity",), ("luminance",), tuple(PAPER_ATTRIBUTES)
+D, L, C, E = ("disparity",), ("luminance",), ("chroma",), ("edge",)
 DL = ("disparity", "luminance")
+ALL4 = tuple(PAPER_ATTRIBUTES)
+PAIRS = tuple((a, b) for i, a in enumerate(ALL4) for b in ALL4[i + 1:])
 
 
 @dataclass(frozen=True)
 class Term:
-    attributes: tuple[str, ...]
-    metric: str
+    """One metric of one attribute set, or of the best of several sets (`choices`: the set
+    with the highest mean over datasets, which is then compared dataset by dataset)."""
+
+    attributes: tuple[str, ...] = ()
+    metric: str = "balanced_accuracy"
+    choices: tuple[tuple[str, ...], ...] = ()
+    name: str = ""
 
     def text(self) -> str:
+        if self.choices:
+            return f"{self.metric}({self.name})"
         return f"{self.metric}({{{', '.join(self.attributes)}}})"
 
 
 @dataclass(frozen=True)
 class Condition:
-    """`left − right` (or `left` alone) compared with `threshold` by `op` (>= or <=)."""
+    """`left − right` (or `left` alone) compared with `threshold` by `op` (>=, > or <=)."""
 
     left: Term
     op: str
@@ -65,7 +83,10 @@ class Condition:
 
     def text(self) -> str:
         lhs = self.left.text() + (f" − {self.right.text()}" if self.right else "")
-        return f"{lhs} {'≥' if self.op == '>=' else '≤'} {self.threshold:g}"
+        return f"{lhs} {dict(zip(('>=', '>', '<='), ('≥', '>', '≤')))[self.op]} {self.threshold:g}"
+
+    def met(self, value: float) -> bool:
+        return {">=": value >= self.threshold, ">": value > self.threshold, "<=": value <= self.threshold}[self.op]
 
 
 @dataclass(frozen=True)
@@ -75,30 +96,69 @@ class Claim:
     conditions: tuple[Condition, ...]
 
 
-CLAIMS: tuple[Claim, ...] = (
+def _t(attributes: tuple[str, ...], metric: str) -> Term:
+    return Term(attributes, metric)
+
+
+CLAIMS_V1: tuple[Claim, ...] = (
     Claim("C1", "disparity alone extracts the fine-textured part and misses the coarse one", (
-        Condition(Term(D, "recall_fine"), ">=", EXTRACTED),
-        Condition(Term(D, "recall_fine"), ">=", MISSED_GAP, Term(D, "recall_coarse")),
+        Condition(_t(D, "recall_fine"), ">=", EXTRACTED),
+        Condition(_t(D, "recall_fine"), ">=", MISSED_GAP, _t(D, "recall_coarse")),
     )),
     Claim("C2", "luminance pattern alone extracts the coarse-textured part and misses the fine one", (
-        Condition(Term(L, "recall_coarse"), ">=", EXTRACTED),
-        Condition(Term(L, "recall_coarse"), ">=", MISSED_GAP, Term(L, "recall_fine")),
+        Condition(_t(L, "recall_coarse"), ">=", EXTRACTED),
+        Condition(_t(L, "recall_coarse"), ">=", MISSED_GAP, _t(L, "recall_fine")),
     )),
     Claim("C3", "disparity + luminance: both parts almost fully extracted", (
-        Condition(Term(DL, "recall_fine"), ">=", ALMOST_FULLY),
-        Condition(Term(DL, "recall_coarse"), ">=", ALMOST_FULLY),
+        Condition(_t(DL, "recall_fine"), ">=", ALMOST_FULLY),
+        Condition(_t(DL, "recall_coarse"), ">=", ALMOST_FULLY),
     )),
     Claim("C4", "all four attributes still find the body", (
-        Condition(Term(ALL4, "recall"), ">=", FINDS_BODY),
-        Condition(Term(ALL4, "balanced_accuracy"), ">=", FINDS_BODY),
+        Condition(_t(ALL4, "recall"), ">=", FINDS_BODY),
+        Condition(_t(ALL4, "balanced_accuracy"), ">=", FINDS_BODY),
     )),
     Claim("C4a", "edge direction alone wrongly extracts some of the world", (
-        Condition(Term(("edge",), "precision"), "<=", 1 - SOME_LOSS),
+        Condition(_t(E, "precision"), "<=", 1 - SOME_LOSS),
     )),
     Claim("C4b", "chroma alone loses some of the fine part", (
-        Condition(Term(("chroma",), "recall_fine"), "<=", 1 - SOME_LOSS),
+        Condition(_t(C, "recall_fine"), "<=", 1 - SOME_LOSS),
     )),
 )
+
+BETTER_SINGLE = Term(choices=(D, L), name="better of {disparity}, {luminance}")
+BEST_PAIR = Term(choices=PAIRS, name="best pair of the four")
+
+CLAIMS_V2: tuple[Claim, ...] = (
+    Claim("C1", "disparity alone extracts the fine-textured part and misses the coarse one", (
+        Condition(_t(D, "recall_fine_pure"), ">=", EXTRACTED),
+        Condition(_t(D, "recall_fine_pure"), ">=", MISSED_GAP, _t(D, "recall_coarse_pure")),
+        Condition(_t(D, "fpr_pure"), "<=", FEW_WORLD),
+    )),
+    Claim("C2", "luminance pattern alone extracts the coarse-textured part and misses the fine one", (
+        Condition(_t(L, "recall_coarse_pure"), ">=", EXTRACTED),
+        Condition(_t(L, "recall_coarse_pure"), ">=", MISSED_GAP, _t(L, "recall_fine_pure")),
+        Condition(_t(L, "fpr_pure"), "<=", FEW_WORLD),
+    )),
+    Claim("C3", "disparity + luminance complement each other: both parts almost fully extracted", (
+        Condition(_t(DL, "balanced_accuracy"), ">", 0.0, BETTER_SINGLE),
+        Condition(_t(DL, "recall_fine_pure"), ">=", ALMOST_FULLY),
+        Condition(_t(DL, "recall_coarse_pure"), ">=", ALMOST_FULLY),
+        Condition(_t(DL, "fpr_pure"), "<=", FEW_WORLD),
+    )),
+    Claim("C4", "all four attributes still find the body, at least as well as the best pair", (
+        Condition(_t(ALL4, "balanced_accuracy"), ">=", 0.0, BEST_PAIR),
+        Condition(_t(ALL4, "recall_pure"), ">=", FINDS_BODY),
+        Condition(_t(ALL4, "balanced_accuracy_pure"), ">=", FINDS_BODY),
+    )),
+    Claim("C4a", "edge direction alone wrongly extracts some of the world", (
+        Condition(_t(E, "fpr_pure"), ">", SOME),
+    )),
+    Claim("C4b", "chroma alone loses some of the fine part", (
+        Condition(_t(C, "recall_fine_pure"), "<=", 1 - SOME),
+    )),
+)
+
+VERSIONS = (("v1", CLAIMS_V1), ("v2", CLAIMS_V2))
 
 
 @dataclass(frozen=True)
@@ -113,30 +173,44 @@ class Judged:
     missing: bool = False    # the attribute set or the classifier was not in the run
 
 
-def _per_dataset(result: AblationResult, term: Term) -> dict[str, float] | None:
-    label = subset_label(term.attributes)
-    values = {r["dataset"]: r[term.metric] for r in result.rows
-              if r["attributes"] == label and r["classifier"] == CLASSIFIER and r["dataset"] != AGGREGATE}
+def _per_dataset(result: AblationResult, attributes: tuple[str, ...], metric: str, policy: str,
+                 scene: str) -> dict[str, float] | None:
+    label = subset_label(attributes)
+    normalization = result.settings.normalizations[0]
+    values = {r["dataset"]: r[metric] for r in result.rows
+              if r["attributes"] == label and r["classifier"] == CLASSIFIER and r["dataset"] != AGGREGATE
+              and r["failure_policy"] == policy and r["normalization"] == normalization and r["scene"] == scene}
     return values or None
 
 
-def judge(result: AblationResult, condition: Condition) -> Judged:
-    """Mean and bootstrap interval of the condition's value over datasets (paired for a
+def _resolve(result: AblationResult, term: Term, policy: str, scene: str) -> dict[str, float] | None:
+    """Per-dataset values of a term; for a `choices` term, those of the choice with the
+    highest mean over datasets."""
+    if not term.choices:
+        return _per_dataset(result, term.attributes, term.metric, policy, scene)
+    candidates = [v for v in (_per_dataset(result, c, term.metric, policy, scene) for c in term.choices) if v]
+    if len(candidates) < len(term.choices):
+        return None
+    return max(candidates, key=lambda v: math.fsum(v.values()) / len(v))
+
+
+def judge(result: AblationResult, condition: Condition, policy: str, scene: str | None = None) -> Judged:
+    """Mean and t interval of the condition's value over datasets (paired for a
     difference), and whether it meets the threshold."""
     nan = float("nan")
-    left = _per_dataset(result, condition.left)
-    right = _per_dataset(result, condition.right) if condition.right else {}
+    scene = result.reference_scene if scene is None else scene
+    left = _resolve(result, condition.left, policy, scene)
+    right = _resolve(result, condition.right, policy, scene) if condition.right else {}
     if left is None or right is None:
         return Judged(condition, nan, nan, nan, 0, None, False, missing=True)
     values = [v - right[d] if condition.right else v for d, v in left.items()
               if not condition.right or d in right]
-    mean, low, high, n = mean_and_ci(values, seed=result.settings.seed)
+    mean, low, high, n = mean_and_ci(values)
     if math.isnan(mean):
         return Judged(condition, mean, low, high, n, None, False)
     t = condition.threshold
-    holds = mean >= t if condition.op == ">=" else mean <= t
     robust = math.isnan(low) or not (low <= t <= high)
-    return Judged(condition, mean, low, high, n, holds, robust)
+    return Judged(condition, mean, low, high, n, condition.met(mean), robust)
 
 
 def verdict(judged: Sequence[Judged]) -> str:
@@ -148,46 +222,69 @@ def verdict(judged: Sequence[Judged]) -> str:
     return "does not hold" if all(j.robust for j in failing) else "does not hold (not robust)"
 
 
+def verdicts(result: AblationResult) -> dict[tuple[str, str, str], str]:
+    """(version, claim, failure policy) -> verdict on the reference scene."""
+    return {(version, claim.key, policy): verdict([judge(result, c, policy) for c in claim.conditions])
+            for version, claims in VERSIONS for claim in claims for policy in result.settings.failure_policies}
+
+
 def _value(j: Judged) -> str:
     if j.missing:
         return f"not in this run (needs classifier `{CLASSIFIER}` and these attributes)"
     if math.isnan(j.mean):
         return "undefined"
     ci = "" if math.isnan(j.low) else f" [{j.low:.2f}, {j.high:.2f}]"
-    return f"{j.mean:.2f}{ci} (n = {j.n})"
+    return f"{j.mean:.2f}{ci}"
 
 
 def claims_markdown(result: AblationResult) -> str:
+    policies = result.settings.failure_policies
+    scene = result.reference_scene
+    datasets = [d for d in result.datasets if result.scenes[d] == scene]
+    found = verdicts(result)
+    header = ["claim", *(f"{v} · `{p}`" for v, _ in VERSIONS for p in policies)]
     lines = [
         "# Claims C1-C4 against the measured numbers",
         "",
-        (f"Classifier `{CLASSIFIER}` (the paper's method), {len(result.datasets)} dataset(s): "
-        f"{', '.join(result.datasets)}. Each value is the mean over datasets with the bootstrap "
-        "95 % interval of the mean; a difference is taken per dataset (paired) first."),
+        (f"Scene `{scene}`, classifier `{CLASSIFIER}` (the paper's method), n = {len(datasets)} datasets "
+         f"({', '.join(datasets)}), normalization `{result.settings.normalizations[0]}`; one column per "
+         "failure policy of the disparity attribute (`zero`: a failed match counts as 0 px; `exclude`: "
+         "variance over valid matches only; `random`: a uniform draw over the matcher's range). Values "
+         "are means over datasets with the 95 % t interval over datasets; a difference is taken per "
+         "dataset first (paired)."),
         "",
-        ("Rules, fixed in `bodyx_eval/report/claims.py` before any result was seen: "
-        f"\"extracts\" a part = its recall ≥ {EXTRACTED}; \"misses\" it = recall at least "
-        f"{MISSED_GAP} below the extracted part; \"almost fully\" = recall ≥ {ALMOST_FULLY}; "
-        f"\"finds the body\" = body recall and balanced accuracy ≥ {FINDS_BODY}; "
-        f"\"some\" wrong extraction / loss = more than {SOME_LOSS:g} of the extracted cells are "
-        f"world (precision ≤ {1 - SOME_LOSS:g}) / of the fine part is lost (fine recall ≤ "
-        f"{1 - SOME_LOSS:g}). A claim holds when all its conditions hold on the mean; "
-        "\"not robust\" = a deciding interval contains its threshold."),
+        ("Rules, fixed in `bodyx_eval/report/claims.py` before the numbers were seen. **v1** (all cells): "
+         f"\"extracts\" a part = its recall ≥ {EXTRACTED}; \"misses\" it = recall at least {MISSED_GAP} "
+         f"below the extracted part; \"almost fully\" = recall ≥ {ALMOST_FULLY}; \"finds the body\" = body "
+         f"recall and balanced accuracy ≥ {FINDS_BODY}; \"some\" = precision ≤ {1 - SOME_LOSS:g} / fine "
+         f"recall ≤ {1 - SOME_LOSS:g}. **v2**: recalls on pure cells (body share ≥ 0.9 or ≤ 0.1); "
+         f"\"extracts\" also needs few world cells (false-positive rate on pure world cells ≤ {FEW_WORLD}); "
+         "C3 = BA(disparity + luminance) > BA of the better single attribute; C4 = BA(all four) ≥ BA of "
+         f"the best pair; \"some\" world = false-positive rate > {SOME}, \"some\" fine loss = pure fine "
+         f"recall ≤ {1 - SOME:g}. A claim holds when all its conditions hold on the mean; \"not robust\" = "
+         "a deciding interval contains its threshold."),
         "",
-        "| claim | statement | verdict |",
-        "|---|---|---|",
+        "| " + " | ".join(header) + " |",
+        "|" + "---|" * len(header),
     ]
+    for claim in CLAIMS_V1:
+        lines.append(f"| {claim.key} | " + " | ".join(f"**{found[(v, claim.key, p)]}**"
+                                                     for v, _ in VERSIONS for p in policies) + " |")
     details = []
-    for claim in CLAIMS:
-        judged = [judge(result, c) for c in claim.conditions]
-        lines.append(f"| {claim.key} | {claim.statement} | **{verdict(judged)}** |")
-        details += ["", f"## {claim.key}: {claim.statement}", "", "| condition | value | meets it |",
-                    "|---|---|---|"]
-        for j in judged:
-            meets = "–" if j.holds is None else ("yes" if j.holds else "no")
-            if j.holds is not None and not j.robust:
-                meets += " (interval contains the threshold)"
-            details.append(f"| `{j.condition.text()}` | {_value(j)} | {meets} |")
+    for version, claims in VERSIONS:
+        for claim in claims:
+            details += ["", f"## {version} {claim.key}: {claim.statement}", "",
+                        "| condition | " + " | ".join(f"`{p}`" for p in policies) + " |",
+                        "|---|" + "---|" * len(policies)]
+            for condition in claim.conditions:
+                cells = []
+                for policy in policies:
+                    j = judge(result, condition, policy)
+                    meets = "" if j.holds is None else (" ✓" if j.holds else " ✗")
+                    if j.holds is not None and not j.robust:
+                        meets += " (interval contains the threshold)"
+                    cells.append(_value(j) + meets)
+                details.append(f"| `{condition.text()}` | " + " | ".join(cells) + " |")
     return "\n".join(lines + details) + "\n"
 
 

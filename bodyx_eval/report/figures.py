@@ -3,6 +3,7 @@
 - `hist-<attribute>.png` (Figs. 5a, 6a, 8a, 9a): histogram of the normalized log observing
   variance over the posture cells, stacked by the true class, with the two components
   of the mixture the `paper` classifier fits on that attribute and its threshold g = 0;
+  for an attribute that can fail, one per failure policy (`hist-<attribute>-<policy>.png`);
 - `scatter-disparity-luminance.png` (Fig. 7): z of disparity against luminance, the
   fitted mixture's density and the discriminant line g = 0;
 - `correction-image.png` (Fig. 4a): the mean centre patch of every posture cell laid out
@@ -55,9 +56,10 @@ def truth_classes(table: CellTable) -> np.ndarray:
 
 
 # ------------------------------------------------------------------------ histograms
-def histogram_figure(table: CellTable, attribute: str, seed: int = 0) -> Figure:
-    z = table.subset([attribute])
-    classes = truth_classes(table)
+def histogram_figure(table: CellTable, attribute: str, seed: int = 0, failure_policy: str = "zero") -> Figure:
+    z = table.subset([attribute], failure_policy, seed=seed)
+    has = ~np.isnan(z[:, 0])   # `exclude`: cells with too few valid visits have no value
+    z, classes = z[has], truth_classes(table)[has]
     bins = np.linspace(0.0, 1.0, 21)
     width = bins[1] - bins[0]
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
@@ -88,7 +90,9 @@ def histogram_figure(table: CellTable, attribute: str, seed: int = 0) -> Figure:
     ax.set_ylim(0, 1.25 * float(np.max(counts)))
     ax.set_xlabel(f"normalized log observing variance of {attribute}")
     ax.set_ylabel("number of posture cells")
-    ax.set_title(f"{attribute}: {dataset_label(table)} ({table.q} cells)")
+    policy = f", failures: {failure_policy}" if attribute in table.failing else ""
+    missing = f", {int((~has).sum())} without a value" if not has.all() else ""
+    ax.set_title(f"{attribute}: {dataset_label(table)} ({int(has.sum())} cells{missing}{policy})", fontsize=10)
     ax.legend(fontsize=8, frameon=False)
     return fig
 
@@ -251,7 +255,9 @@ def _write_figures(result: AblationResult, tables: Sequence[CellTable], out: Pat
     for table in tables:
         folder = out / "figures" / dataset_label(table)
         figures: list[tuple[str, Figure | None]] = [
-            (f"hist-{a}", histogram_figure(table, a, seed)) for a in table.attributes]
+            (f"hist-{a}-{policy}" if a in table.failing else f"hist-{a}", histogram_figure(table, a, seed, policy))
+            for a in table.attributes
+            for policy in (result.settings.failure_policies if a in table.failing else ("zero",))]
         figures += [("scatter-disparity-luminance", scatter_figure(table, seed)),
                     ("correction-image", correction_figure(table)),
                     ("truth", truth_figure(table))]

@@ -3,27 +3,35 @@ from __future__ import annotations
 
 import json
 import math
+from collections import Counter
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pandas as pd
 
-from bodyx_eval.ablation import PAPER_SETS, AblationResult, dataset_label, subset_label
-from bodyx_eval.cells import CellTable
+from bodyx_eval.ablation import PAPER_SETS, WORLD_CHANGE_MIN, AblationResult, dataset_label, subset_label
+from bodyx_eval.cells import CellTable, evaluation_code_version
 from bodyx_eval.classifiers import get_classifier
-from bodyx_eval.metrics import METRICS, texture_of_cells
+from bodyx_eval.classifiers._mixture import SEPARATION_BIC, SEPARATION_STABILITY
+from bodyx_eval.groundtruth import PURE_BODY, PURE_WORLD, pure_cells
+from bodyx_eval.metrics import METRICS, cell_metrics, mean_and_ci, texture_of_cells
 from bodyx_eval.report.io import write_csv, write_text
 
 HEADERS = {
     "recall_fine": "fine recall", "recall_coarse": "coarse recall", "precision": "precision",
     "recall": "recall", "iou": "IoU", "balanced_accuracy": "bal. acc.", "mcc": "MCC",
-    "auroc": "AUROC",
+    "auroc": "AUROC", "fpr": "world FPR", "fit_stability": "fit stability",
 }
-MD_METRICS = ("recall_fine", "recall_coarse", "precision", "recall", "iou", "balanced_accuracy",
-              "mcc", "auroc")
 ORACLE_MARK = " †"
-ORACLE_NOTE = "† uses the ground-truth labels (cross-validated): an upper bound, not something the robot could do."
+ORACLE_NOTE = ("† uses the ground-truth labels (spatially grouped cross-validation, AUROC averaged "
+               "over folds): a supervised ceiling, not something the robot could do.")
+CONTROL_MAJORITY = 0.5
+"""A scene shows a separation for an attribute set when a dataset's row has `separation`
+(the mixture is `separated_`: two components preferred by BIC and a stable fit; and the
+data show world change, bodyx_eval.ablation.WORLD_CHANGE_MIN) on more than this share of
+its datasets."""
 
 
 def number(v: Any) -> str:
@@ -31,8 +39,8 @@ def number(v: Any) -> str:
 
 
 def with_interval(row: dict[str, Any], metric: str) -> str:
-    """"mean [low, high]" (the bootstrap 95 % interval over datasets), or the mean alone
-    when there are too few datasets for an interval."""
+    """"mean [low, high]" (the 95 % t interval over datasets), or the mean alone when
+    there are too few datasets for an interval."""
     mean, low, high = row[metric], row[f"{metric}_ci_low"], row[f"{metric}_ci_high"]
     if isinstance(low, float) and math.isnan(low):
         return number(mean)
@@ -43,7 +51,7 @@ def classifier_label(name: str) -> str:
     return name + (ORACLE_MARK if get_classifier(name).uses_labels else "")
 
 
-def ordered_subsets(result: AblationResult) -> list[str]:
+def present_subsets(result: AblationResult) -> list[str]:
     """The paper's attribute sets first (those the run has), then every other subset."""
     present = list(dict.fromkeys(r["attributes"] for r in result.aggregates))
     paper = [subset_label(s) for s in PAPER_SETS if subset_label(s) in present]
@@ -65,75 +73,227 @@ def write_csv_table(result: AblationResult, path: Path) -> Path:
     """Per-dataset rows, then the aggregate rows (dataset = ALL) with their intervals."""
     per_dataset = pd.DataFrame(result.rows).assign(n_datasets=1)
     frame = pd.concat([per_dataset, pd.DataFrame(result.aggregates)], ignore_index=True)
-    first = ["dataset", "attributes", "n_attributes", "classifier", "uses_labels", "n_datasets",
-             "n_cells", "n_body", "n_fine", "n_coarse", "predicted_body", *METRICS]
+    first = ["scene", "dataset", "attributes", "n_attributes", "classifier", "uses_labels", "failure_policy",
+             "normalization", "n_datasets", "n_cells", "n_body", "n_fine", "n_coarse", "n_pure", "n_pure_body",
+             "n_no_value", "predicted_body", *METRICS, *(f"{m}_pure" for m in METRICS)]
     rest = [c for c in frame.columns if c not in first and c != "note"]
     return write_csv(path, frame[first + rest + ["note"]])
 
 
-def _lookup(result: AblationResult) -> dict[tuple[str, str], dict[str, Any]]:
-    return {(r["attributes"], r["classifier"]): r for r in result.aggregates}
+class _Lookup:
+    """Aggregates by (scene, attributes, classifier, failure policy, normalization)."""
+
+    def __init__(self, result: AblationResult) -> None:
+        self.rows = {(r["scene"], r["attributes"], r["classifier"], r["failure_policy"], r["normalization"]): r
+                     for r in result.aggregates}
+
+    def get(self, scene: str, attributes: str, classifier: str, policy: str, normalization: str):
+        return self.rows.get((scene, attributes, classifier, policy, normalization))
 
 
-def dataset_summary(tables: Sequence[CellTable]) -> str:
+def pure_perfect(table: CellTable) -> dict[str, float]:
+    """What a detector that is perfect on pure cells and calls every boundary cell world
+    reaches on all cells: the ceiling an invariance cue can reach at all, since a
+    boundary cell varies like the world."""
+    texture = texture_of_cells(table.dominant_part, table.parts)
+    predicted = table.body_share >= PURE_BODY
+    return cell_metrics(table.is_body, predicted, predicted.astype(float), texture)
+
+
+def dataset_summary(tables: Sequence[CellTable], scenes: dict[str, str]) -> str:
     rows = []
     for t in tables:
         texture = texture_of_cells(t.dominant_part, t.parts)
         body = t.is_body
         fine, coarse = int((body & (texture == "fine")).sum()), int((body & (texture == "coarse")).sum())
-        rows.append([dataset_label(t), str(t.n_frames), str(t.q), str(int(body.sum())), str(fine),
-                     str(coarse), f"{t.excluded_cells} ({t.excluded_visits} visits)"])
-    return md_table(["dataset", "frames", "posture cells", "body cells", "fine part", "coarse part",
-                     "cells excluded (too few visits)"], rows)
+        boundary = int((body & ~pure_cells(t.body_share)).sum())
+        ceiling = pure_perfect(t)
+        rows.append([scenes.get(dataset_label(t), ""), dataset_label(t), str(t.n_frames), str(t.q),
+                     str(int(body.sum())), str(fine), str(coarse), f"{boundary} ({boundary / max(1, body.sum()):.0%})",
+                     f"{t.excluded_cells} ({t.excluded_visits} visits)",
+                     *(number(ceiling[m]) for m in ("recall", "recall_fine", "recall_coarse", "balanced_accuracy"))])
+    return md_table(["scene", "dataset", "frames", "posture cells", "body cells", "fine part", "coarse part",
+                     "boundary body cells", "cells excluded (too few visits)", "pure-perfect: recall",
+                     "fine", "coarse", "bal. acc."], rows)
+
+
+def _ceiling_flags(result: AblationResult) -> list[str]:
+    flagged = [r for r in result.aggregates if r.get("beats_ceiling")]
+    if not flagged:
+        return ["No unsupervised row beats the best supervised ceiling (same scene, attributes and failure "
+                "policy) by more than its interval: for every row, the 95 % t interval "
+                "of the paired per-dataset difference in balanced accuracy reaches 0 or below."]
+    lines = [f"**{len(flagged)} unsupervised row(s) beat the best supervised ceiling by more than their "
+             "interval** (the 95 % t interval of the paired per-dataset difference in balanced accuracy lies "
+             "above 0). There the 'ceiling' is not one: a supervised model with these cross-validation folds "
+             "learns less than the mixture finds without labels, so read the gap between the method and the "
+             "ceiling on those rows as a lower bound only:", ""]
+    for r in sorted(flagged, key=lambda r: -r["ceiling_gap"]):
+        lines.append(f"- scene `{r['scene']}`, {r['attributes']}, `{r['classifier']}`, failures "
+                     f"`{r['failure_policy']}`, `{r['normalization']}`: {number(r['balanced_accuracy'])} against "
+                     f"`{r['ceiling']}` by {number(r['ceiling_gap'])} [{number(r['ceiling_gap_ci_low'])}, "
+                     f"{number(r['ceiling_gap_ci_high'])}]")
+    return lines
+
+
+def _n(result: AblationResult, scene: str) -> int:
+    return sum(1 for d in result.datasets if result.scenes[d] == scene)
+
+
+def _scene_list(result: AblationResult) -> list[str]:
+    return list(dict.fromkeys(result.scenes[d] for d in result.datasets))
+
+
+def separation_table(result: AblationResult, lookup: _Lookup) -> list[str]:
+    """Per scene, attribute set and failure policy: whether the paper's mixture finds two
+    components at all, and whether the world changed enough for that split to mean body
+    vs world (`separation`), over datasets."""
+    s = result.settings
+    norm = s.normalizations[0]
+    rows = []
+    for scene in _scene_list(result):
+        for label in paper_subsets(result):
+            for policy in s.failure_policies:
+                r = lookup.get(scene, label, "paper", policy, norm)
+                if r is None:
+                    continue
+                shown = r["separation"] > CONTROL_MAJORITY
+                rows.append([f"`{scene}` (n = {_n(result, scene)})", label, f"`{policy}`",
+                             with_interval(r, "bic_gain"), with_interval(r, "fit_stability"),
+                             number(r["separated"]), with_interval(r, "world_change"), number(r["separation"]),
+                             with_interval(r, "balanced_accuracy"),
+                             "**separation**" if shown else "**no separation**"])
+    return [md_table(["scene", "attributes", "failures", "ΔBIC (1 − 2 components)", "fit stability",
+                      "share two components", "world change", "share separated", "bal. acc.", "verdict"], rows)]
+
+
+def decomposition_table(result: AblationResult, tables: Sequence[CellTable]) -> list[str]:
+    """Per scene and attribute: the share of the observing variance (valid visits) that lies
+    between episodes, median over the pure body cells and over the pure world cells."""
+    rows = []
+    for scene in _scene_list(result):
+        members = [t for t in tables if result.scenes[dataset_label(t)] == scene]
+        for k, attribute in enumerate(members[0].attributes):
+            cells = {"body": [], "world": []}
+            for t in members:
+                share = t.between_share()[:, k]
+                pure = pure_cells(t.body_share)
+                cells["body"].append(float(np.nanmedian(share[pure & t.is_body])) if (pure & t.is_body).any()
+                                     else float("nan"))
+                cells["world"].append(float(np.nanmedian(share[pure & ~t.is_body])))
+            body, world = mean_and_ci(cells["body"]), mean_and_ci(cells["world"])
+            rows.append([f"`{scene}` (n = {len(members)})", attribute,
+                         *(f"{number(m)} [{number(lo)}, {number(hi)}]" if not math.isnan(lo) else number(m)
+                           for m, lo, hi, _ in (body, world))])
+    return [md_table(["scene", "attribute", "between-episode share: pure body cells",
+                      "pure world cells"], rows)]
 
 
 def markdown(result: AblationResult, tables: Sequence[CellTable], figures: dict[str, list[Path]],
              out: Path) -> str:
-    agg = _lookup(result)
+    lookup = _Lookup(result)
     s = result.settings
-    n = len(result.datasets)
+    norm = s.normalizations[0]
+    ref = result.reference_scene
+    n_ref = _n(result, ref)
+    scenes = _scene_list(result)
     parts = [
         f"# Ablation: {out.name}",
         "",
-        (f"{n} dataset(s); attributes {', '.join(s.attributes)}; quantizer `{json.dumps(s.quantizer)}`; "
-        f"seed {s.seed}. Values are means over the datasets with, for 2 or more datasets, the "
-        "bootstrap 95 % interval of the mean in brackets. Every per-dataset number is in "
-        "`ablation.csv`; the claims are checked in `claims.md`."),
+        (f"Scenes: {', '.join(f'`{sc}` (n = {_n(result, sc)} datasets)' for sc in scenes)}; the claims are "
+         f"judged on `{ref}`. Attributes {', '.join(s.attributes)}; quantizer `{json.dumps(s.quantizer)}`; "
+         f"failure policies {', '.join(f'`{p}`' for p in s.failure_policies)} (`exclude`: fewer than "
+         f"{s.min_valid} valid visits = no value, such cells are not judged body); normalizations "
+         f"{', '.join(f'`{x}`' for x in s.normalizations)} (the first is primary); seed {s.seed}; evaluation "
+         f"code {evaluation_code_version()}. Values are means over the datasets of a scene with the 95 % t "
+         "interval over datasets in brackets. *Pure* cells have a body share ≥ "
+         f"{PURE_BODY} or ≤ {PURE_WORLD}; the rest are boundary cells. Every per-dataset number is in "
+         "`ablation.csv`; the claims are checked in `claims.md`."),
         "",
-        dataset_summary(tables),
+        "## Datasets",
         "",
-        "Recall on the fine / coarse part counts the true body cells whose dominant robot part "
-        "has that texture. " + ORACLE_NOTE,
+        "*pure-perfect*: a detector perfect on pure cells (boundary cells called world), scored on all cells: "
+        "the most an invariance cue can reach on all cells.",
+        "",
+        dataset_summary(tables, result.scenes),
         "",
         "## Classifiers",
         "",
         md_table(["name", "what it does"],
                  [[f"`{classifier_label(c)}`", get_classifier(c).summary] for c in s.classifiers]),
+        "",
+        ORACLE_NOTE,
     ]
     paper_sets = paper_subsets(result)
+    cols = ("recall_fine", "recall_coarse", "fpr", "precision", "recall", "balanced_accuracy", "auroc")
     if "paper" in s.classifiers and paper_sets:
-        parts += ["", "## The paper's attribute sets, classifier `paper`", "",
-                  md_table(["attributes", *(HEADERS[m] for m in MD_METRICS)],
-                           [[a, *(with_interval(agg[(a, "paper")], m) for m in MD_METRICS)]
-                            for a in paper_sets])]
-    if paper_sets:
-        rows = [[a, f"`{classifier_label(c)}`", *(number(agg[(a, c)][m]) for m in MD_METRICS)]
-                for a in paper_sets for c in s.classifiers if (a, c) in agg]
-        parts += ["", "## The paper's attribute sets, every classifier (means)", "",
-                  md_table(["attributes", "classifier", *(HEADERS[m] for m in MD_METRICS)], rows)]
-    subsets = ordered_subsets(result)
-    for title, cell in (
-        ("balanced accuracy", lambda r: number(r["balanced_accuracy"])),
-        ("fine / coarse recall", lambda r: f"{number(r['recall_fine'])} / {number(r['recall_coarse'])}"),
-        ("AUROC of the decision score", lambda r: number(r["auroc"])),
-    ):
-        rows = [[a, *(cell(agg[(a, c)]) if (a, c) in agg else "n/a" for c in s.classifiers)] for a in subsets]
-        parts += ["", f"## Every attribute subset: {title} (means)", "",
+        rows = []
+        for label in paper_sets:
+            for policy in s.failure_policies:
+                r = lookup.get(ref, label, "paper", policy, norm)
+                if r is not None:
+                    rows.append([label, f"`{policy}`", *(with_interval(r, f"{m}_pure") for m in cols[:3]),
+                                 *(with_interval(r, m) for m in cols[3:]), with_interval(r, "balanced_accuracy_pure"),
+                                 with_interval(r, "fit_stability"), str(r["n_no_value"])])
+        parts += ["", f"## The paper's attribute sets, classifier `paper`, scene `{ref}` (n = {n_ref})", "",
+                  "Fine/coarse recall and world FPR (world cells called body) on pure cells; precision, recall, "
+                  "balanced accuracy and AUROC on all cells; then balanced accuracy on pure cells, the share of EM "
+                  "restarts agreeing with the chosen fit, and the cells without a value (summed over datasets).",
+                  "",
+                  md_table(["attributes", "failures", "fine recall (pure)", "coarse recall (pure)",
+                            "world FPR (pure)", "precision", "recall", "bal. acc.", "AUROC", "bal. acc. (pure)",
+                            "fit stability", "no value"], rows)]
+        rows = []
+        for label in paper_sets:
+            for c in s.classifiers:
+                r = lookup.get(ref, label, c, s.failure_policies[0], norm)
+                if r is not None:
+                    rows.append([label, f"`{classifier_label(c)}`", *(number(r[m]) for m in cols),
+                                 number(r["balanced_accuracy_pure"])])
+        parts += ["", f"## The paper's attribute sets, every classifier, failures `{s.failure_policies[0]}` "
+                      f"(means, n = {n_ref})", "",
+                  md_table(["attributes", "classifier", *(HEADERS[m] for m in cols), "bal. acc. (pure)"], rows)]
+    parts += ["", "## Ceilings", "", *_ceiling_flags(result)]
+    if len(s.normalizations) > 1 and paper_sets:
+        rows = []
+        for label in paper_sets:
+            for policy in s.failure_policies:
+                cells = [lookup.get(ref, label, "paper", policy, x) for x in s.normalizations]
+                rows.append([label, f"`{policy}`", *(with_interval(r, "balanced_accuracy") if r else "n/a"
+                                                     for r in cells),
+                             *(with_interval(r, "recall_fine_pure") + " / " + with_interval(r, "recall_coarse_pure")
+                               if r else "n/a" for r in cells)])
+        parts += ["", f"## Sensitivity to the normalization, classifier `paper`, scene `{ref}` (n = {n_ref})", "",
+                  md_table(["attributes", "failures", *(f"bal. acc., `{x}`" for x in s.normalizations),
+                            *(f"fine / coarse recall (pure), `{x}`" for x in s.normalizations)], rows)]
+    if paper_sets and "paper" in s.classifiers:
+        parts += ["", "## Is there a separation at all? (the negative control)", "",
+                  (f"A dataset shows a body/world *separation* for an attribute set when (1) BIC prefers two "
+                   f"mixture components to one by ≥ {SEPARATION_BIC:g} and ≥ {SEPARATION_STABILITY:.0%} of the EM "
+                   f"restarts agree with the chosen fit's labelling (*two components*), and (2) the world changed: "
+                   f"for some attribute of the set, the median cell puts at least {WORLD_CHANGE_MIN:g} more of its "
+                   "observing variance between episodes than exchangeable visits would (*world change*; uses only "
+                   "when the robot drove, never the labels). A scene shows a separation when more than "
+                   f"{CONTROL_MAJORITY:.0%} of its datasets do. In a world that never changes (`static`) the "
+                   "invariance cue has nothing to work with, and the method must say so rather than print a split."),
+                  "", *separation_table(result, lookup)]
+    parts += ["", "## Where the observing variance comes from", "",
+              ("Share of each cell's observing variance (over its valid visits) that lies between episodes "
+               "(the world changed) rather than within one episode (gaze jitter inside the cell, sensor noise): "
+               "median over pure body cells and over pure world cells, mean over datasets [t interval]. For "
+               "`disparity` the valid matches only; `match_failure` is the failure indicator."),
+              "", *decomposition_table(result, tables)]
+    subsets = present_subsets(result)
+    for policy in s.failure_policies:
+        rows = [[a, *(number(r["balanced_accuracy"]) + " / " + number(r["balanced_accuracy_pure"])
+                      if (r := lookup.get(ref, a, c, policy, norm)) else "n/a" for c in s.classifiers)]
+                for a in subsets]
+        parts += ["", f"## Every attribute subset: balanced accuracy on all / pure cells, failures `{policy}` "
+                      f"(means, n = {n_ref})", "",
                   md_table(["attributes", *(f"`{classifier_label(c)}`" for c in s.classifiers)], rows)]
-    notes = [f"- {r['attributes']} / `{r['classifier']}` on {r['dataset']}: {r['note']}"
-             for r in result.rows if r["note"]]
+    notes = Counter(f"`{r['classifier']}`: {r['note']}" for r in result.rows if r["note"])
     if notes:
-        parts += ["", "## Notes", "", *notes]
+        parts += ["", "## Notes (rows affected)", "", *(f"- {n} × {text}" for text, n in notes.most_common())]
     if figures:
         parts += ["", "## Figures", ""]
         for i, (dataset, paths) in enumerate(figures.items()):

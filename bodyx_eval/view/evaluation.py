@@ -181,8 +181,9 @@ def log_report(rec: rr.RecordingStream, report: Report) -> int:
             static=True)
     rec.log(f"{ROOT}/summary", rr.TextDocument(report.summary, media_type=rr.MediaType.MARKDOWN), static=True)
     if report.has_grid:
+        z = table.normalized()   # the defaults: failures as 0 px, min-max (the paper's)
         for i, attribute in enumerate(table.attributes):
-            rec.log(variance_entity(attribute), rr.Image(_colour_map(grid_image(table, table.z[:, i]))), static=True)
+            rec.log(variance_entity(attribute), rr.Image(_colour_map(grid_image(table, z[:, i]))), static=True)
             logged.append(variance_entity(attribute))
         rec.log(f"{ROOT}/correction_mosaic", rr.Image(mosaic(table)), static=True)
         rec.log(f"{ROOT}/truth", rr.SegmentationImage(grid_image(table, truth_classes(table), fill=NO_CELL)), static=True)
