@@ -1,14 +1,19 @@
 # bodyx: two commands on a fresh machine.
-#   make demo   set up .venv from pyproject.toml, generate the small paper dataset,
-#               run the ablation, write the report and a rerun recording
+#   make demo   set up .venv from pyproject.toml, generate the paper datasets (3 seeds),
+#               run the ablation, write reports/demo/ and a rerun recording
 #   make test   set up .venv and run the test suite
+# and the committed reference report (10 paper seeds + 3 seeds of the static control):
+#   make reference
 VENV   ?= .venv
 PY     := $(VENV)/bin/python
 SEEDS  ?= 0 1 2
 WORKERS ?= $(shell nproc)
-DEMO_OUT ?= reports/paper
+DEMO_OUT ?= reports/demo
+REFERENCE_SEEDS ?= 0 1 2 3 4 5 6 7 8 9
+CONTROL_SEEDS ?= 0 1 2
+REFERENCE_OUT ?= reports/paper
 
-.PHONY: demo test test-slow setup sysdeps bench clean
+.PHONY: demo reference test test-slow setup sysdeps bench clean
 
 setup: $(VENV)/.installed sysdeps
 
@@ -40,6 +45,18 @@ demo: setup
 	@echo "open the recording: $(VENV)/bin/rerun $(DEMO_OUT)/paper-seed0.rrd"
 	@echo "an MCAP episode (Foxglove, or rerun): datasets/paper-mcap-sample/mcap/episode-000000.mcap"
 
+# Resumable: finished datasets are kept (--resume) and finished cell tables are cached.
+reference: setup
+	@for s in $(REFERENCE_SEEDS); do \
+	  $(VENV)/bin/bodyx-generate --preset paper --out datasets/paper-seed$$s --seed $$s --workers $(WORKERS) --resume || exit $$?; \
+	done
+	@for s in $(CONTROL_SEEDS); do \
+	  $(VENV)/bin/bodyx-generate --preset static --out datasets/static-seed$$s --seed $$s --workers $(WORKERS) --resume || exit $$?; \
+	done
+	$(VENV)/bin/bodyx-eval ablate $(foreach s,$(REFERENCE_SEEDS),datasets/paper-seed$(s)) \
+	  $(foreach s,$(CONTROL_SEEDS),datasets/static-seed$(s)) --out $(REFERENCE_OUT)
+	@echo "report: $(REFERENCE_OUT)/ablation.md  claims: $(REFERENCE_OUT)/claims.md"
+
 test: setup
 	$(PY) -m pytest -q -m "not slow"
 
@@ -49,6 +66,7 @@ test-slow: setup
 bench: setup
 	$(PY) benchmarks/generate_overhead.py
 	$(PY) benchmarks/eval_throughput.py
+	$(PY) benchmarks/mixture_restarts.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -13,6 +13,7 @@ from collections.abc import Mapping
 
 import numpy as np
 from scipy.stats import rankdata
+from scipy.stats import t as student_t
 
 METRICS = ("balanced_accuracy", "mcc", "precision", "recall", "fpr", "iou", "auroc",
            "recall_fine", "recall_coarse")
@@ -109,7 +110,6 @@ def mean_and_ci(values, confidence: float = 0.95) -> tuple[float, float, float, 
     zero-width one. A paired difference between two configurations run on the same
     seeds is just mean_and_ci of the per-seed differences.
     """
-    from scipy.stats import t as student_t
 
     if not 0.0 < confidence < 1.0:
         raise ValueError(f"confidence must be in (0, 1), got {confidence}")

@@ -158,7 +158,3 @@ def normalize(variance: np.ndarray, method: str = "minmax", floor_ratio: float =
             z[has, i] = (rankdata(logged) - 1) / max(len(logged) - 1, 1)
     return z
 
-
-def log_normalize(variance: np.ndarray, floor_ratio: float = DEFAULT_FLOOR_RATIO) -> np.ndarray:
-    """The paper's normalization: `normalize(variance, "minmax", floor_ratio)`."""
-    return normalize(variance, "minmax", floor_ratio)

@@ -414,7 +414,8 @@ def _single_format_copy(dataset: Path, fmt: str, parent: Path) -> Path:
 def test_the_ablation_of_an_mcap_dataset_equals_the_parquet_one(both_formats, tmp_path):
     from bodyx_eval.ablation import AblationSettings, run_ablation
 
-    settings = AblationSettings(quantizer={"name": "grid", "bins": [4, 3]})
+    settings = AblationSettings(quantizer={"name": "grid", "bins": [4, 3]}, normalizations=("minmax", "rank"),
+                                attributes=("disparity", "luminance", "chroma", "edge", "match_failure"))
     results = {}
     for fmt in ("parquet", "mcap"):
         copy = _single_format_copy(both_formats, fmt, tmp_path / fmt)
@@ -428,7 +429,8 @@ def test_the_ablation_of_an_mcap_dataset_equals_the_parquet_one(both_formats, tm
             same = value == row_b[key] or (isinstance(value, float) and np.isnan(value) and np.isnan(row_b[key]))
             assert same, (row_a["attributes"], row_a["classifier"], key, value, row_b[key])
     (table_a,), (table_b,) = a.tables(), b.tables()
-    for name in ("cell_ids", "counts", "variance", "z", "is_body", "dominant_part", "mean_patch"):
+    for name in ("cell_ids", "counts", "valid_counts", "valid_variance", "within_variance", "is_body",
+                 "dominant_part", "mean_patch"):
         np.testing.assert_array_equal(getattr(table_a, name), getattr(table_b, name), err_msg=name)
 
 
@@ -442,7 +444,8 @@ def test_ablate_format_reads_that_format_and_caches_a_table_per_format(both_form
 
     def ablate(fmt: str) -> dict[str, CellTable]:
         args = ["ablate", str(both_formats), "--out", str(out), "--quantizer", '{"name": "grid", "bins": [4, 3]}',
-                "--classifiers", "paper", "--figures", "none", "--format", fmt]
+                "--classifiers", "paper", "--figures", "none", "--format", fmt, "--attributes", "disparity",
+                "luminance", "--normalization", "minmax"]
         assert main(args) == 0
         run = json.loads((out / "run.json").read_text())
         assert run["settings"]["prefer_format"] == fmt
@@ -455,7 +458,7 @@ def test_ablate_format_reads_that_format_and_caches_a_table_per_format(both_form
     assert len(both) == 2 and both[mcap_name].shard_formats == ["mcap"]
     (parquet_name,) = set(both) - {mcap_name}
     assert both[parquet_name].shard_formats == ["parquet"]
-    np.testing.assert_array_equal(both[parquet_name].z, both[mcap_name].z)
+    np.testing.assert_array_equal(both[parquet_name].normalized(), both[mcap_name].normalized())
 
     mtime = (out / "cache" / mcap_name).stat().st_mtime_ns
     shutil.copy(out / "cache" / mcap_name, out / "cache" / parquet_name)

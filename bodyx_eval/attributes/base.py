@@ -102,7 +102,8 @@ class Attribute(ABC):
 
     def evaluate(self, frame: dict[str, Any], region: CentreRegion) -> tuple[np.ndarray, bool]:
         """(vector, failed): `failed` is True when the measurement did not succeed and the
-        vector holds the attribute's documented stand-in value."""
+        vector is NaN: what a failed visit contributes is a failure policy, chosen when the
+        observing variance is derived (bodyx_eval.variance.FAILURE_POLICIES)."""
         return self.measure(frame, region), False
 
     def failure_range(self) -> tuple[float, float] | None:
