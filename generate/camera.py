@@ -1,6 +1,6 @@
 """Pinhole maths shared by rendering and the manifest: PyBullet's GL camera <-> OpenCV.
 
-Facts from NOTES.md: fy = H / (2 tan(fov_y/2)), fx = fy, principal point
+PyBullet's conventions, checked on these machines: fy = H / (2 tan(fov_y/2)), fx = fy, principal point
 (W/2 - 0.5, H/2 - 0.5); metric depth from the z-buffer is far*near / (far - (far-near) z).
 """
 from __future__ import annotations

@@ -76,7 +76,7 @@ class Scene:
         cam = cfg.camera
         self.projection = p.computeProjectionMatrixFOV(cam.fov_y_deg, cam.width / cam.height, cam.near, cam.far,
                                                        physicsClientId=self.cid)
-        # Textures first (NOTES.md: EGL shows the wrong image if a URDF texture came first).
+        # Textures first (PyBullet's EGL renderer shows the wrong image if a URDF texture came first).
         self._robot_textures = {
             kind: p.loadTexture(str(dataset_root / "textures" / f"robot_{kind}.png"), physicsClientId=self.cid)
             for kind in ("fine", "coarse")

@@ -40,7 +40,7 @@ MIXTURES = ["paper", "gmm-map"]
 
 def two_gaussians(n_body=120, n_world=200, dim=2, seed=0):
     """Body cells: low, tight observing variance; world cells: high and spread (the
-    method's conjecture, METHOD.md step 5). Returns z, is_body."""
+    method's conjecture, docs/METHOD.md step 5). Returns z, is_body."""
     rng = np.random.default_rng(seed)
     a = rng.normal(size=(dim, dim)) * 0.03
     body = rng.multivariate_normal(np.full(dim, 0.2), 0.004 * np.eye(dim) + a @ a.T, n_body)

@@ -279,6 +279,7 @@ def test_report_writes_every_file_and_they_read_back(story, tmp_path):
     expected |= {f"extracted-{subset_label(s)}" for s in PAPER_SETS}
     assert {p.stem for p in figures.glob("*.png")} == expected
     assert (out / "figures" / "control-seed0").is_dir()   # the first dataset of each scene
+    assert (out / "figures" / "summary-policies.png").is_file() and "summary-policies.png" in (out / "ablation.md").read_text()
     for png in figures.glob("*.png"):
         assert mpimg.imread(png).ndim == 3
     md = (out / "ablation.md").read_text()

@@ -3,7 +3,7 @@
 Label convention for every classifier: `classes_ == [0, 1]`, 1 = body, 0 = world;
 `decision_function(z) > 0` exactly where `predict(z) == 1`. The unsupervised ones
 (`fit(z)` with y=None) name the body as the side with the lower mean observing variance,
-which is the method's only prior (METHOD.md, step 5).
+which is the method's only prior (docs/METHOD.md, step 5).
 """
 from __future__ import annotations
 

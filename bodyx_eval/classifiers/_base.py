@@ -34,7 +34,7 @@ def no_spread(X: np.ndarray) -> bool:
 
 def lower_variance_side(X: np.ndarray, side: np.ndarray) -> bool:
     """Whether the cells where `side` is True have the lower mean observing variance:
-    the method's one prior, "the body varies less" (METHOD.md step 5)."""
+    the method's one prior, "the body varies less" (docs/METHOD.md step 5)."""
     return bool(X[side].mean() < X[~side].mean())
 
 

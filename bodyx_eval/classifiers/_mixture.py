@@ -1,4 +1,4 @@
-"""The two-component Gaussian mixture of observing-variance vectors (METHOD.md eq. 2-5),
+"""The two-component Gaussian mixture of observing-variance vectors (docs/METHOD.md eq. 2-5),
 shared by `paper` (Fisher midpoint decision) and `gmm-map` (posterior decision).
 
 Why not plain `GaussianMixture(n_init=...)`: the mixture likelihood has no proper
@@ -73,7 +73,7 @@ def sigma_floor(X: np.ndarray, variance_floor: float) -> float:
 
 def _body_index(mixture: GaussianMixture) -> int:
     """The body: the component whose mean has the lower mean observing variance, the
-    only prior the method has (METHOD.md step 5)."""
+    only prior the method has (docs/METHOD.md step 5)."""
     return int(np.argmin(mixture.means_.mean(axis=1)))
 
 

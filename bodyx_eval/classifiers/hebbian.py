@@ -1,5 +1,5 @@
 """`hebbian`: the previous work's rule (Yoshikawa et al., the baseline the paper extends;
-METHOD.md "The previous work"). There, Hebbian learning strengthens the connection
+docs/METHOD.md "The previous work"). There, Hebbian learning strengthens the connection
 between a posture node and a sensor node the more consistently they fire together, so
 a connection weight grows as the sensation at that posture varies less: thresholding
 the weight is thresholding the observing variance. The rule had two limits the paper

@@ -1,4 +1,4 @@
-"""`paper`: the seed paper's method (Yoshikawa et al. 2004; METHOD.md eq. 2-8).
+"""`paper`: the seed paper's method (Yoshikawa et al. 2004; docs/METHOD.md eq. 2-8).
 
 EM fits a two-component Gaussian mixture to the cells' observing-variance vectors;
 the component with the lower mean variance is the body; Fisher's linear discriminant

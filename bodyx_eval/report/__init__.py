@@ -16,6 +16,7 @@ from bodyx_eval.classifiers._base import DegenerateInputWarning
 from bodyx_eval.report.claims import write_claims
 from bodyx_eval.report.figures import write_figures
 from bodyx_eval.report.io import write_text
+from bodyx_eval.report.summary_figures import write_summary_figures
 from bodyx_eval.report.tables import write_csv_table, write_markdown
 
 
@@ -36,13 +37,14 @@ def write_report(result: AblationResult, out: str | Path, figures: str = "first"
         warnings.simplefilter("ignore", DegenerateInputWarning)
         warnings.simplefilter("ignore", ConvergenceWarning)
         drawn = write_figures(result, drawn_tables, out)
+        summary = write_summary_figures(result, out) if figures != "none" else []
     paths = [
         write_csv_table(result, out / "ablation.csv"),
-        write_markdown(result, tables, drawn, out / "ablation.md"),
+        write_markdown(result, tables, drawn, out / "ablation.md", summary),
         write_claims(result, out / "claims.md"),
         write_text(out / "run.json", json.dumps(settings_record(result, out), indent=2, default=str) + "\n"),
     ]
-    return paths + [p for ps in drawn.values() for p in ps]
+    return paths + summary + [p for ps in drawn.values() for p in ps]
 
 
 __all__ = ["write_report"]

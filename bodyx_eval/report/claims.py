@@ -1,4 +1,4 @@
-"""claims.md: the paper's claims C1-C4 (METHOD.md) checked against the measured numbers.
+"""claims.md: the paper's claims C1-C4 (docs/METHOD.md) checked against the measured numbers.
 
 The decision rules are fixed here, in code, before the numbers they decide were looked
 at, and must not be tuned to an outcome. Two versions are kept side by side:

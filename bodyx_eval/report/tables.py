@@ -101,17 +101,25 @@ def pure_perfect(table: CellTable) -> dict[str, float]:
 
 
 def dataset_summary(tables: Sequence[CellTable], scenes: dict[str, str]) -> str:
-    rows = []
+    """One row per dataset, then per scene the mean of the pure-perfect ceiling."""
+    rows, ceilings = [], {}
     for t in tables:
         texture = texture_of_cells(t.dominant_part, t.parts)
         body = t.is_body
         fine, coarse = int((body & (texture == "fine")).sum()), int((body & (texture == "coarse")).sum())
         boundary = int((body & ~pure_cells(t.body_share)).sum())
         ceiling = pure_perfect(t)
+        ceilings.setdefault(scenes.get(dataset_label(t), ""), []).append(ceiling)
         rows.append([scenes.get(dataset_label(t), ""), dataset_label(t), str(t.n_frames), str(t.q),
                      str(int(body.sum())), str(fine), str(coarse), f"{boundary} ({boundary / max(1, body.sum()):.0%})",
                      f"{t.excluded_cells} ({t.excluded_visits} visits)",
                      *(number(ceiling[m]) for m in ("recall", "recall_fine", "recall_coarse", "balanced_accuracy"))])
+    for scene, values in ceilings.items():
+        means = [mean_and_ci([v[m] for v in values]) for m in ("recall", "recall_fine", "recall_coarse",
+                                                                 "balanced_accuracy")]
+        rows.append([scene, f"**mean (n = {len(values)})**", *[""] * 7,
+                     *(number(m) if math.isnan(lo) else f"{number(m)} [{number(lo)}, {number(hi)}]"
+                       for m, lo, hi, _ in means)])
     return md_table(["scene", "dataset", "frames", "posture cells", "body cells", "fine part", "coarse part",
                      "boundary body cells", "cells excluded (too few visits)", "pure-perfect: recall",
                      "fine", "coarse", "bal. acc."], rows)
@@ -190,7 +198,7 @@ def decomposition_table(result: AblationResult, tables: Sequence[CellTable]) -> 
 
 
 def markdown(result: AblationResult, tables: Sequence[CellTable], figures: dict[str, list[Path]],
-             out: Path) -> str:
+             out: Path, summary: Sequence[Path] = ()) -> str:
     lookup = _Lookup(result)
     s = result.settings
     norm = s.normalizations[0]
@@ -210,6 +218,7 @@ def markdown(result: AblationResult, tables: Sequence[CellTable], figures: dict[
          f"{PURE_BODY} or ≤ {PURE_WORLD}; the rest are boundary cells. Every per-dataset number is in "
          "`ablation.csv`; the claims are checked in `claims.md`."),
         "",
+        *(f"![{p.stem}]({p.relative_to(out).as_posix()})\n" for p in summary),
         "## Datasets",
         "",
         "*pure-perfect*: a detector perfect on pure cells (boundary cells called world), scored on all cells: "
@@ -307,5 +316,5 @@ def markdown(result: AblationResult, tables: Sequence[CellTable], figures: dict[
 
 
 def write_markdown(result: AblationResult, tables: Sequence[CellTable], figures: dict[str, list[Path]],
-                   path: Path) -> Path:
-    return write_text(path, markdown(result, tables, figures, path.parent))
+                   path: Path, summary: Sequence[Path] = ()) -> Path:
+    return write_text(path, markdown(result, tables, figures, path.parent, summary))

@@ -37,7 +37,7 @@ class ParquetShardWriter(ShardWriter):
     def __init__(self, root, context: ShardContext) -> None:
         super().__init__(root, context)
         self.schema = schema(len(context.joint_names), context.manifest_header["schema_version"])
-        # Page checksums: silent corruption is caught on read (NOTES.md).
+        # Page checksums: silent corruption is caught on read.
         self._writer = pq.ParquetWriter(self.tmp_path, self.schema, compression="none",
                                         write_page_checksum=True)
         self._rows: list[EncodedFrame] = []
