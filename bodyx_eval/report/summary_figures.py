@@ -3,7 +3,7 @@
 
 - `summary-policies.png`: for the reference scene and classifier `paper`, the paper's four
   attribute sets under every failure policy: balanced accuracy on all cells (with the
-  best supervised ceiling of each set and the chance level), recall on the pure fine and
+  best supervised ceiling of each set under the same policy, and the chance level), recall on the pure fine and
   pure coarse cells; bars are means over datasets, whiskers their 95 % t intervals.
 """
 from __future__ import annotations
@@ -50,12 +50,14 @@ def policy_figure(result: AblationResult) -> Figure | None:
                    yerr=np.where(np.isnan(err), 0, err), capsize=2, error_kw={"linewidth": 0.8})
         if metric == "balanced_accuracy":
             ax.axhline(0.5, color="grey", linestyle=":", linewidth=1, label="chance")
-            for j, a in enumerate(sets):
-                ceilings = [rows[(a, c, s.failure_policies[0])]["balanced_accuracy"] for c in s.classifiers
-                            if (a, c, s.failure_policies[0]) in rows and rows[(a, c, s.failure_policies[0])]["uses_labels"]]
-                if ceilings and np.isfinite(max(ceilings)):
-                    ax.plot([j - 0.42, j + 0.42], [max(ceilings)] * 2, color="black", linewidth=1.6,
-                            label="best ceiling †" if j == 0 else None)
+            for i, policy in enumerate(s.failure_policies):   # each bar's own best ceiling
+                for j, a in enumerate(sets):
+                    ceilings = [rows[(a, c, policy)]["balanced_accuracy"] for c in s.classifiers
+                                if (a, c, policy) in rows and rows[(a, c, policy)]["uses_labels"]]
+                    if ceilings and np.isfinite(max(ceilings)):
+                        centre = j + (i - (len(s.failure_policies) - 1) / 2) * width
+                        ax.plot([centre - width / 2, centre + width / 2], [max(ceilings)] * 2, color="black",
+                                linewidth=1.6, label="best ceiling † (same failure policy)" if i == j == 0 else None)
         ax.set_xticks(x, ["+".join(SHORT.get(p, p) for p in a.split("+")) for a in sets])
         ax.set_title(title, fontsize=10)
         ax.set_ylim(0, 1.05)
