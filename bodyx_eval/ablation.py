@@ -22,6 +22,7 @@ reference without mixing into it.
 """
 from __future__ import annotations
 
+import hashlib
 import itertools
 import os
 import sys
@@ -83,6 +84,7 @@ class AblationSettings:
     failure_policies: tuple[str, ...] = FAILURE_POLICIES
     normalizations: tuple[str, ...] = NORMALIZATIONS   # the first is the primary one
     min_valid: int = DEFAULT_MIN_VALID          # `exclude`: fewer valid visits = no value
+    subsets: tuple[tuple[str, ...], ...] = ()   # attribute subsets to score; empty = every subset
 
     def __post_init__(self) -> None:
         if not self.classifiers:
@@ -95,6 +97,11 @@ class AblationSettings:
                 raise BodyxError(f"{what}: expected one or more of {', '.join(valid)}, got {', '.join(given) or 'none'}")
         if self.min_valid < 1:
             raise BodyxError(f"--min-valid must be >= 1, got {self.min_valid}")
+        for subset in self.subsets:
+            missing = [a for a in subset if a not in self.attributes]
+            if not subset or missing:
+                raise BodyxError(f"attribute subset {subset_label(subset) or '(empty)'}: every attribute must be "
+                                 f"one of the table's attributes ({', '.join(self.attributes)})")
         get_quantizer(self.quantizer)   # a bad quantizer spec fails here, before any work
         if get_frame_source(self.prefer_format) is None:
             raise BodyxError(f"--format: no reader for shard format {self.prefer_format!r}")
@@ -103,6 +110,9 @@ class AblationSettings:
         """Everything `build_cell_table` is given, i.e. what a cache key must cover."""
         return {"attributes": list(self.attributes), "quantizer": self.quantizer,
                 "max_frames": self.max_frames, "build": self.build}
+
+    def scored_subsets(self) -> list[tuple[str, ...]]:
+        return [tuple(s) for s in self.subsets] or attribute_subsets(self.attributes)
 
     def evaluations(self) -> list[tuple[str, str, tuple[str, ...]]]:
         """(failure policy, normalization, classifiers) to run on every subset."""
@@ -129,6 +139,22 @@ class AblationResult:
     def reference_scene(self) -> str:
         """The scene of the first dataset given: the one the claims are judged on."""
         return self.scenes[self.datasets[0]]
+
+
+def build_options(centre: int | None = None, first_episodes: int | None = None) -> dict[str, Any]:
+    """`AblationSettings.build` for the evaluator options a user sets (the CLI's --centre and
+    --episodes, a sweep's evaluator axes): only what is set enters the table's cache key,
+    so a run with the defaults keeps the cache of a run that named none."""
+    build: dict[str, Any] = {}
+    if centre is not None:
+        if not 2 <= centre <= 64 or centre % 2:
+            raise BodyxError(f"centre region: expected an even number of pixels in 2..64, got {centre}")
+        build["centre"] = int(centre)
+    if first_episodes is not None:
+        if first_episodes < 1:
+            raise BodyxError(f"episodes: expected the number of first episodes to use (>= 1), got {first_episodes}")
+        build["episodes"] = list(range(int(first_episodes)))
+    return build
 
 
 def check_names(attributes: Sequence[str], classifiers: Sequence[str]) -> None:
@@ -203,7 +229,7 @@ def evaluate_table(table: CellTable, settings: AblationSettings, scene: str = ""
         "n_coarse": int((table.is_body & (texture == "coarse")).sum()),
         "n_pure": int(pure.sum()), "n_pure_body": int((pure & table.is_body).sum()),
     }
-    subsets = attribute_subsets(settings.attributes)
+    subsets = settings.scored_subsets()
     change = table.world_change()
     memo: dict[tuple[str, bytes], tuple[CellScores, list[str]]] = {}
     rows = []
@@ -311,7 +337,7 @@ def compare_with_ceiling(rows: Sequence[dict[str, Any]], aggregates: list[dict[s
 
 # ------------------------------------------------------------------ datasets in a pool
 @dataclass(frozen=True)
-class _Planned:
+class TablePlan:
     """One dataset of a run, as the parent sees it before any work: where its table is
     cached, which shard formats it reads, and how many frames building it reads."""
 
@@ -323,8 +349,9 @@ class _Planned:
     scene: str
 
 
-def _plan(dataset_dir: Path, out: Path, settings: AblationSettings) -> _Planned:
-    """Open the dataset without checksums (the worker checks them before reading frames)."""
+def plan_table(dataset_dir: Path, out: Path, settings: AblationSettings) -> TablePlan:
+    """Where the dataset's table is cached under `out` and under which key. The dataset is
+    opened without checksums (the worker checks them before reading frames)."""
     ds = Dataset.open(dataset_dir, verify_checksums=False, prefer_format=settings.prefer_format)
     formats = tuple(sorted({str(s["format"]) for s in ds.shards}))
     key = cell_table_key(ds.manifest, formats, settings.table_build())
@@ -332,29 +359,33 @@ def _plan(dataset_dir: Path, out: Path, settings: AblationSettings) -> _Planned:
     frames = sum(int(s["rows"]) for s in ds.shards if episodes is None or int(s["episode"]) in set(episodes))
     frames = frames if settings.max_frames is None else min(frames, settings.max_frames)
     scene = str((ds.manifest.get("config") or {}).get("preset") or dataset_label(dataset_dir))
-    return _Planned(Path(dataset_dir), out / CACHE_DIR / f"{dataset_label(dataset_dir)}-{key}.npz", formats, frames,
+    return TablePlan(Path(dataset_dir), out / CACHE_DIR / f"{dataset_label(dataset_dir)}-{key}.npz", formats, frames,
                     key, scene)
 
 
-def _dataset_task(plan: _Planned, settings: AblationSettings,
-                  on_frames: Callable[[int], None]) -> list[dict[str, Any]]:
-    """Worker: load the cached table if it was built under this plan's key, else build
-    and cache it, then evaluate every row. `on_frames` gets the frames read: the
-    bar itself in-process, a Manager queue's `put` from a worker process."""
-    table = None
+def load_or_build_table(plan: TablePlan, settings: AblationSettings,
+                        on_frames: Callable[[int], None] | None = None) -> CellTable:
+    """The plan's cached table if it was built under the plan's key, else build it and
+    cache it (atomically). `on_frames` gets the frames read: a bar's `update` in-process,
+    a queue's `put` from another process."""
     if plan.table_path.is_file():
         try:
-            table = CellTable.load(plan.table_path, expect_key=plan.key)
+            return CellTable.load(plan.table_path, expect_key=plan.key)
         except BodyxError:
-            table = None   # stale or unreadable: rebuilt below, never reused
-    if table is None:
-        ds = Dataset.open(plan.dataset, prefer_format=settings.prefer_format)
-        table = build_cell_table(ds, list(settings.attributes), quantizer=settings.quantizer,
-                                 max_frames=settings.max_frames, on_frames=on_frames, key=plan.key,
-                                 **settings.build)
-        plan.table_path.parent.mkdir(parents=True, exist_ok=True)
-        table.save(plan.table_path)
-    return evaluate_table(table, settings, scene=plan.scene)
+            pass   # stale or unreadable: rebuilt below, never reused
+    ds = Dataset.open(plan.dataset, prefer_format=settings.prefer_format)
+    table = build_cell_table(ds, list(settings.attributes), quantizer=settings.quantizer,
+                             max_frames=settings.max_frames, on_frames=on_frames, key=plan.key,
+                             **settings.build)
+    plan.table_path.parent.mkdir(parents=True, exist_ok=True)
+    table.save(plan.table_path)
+    return table
+
+
+def _dataset_task(plan: TablePlan, settings: AblationSettings,
+                  on_frames: Callable[[int], None]) -> list[dict[str, Any]]:
+    """Worker: one dataset's table (cached or built), then every row on it."""
+    return evaluate_table(load_or_build_table(plan, settings, on_frames), settings, scene=plan.scene)
 
 
 def run_ablation(dataset_dirs: Sequence[str | Path], out: str | Path, settings: AblationSettings,
@@ -372,7 +403,7 @@ def run_ablation(dataset_dirs: Sequence[str | Path], out: str | Path, settings: 
         raise BodyxError(f"ablate: dataset directory name(s) given twice: {', '.join(repeated)} "
                          f"(rows are keyed by the directory name)")
     out = Path(out)
-    plans = [_plan(d, out, settings) for d in dirs]
+    plans = [plan_table(d, out, settings) for d in dirs]
     if rebuild:
         for plan in plans:
             plan.table_path.unlink(missing_ok=True)
@@ -415,6 +446,22 @@ def _drain(queue: Queue, bar: tqdm) -> None:
             bar.update(queue.get_nowait())
         except Empty:
             return
+
+
+SCORING_CODE = ("ablation.py", "classifiers", "metrics.py", "groundtruth.py")
+
+
+def scoring_code_version() -> str:
+    """sha256 (16 hex digits) of what turns a cell table into rows: the table code
+    (`evaluation_code_version`) and the classifiers, metrics and this module. A cached
+    row set (a sweep's score task) is reused only under the same code."""
+    root = Path(__file__).resolve().parent
+    files = sorted(f for name in SCORING_CODE
+                   for f in ((root / name).rglob("*.py") if (root / name).is_dir() else [root / name]))
+    digest = hashlib.sha256(evaluation_code_version().encode())
+    for f in files:
+        digest.update(f.relative_to(root).as_posix().encode() + b"\0" + f.read_bytes() + b"\0")
+    return digest.hexdigest()[:16]
 
 
 def settings_record(result: AblationResult, out: Path) -> dict[str, Any]:

@@ -48,6 +48,9 @@ class RobotConfig:
     arm_posture: tuple[float, float, float, float] = (1.3, -0.9, 1.1, 0.0)  # rad
     arm_moves: bool = False  # True: the arm joints also take random postures each frame
     arm_range: float = 0.3  # rad, half-width of arm joint motion around arm_posture when it moves
+    postures: str = "uniform"  # uniform | lattice: how head postures are drawn (generate/postures.py)
+    lattice: tuple[int, int] = (12, 12)  # pan x tilt cells of the `lattice` mode, tiling the ranges
+    gaze_jitter_px: float = 0.0  # `lattice`: width (image px) of the random gaze offset box around a cell centre
 
 
 @dataclass
@@ -86,6 +89,7 @@ class GeneratorConfig:
 
 
 RENDERERS = ("auto", "egl", "tiny")
+POSTURE_MODES = ("uniform", "lattice")
 FORMATS = ("parquet", "mcap")
 
 PRESETS: dict[str, dict[str, Any]] = {
@@ -273,6 +277,11 @@ def validate(cfg: GeneratorConfig) -> None:
     need(-1.5 <= r.tilt_range[0] < r.tilt_range[1] <= 1.5, "robot.tilt_range", "[lo, hi] with -1.5 <= lo < hi <= 1.5")
     need(0.3 <= r.head_height <= 3.0, "robot.head_height", "metres in 0.3..3")
     need(0 <= r.arm_range <= 1.5, "robot.arm_range", "radians in 0..1.5")
+    need(r.postures in POSTURE_MODES, "robot.postures", "one of " + ", ".join(POSTURE_MODES))
+    need(all(1 <= n <= 1000 for n in r.lattice), "robot.lattice", "[pan cells, tilt cells], each in 1..1000")
+    need(0 <= r.gaze_jitter_px <= 10_000, "robot.gaze_jitter_px", "pixels in 0..10000")
+    need(r.postures == "lattice" or r.gaze_jitter_px == 0, "robot.gaze_jitter_px",
+         "0 unless robot.postures = \"lattice\" (uniform postures have no set jitter)")
     w = cfg.world
     need(0 <= w.n_objects <= 500, "world.n_objects", "an integer in 0..500")
     need(0 < w.object_distance[0] < w.object_distance[1], "world.object_distance", "[near, far] with 0 < near < far")

@@ -13,7 +13,8 @@ import numpy as np
 from generate import seeds
 from generate.config import GeneratorConfig
 from generate.encode import encode_frame
-from generate.robot import ARM_JOINTS, HEAD_JOINTS, arm_limits, link_parents
+from generate.postures import head_posture
+from generate.robot import ARM_JOINTS, arm_limits, link_parents
 from generate.scene import Scene
 from generate.world import sample_world
 from generate.writers import writers
@@ -21,7 +22,6 @@ from generate.writers.base import ShardContext, ShardInfo
 
 CENTRE = 8  # px: the paper's centre region, used for the body-at-centre statistic
 PIPELINE = 4  # frames rendered ahead of the encoder
-
 
 
 def encoder() -> ProcessPoolExecutor:
@@ -80,7 +80,7 @@ def generate_episode(cfg: GeneratorConfig, root: Path, episode: int, renderer: s
                 on_frame()
 
         for i in range(cfg.frames_per_episode):
-            posture = {HEAD_JOINTS[0]: ep_rng.uniform(*r.pan_range), HEAD_JOINTS[1]: ep_rng.uniform(*r.tilt_range)}
+            posture = head_posture(cfg, ep_rng)
             if r.arm_moves:
                 posture.update({n: ep_rng.uniform(*lim) for n, lim in zip(ARM_JOINTS, arm_lims)})
             scene.set_joints(posture)

@@ -8,6 +8,7 @@ import multiprocessing as mp
 import os
 import sys
 import time
+from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import asdict
 from pathlib import Path
@@ -100,8 +101,10 @@ def _run_episode(cfg, root, episode, renderer, head, queue) -> EpisodeResult:
 
 
 def generate(cfg: GeneratorConfig, out: Path, workers: int = 1, resume: bool = False,
-             progress: bool = True) -> dict:
-    """Generate (or complete) the dataset described by `cfg` in `out`; return the manifest."""
+             progress: bool = True, on_frames: Callable[[int], None] | None = None) -> dict:
+    """Generate (or complete) the dataset described by `cfg` in `out`; return the manifest.
+    `on_frames(n)` (optional) hears of every n frames written, for a caller's own progress
+    display (a sweep's bar fed from many datasets)."""
     t0 = time.perf_counter()
     record = check_output(out, resume)
     kept = _kept_shards(out, record, cfg)
@@ -133,7 +136,10 @@ def generate(cfg: GeneratorConfig, out: Path, workers: int = 1, resume: bool = F
                 while futures:
                     done, futures = wait(futures, timeout=0.2, return_when=FIRST_COMPLETED)
                     while not queue.empty():
-                        bar.update(queue.get())
+                        n = queue.get()
+                        bar.update(n)
+                        if on_frames is not None:
+                            on_frames(n)
                     for fut in done:
                         res = fut.result()
                         episodes[res.episode] = {"shards": [asdict(s) for s in res.shards], "frames": res.frames,

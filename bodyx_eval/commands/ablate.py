@@ -7,7 +7,7 @@ import json
 import sys
 from pathlib import Path
 
-from bodyx_eval.ablation import DEFAULT_ATTRIBUTES, AblationSettings, attribute_subsets, run_ablation
+from bodyx_eval.ablation import DEFAULT_ATTRIBUTES, AblationSettings, attribute_subsets, build_options, run_ablation
 from bodyx_eval.attributes import ATTRIBUTES
 from bodyx_eval.classifiers import classifier_names
 from bodyx_eval.errors import BodyxError
@@ -43,6 +43,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         f"(default {DEFAULT_MIN_VALID})")
     p.add_argument("--seed", type=int, default=0, help="classifiers' random_state, CV folds, 'random' draws")
     p.add_argument("--max-frames", type=int, default=None, help="use only the first N frames of each dataset")
+    p.add_argument("--episodes", type=int, default=None, metavar="K", dest="first_episodes",
+                   help="use only the first K episodes (world changes) of each dataset")
+    p.add_argument("--centre", type=int, default=None, metavar="PX",
+                   help="side of the centre region the attributes and the truth use (default 8, the paper's)")
     p.add_argument("--workers", type=int, default=None, help="parallel datasets (default: one per core)")
     p.add_argument("--format", choices=("parquet", "mcap"), default="parquet", dest="shard_format",
                    help="shard format to read where a dataset has both (default: parquet); "
@@ -75,6 +79,7 @@ def run(args: argparse.Namespace) -> int:
         quantizer=_quantizer(args.quantizer), seed=args.seed, max_frames=args.max_frames,
         prefer_format=args.shard_format, failure_policies=tuple(args.failure_policies),
         normalizations=tuple(args.normalizations), min_valid=args.min_valid,
+        build=build_options(centre=args.centre, first_episodes=args.first_episodes),
     )
     n_subsets = len(attribute_subsets(settings.attributes))
     print(f"ablate: {len(args.datasets)} dataset(s) x {n_subsets} attribute subsets x "

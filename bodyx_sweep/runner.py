@@ -1,0 +1,195 @@
+"""Expand a spec into tasks and run them: serially in this process, or on Dask.
+
+The graph is flat and known up front: one generate task per distinct (generator point,
+seed), one table task per (dataset, table settings: grid bins, centre, episodes), one
+score task per (table, failure policy, normalization). Two points that resolve to the
+same config share their generate task, and every policy and normalization of a point
+shares its table. Generate tasks are submitted seed-major (seed 0 of every point, then
+seed 1, ...), so a sweep stopped early has the same n at every point; table and score
+tasks have a higher priority, so results arrive while rendering goes on.
+
+The rows are independent of where and in which order tasks ran: each task is a pure
+function of its arguments (seeded), and the rows are put in point order at the end.
+"""
+from __future__ import annotations
+
+import os
+import sys
+import uuid
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+from tqdm import tqdm
+
+from bodyx_sweep.spec import GeneratorPoint, Point, SweepSpec
+from bodyx_sweep.store import dataset_path, is_complete
+from bodyx_sweep.tasks import (TableRef, build_table, generate_dataset, generate_on_worker, rows_with_axes,
+                               score_table, table_on_worker)
+
+PRIORITY_RESULTS = 10   # table and score tasks run before further rendering
+
+
+@dataclass
+class SweepPlan:
+    """Every task of a sweep, keyed so that shared work appears once."""
+
+    spec: SweepSpec
+    renderer: str
+    store: Path
+    datasets: list[tuple[GeneratorPoint, int]] = field(default_factory=list)       # seed-major
+    tables: dict[tuple[GeneratorPoint, int, tuple], Any] = field(default_factory=dict)
+    scores: list[tuple[Point, int]] = field(default_factory=list)
+    skipped: list[tuple[GeneratorPoint, int]] = field(default_factory=list)       # --only-existing
+
+    @property
+    def n_tasks(self) -> int:
+        return len(self.datasets) + len(self.tables) + len(self.scores)
+
+    def frames_to_render(self) -> int:
+        total = 0
+        for gen, seed in self.datasets:
+            cfg = gen.config(seed, self.renderer)
+            if not is_complete(dataset_path(self.store, cfg)):
+                total += cfg.episodes * cfg.frames_per_episode
+        return total
+
+
+def plan_sweep(spec: SweepSpec, store: Path, renderer: str, only_existing: bool = False) -> SweepPlan:
+    plan = SweepPlan(spec, renderer, store)
+    points = list(spec.points())
+    generators = list(dict.fromkeys(p.generator for p in points))
+    for seed in spec.seeds:
+        for gen in generators:
+            exists = is_complete(dataset_path(store, gen.config(seed, renderer)))
+            (plan.datasets if exists or not only_existing else plan.skipped).append((gen, seed))
+    kept = set(plan.datasets)
+    for seed in spec.seeds:
+        for point in points:
+            if (point.generator, seed) not in kept:
+                continue
+            plan.tables.setdefault((point.generator, seed, point.table_build), None)
+            plan.scores.append((point, seed))
+    return plan
+
+
+def _table_settings(spec: SweepSpec, point: Point):
+    """The settings a table is built under: those of the point (policy and normalization
+    do not change a table, so any point of the same table gives the same key)."""
+    return spec.settings(point)
+
+
+def run_serial(plan: SweepPlan, out: Path, progress: bool = True) -> pd.DataFrame:
+    """Every task in this process, in plan order: the reference the Dask path must equal."""
+    with _bars(plan, progress) as (frames, tasks):
+        datasets = {}
+        for gen, seed in plan.datasets:
+            datasets[(gen, seed)] = generate_dataset(gen, seed, plan.renderer, str(plan.store), frames.update)
+            tasks.update()
+        tables: dict[tuple, TableRef] = {}
+        frames_of_points = {}
+        order = point_order(plan.spec)
+        for point, seed in plan.scores:
+            key = (point.generator, seed, point.table_build)
+            if key not in tables:
+                tables[key] = build_table(datasets[(point.generator, seed)], _table_settings(plan.spec, point),
+                                          str(plan.store), frames.update)
+                tasks.update()
+            frames_of_points[(point, seed)] = rows_with_axes(
+                score_table(tables[key], plan.spec.settings(point), str(out)), order[point], dict(point.values), seed)
+            tasks.update()
+    return _ordered(plan, frames_of_points)
+
+
+def run_dask(plan: SweepPlan, out: Path, client, progress: bool = True,
+             on_start: Callable[[str], None] = lambda link: None) -> pd.DataFrame:
+    """Submit every task to `client` (a distributed.Client), follow them on the bars."""
+    from distributed import Queue, wait
+
+    on_start(client.dashboard_link)
+    queue_name = f"bodyx-frames-{uuid.uuid4().hex}"
+    queue = Queue(queue_name, client=client)
+    store = str(plan.store)
+    gen_futures = {}
+    for i, (gen, seed) in enumerate(plan.datasets):
+        gen_futures[(gen, seed)] = client.submit(generate_on_worker, gen, seed, plan.renderer, store, queue_name,
+                                                 key=f"generate-{i}-{uuid.uuid4().hex[:8]}", pure=False,
+                                                 priority=-i)
+    table_futures, score_futures = {}, {}
+    for point, seed in plan.scores:
+        key = (point.generator, seed, point.table_build)
+        if key not in table_futures:
+            table_futures[key] = client.submit(table_on_worker, gen_futures[(point.generator, seed)],
+                                               _table_settings(plan.spec, point), store, queue_name,
+                                               key=f"table-{len(table_futures)}-{uuid.uuid4().hex[:8]}",
+                                               pure=False, priority=PRIORITY_RESULTS)
+        score_futures[(point, seed)] = client.submit(score_table, table_futures[key], plan.spec.settings(point),
+                                                     str(out), key=f"score-{len(score_futures)}-{uuid.uuid4().hex[:8]}",
+                                                     pure=False, priority=PRIORITY_RESULTS + 1)
+    futures = [*gen_futures.values(), *table_futures.values(), *score_futures.values()]
+    with _bars(plan, progress) as (frames, tasks):
+        pending = set(futures)
+        try:
+            while pending:
+                done, pending = wait(pending, timeout=0.5, return_when="FIRST_COMPLETED")
+                frames.update(sum(queue.get(batch=True)))
+                for future in done:
+                    future.result()   # a task's error is raised here, on the driver
+                    tasks.update()
+            frames.update(sum(queue.get(batch=True)))
+        except BaseException:
+            client.cancel(futures)
+            raise
+    order = point_order(plan.spec)
+    results = {ps: rows_with_axes(f.result(), order[ps[0]], dict(ps[0].values), ps[1])
+               for ps, f in score_futures.items()}
+    return _ordered(plan, results)
+
+
+def point_order(spec: SweepSpec) -> dict[Point, int]:
+    return {p: i for i, p in enumerate(spec.points())}
+
+
+def _ordered(plan: SweepPlan, frames: dict[tuple[Point, int], pd.DataFrame]) -> pd.DataFrame:
+    """Rows in point order, then seed: the same whatever order the tasks finished in."""
+    order = point_order(plan.spec)
+    parts = [frames[k] for k in sorted(frames, key=lambda k: (order[k[0]], k[1]))]
+    return pd.concat(parts, ignore_index=True) if parts else pd.DataFrame()
+
+
+@contextmanager
+def _bars(plan: SweepPlan, progress: bool) -> Iterator[tuple[tqdm, tqdm]]:
+    """Two bars on stderr: frames rendered (the cost) and tasks finished (the whole sweep)."""
+    frames = tqdm(total=plan.frames_to_render(), desc="render", unit="frame", file=sys.stderr,
+                  disable=not progress, position=0, dynamic_ncols=True)
+    tasks = tqdm(total=plan.n_tasks, desc="tasks ", unit="task", file=sys.stderr, disable=not progress,
+                 position=1, dynamic_ncols=True)
+    try:
+        yield frames, tasks
+    finally:
+        tasks.close()
+        frames.close()
+
+
+@contextmanager
+def cluster_client(scheduler: str | None, workers: int | None) -> Iterator[Any]:
+    """A Client of the cluster at `scheduler`, or of a LocalCluster sized to this machine:
+    one single-threaded worker process per core (rendering and stereo matching are
+    CPU-bound and hold the GIL in C). Workers are not daemons, because a generate task
+    starts the generator's own render processes; the cluster is closed on exit, so no
+    worker outlives the sweep."""
+    import dask
+    from distributed import Client, LocalCluster
+
+    if scheduler is not None:
+        with Client(scheduler) as client:
+            yield client
+        return
+    n = workers or os.cpu_count() or 1
+    with dask.config.set({"distributed.worker.daemon": False, "distributed.scheduler.work-stealing": True}):
+        with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address="127.0.0.1:0",
+                          host="127.0.0.1") as cluster, Client(cluster) as client:
+            yield client

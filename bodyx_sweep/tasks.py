@@ -1,0 +1,129 @@
+"""The three kinds of sweep task: generate a dataset, build a cell table, score a table.
+
+Each is a plain function of picklable arguments that returns a small picklable value,
+so the same call runs in-process (the serial path) or on any Dask worker. Each first
+looks for its own result, keyed by content, and returns it if it is there: a killed
+sweep rerun redoes only what is missing. Results are written atomically, so a task that
+dies leaves nothing half-written under a final name.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import multiprocessing as mp
+import os
+import shutil
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from bodyx_eval.ablation import (AblationSettings, evaluate_table, load_or_build_table, plan_table,
+                                 scoring_code_version)
+from bodyx_eval.cells import CellTable
+from bodyx_eval.errors import BodyxError
+from bodyx_sweep.spec import GeneratorPoint
+from bodyx_sweep.store import dataset_path, is_complete
+from generate.manifest import PROGRESS
+from generate.run import generate
+
+ROWS = "rows"
+Report = Callable[[int], None]
+
+
+def _quiet(n: int) -> None:
+    """The default progress sink: drop the counts."""
+
+
+def generate_dataset(point: GeneratorPoint, seed: int, renderer: str, store: str,
+                     on_frames: Report = _quiet) -> str:
+    """Render the point's dataset for `seed` into the store unless it is there; return its
+    path. A killed run's partial dataset is resumed (the generator keeps finished
+    episodes); a directory a kill left before the generator's first record is removed."""
+    cfg = point.config(seed, renderer)
+    out = dataset_path(Path(store), cfg)
+    if is_complete(out):
+        return str(out)
+    if mp.current_process().daemon:
+        raise BodyxError("this Dask worker runs as a daemon process and cannot start the generator's "
+                         "render processes; start workers with DASK_DISTRIBUTED__WORKER__DAEMON=False")
+    if out.is_dir() and not (out / PROGRESS).is_file() and not out.is_symlink():
+        shutil.rmtree(out)
+    generate(cfg, out, workers=1, resume=True, progress=False, on_frames=on_frames)
+    return str(out)
+
+
+@dataclass(frozen=True)
+class TableRef:
+    """A built cell table: where it is and the key it was built under."""
+
+    path: str
+    key: str
+    scene: str
+    dataset: str
+
+
+def build_table(dataset: str, settings: AblationSettings, store: str, on_frames: Report = _quiet) -> TableRef:
+    """The dataset's cell table under `settings` (cached in the store, shared by every
+    sweep and every failure policy and normalization of this one)."""
+    plan = plan_table(Path(dataset), Path(store), settings)
+    load_or_build_table(plan, settings, on_frames)
+    return TableRef(str(plan.table_path), plan.key, plan.scene, dataset)
+
+
+def score_key(table: TableRef, settings: AblationSettings) -> str:
+    ident = {"table": table.key, "settings": asdict(settings), "code": scoring_code_version()}
+    return hashlib.sha256(json.dumps(ident, sort_keys=True, default=str).encode()).hexdigest()[:20]
+
+
+def score_table(table: TableRef, settings: AblationSettings, out: str) -> pd.DataFrame:
+    """Every row (subset x classifier) of one table under one failure policy and
+    normalization; cached under `out/rows/` by the table's key, the settings and the
+    scoring code."""
+    path = Path(out) / ROWS / f"{score_key(table, settings)}.parquet"
+    if path.is_file():
+        try:
+            return pd.read_parquet(path)
+        except (OSError, ValueError):
+            pass   # unreadable: scored again below
+    rows = evaluate_table(CellTable.load(table.path, expect_key=table.key), settings, scene=table.scene)
+    frame = pd.DataFrame(rows)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
+    frame.to_parquet(tmp, index=False)
+    os.replace(tmp, path)
+    return frame
+
+
+def frame_reporter(queue_name: str | None) -> Report:
+    """Inside a Dask task: a sink that forwards frame counts to the driver's bar through a
+    named distributed Queue; outside Dask (`None`): drop them."""
+    if queue_name is None:
+        return _quiet
+    from distributed import Queue
+
+    queue = Queue(queue_name)
+    return lambda n: queue.put(int(n))
+
+
+def generate_on_worker(point: GeneratorPoint, seed: int, renderer: str, store: str, queue: str | None) -> str:
+    return generate_dataset(point, seed, renderer, store, frame_reporter(queue))
+
+
+def table_on_worker(dataset: str, settings: AblationSettings, store: str, queue: str | None) -> TableRef:
+    return build_table(dataset, settings, store, frame_reporter(queue))
+
+
+def rows_with_axes(frame: pd.DataFrame, index: int, values: dict[str, Any], seed: int) -> pd.DataFrame:
+    """A score's rows with the point (its index in the spec and its axis values) and the
+    dataset seed as columns first. An evaluator axis that is already a row column
+    (failure_policy, normalization) is not repeated."""
+    axes = {"point": index, **{k: _cell(v) for k, v in values.items() if k not in frame.columns}}
+    head = pd.DataFrame({k: [v] * len(frame) for k, v in axes.items()}, index=frame.index)
+    return pd.concat([head, frame.assign(seed=seed)], axis=1)
+
+
+def _cell(v: Any) -> Any:
+    return "x".join(map(str, v)) if isinstance(v, tuple) else v
