@@ -67,6 +67,7 @@ bench: setup
 	$(PY) benchmarks/generate_overhead.py
 	$(PY) benchmarks/eval_throughput.py
 	$(PY) benchmarks/mixture_restarts.py
+	$(PY) benchmarks/sweep_overhead.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info

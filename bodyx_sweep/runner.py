@@ -13,8 +13,10 @@ function of its arguments (seeded), and the rows are put in point order at the e
 """
 from __future__ import annotations
 
+import logging
 import os
 import sys
+import time
 import uuid
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -31,6 +33,7 @@ from bodyx_sweep.tasks import (TableRef, build_table, generate_dataset, generate
                                score_table, table_on_worker)
 
 PRIORITY_RESULTS = 10   # table and score tasks run before further rendering
+POLL_SECONDS = 0.25     # how often the driver updates the bars
 
 
 @dataclass
@@ -107,7 +110,7 @@ def run_serial(plan: SweepPlan, out: Path, progress: bool = True) -> pd.DataFram
 def run_dask(plan: SweepPlan, out: Path, client, progress: bool = True,
              on_start: Callable[[str], None] = lambda link: None) -> pd.DataFrame:
     """Submit every task to `client` (a distributed.Client), follow them on the bars."""
-    from distributed import Queue, wait
+    from distributed import Queue
 
     on_start(client.dashboard_link)
     queue_name = f"bodyx-frames-{uuid.uuid4().hex}"
@@ -134,7 +137,9 @@ def run_dask(plan: SweepPlan, out: Path, client, progress: bool = True,
         pending = set(futures)
         try:
             while pending:
-                done, pending = wait(pending, timeout=0.5, return_when="FIRST_COMPLETED")
+                time.sleep(POLL_SECONDS)
+                done = {f for f in pending if f.done()}
+                pending -= done
                 frames.update(sum(queue.get(batch=True)))
                 for future in done:
                     future.result()   # a task's error is raised here, on the driver
@@ -191,5 +196,5 @@ def cluster_client(scheduler: str | None, workers: int | None) -> Iterator[Any]:
     n = workers or os.cpu_count() or 1
     with dask.config.set({"distributed.worker.daemon": False, "distributed.scheduler.work-stealing": True}):
         with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address="127.0.0.1:0",
-                          host="127.0.0.1") as cluster, Client(cluster) as client:
+                          host="127.0.0.1", silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
             yield client

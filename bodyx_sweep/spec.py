@@ -38,7 +38,7 @@ class SpecError(BodyxError):
 
 
 TOP_LEVEL = ("preset", "seeds", "set", "axes", "evaluate")
-EVALUATOR_AXES = ("failure_policy", "normalization", "grid_bins", "centre", "episodes")
+EVALUATOR_AXES = ("grid_bins", "centre", "episodes", "failure_policy", "normalization")
 """Evaluator settings a spec may sweep; they need no new data. `episodes` = score the
 first k episodes (world changes) of each dataset."""
 EVALUATOR_FIXED = ("attributes", "classifiers", "subsets", "seed", "min_valid")

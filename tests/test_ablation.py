@@ -14,7 +14,7 @@ import pytest
 
 import bodyx_eval.cells
 from bodyx_eval.ablation import AGGREGATE, AblationSettings, attribute_subsets, dataset_label, evaluate_table
-from bodyx_eval.ablation import _plan as plan_dataset
+from bodyx_eval.ablation import plan_table as plan_dataset
 from bodyx_eval.cells import CellTable, cell_table_key
 from bodyx_eval.classifiers import classifier_names, get_classifier
 from bodyx_eval.cli import main

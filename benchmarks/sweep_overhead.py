@@ -1,0 +1,107 @@
+"""Sweep overhead: a small sweep through Dask against the same tasks called serially.
+
+In one run, on fresh stores (nothing cached):
+1. serial: every task of the sweep (generate, build table, score) called one after the
+   other in this process, each timed; the CPU time of this process and its children
+   gives how many cores one task keeps busy (a render task also runs an encoder process);
+2. Dask: the same sweep through `run_dask` on a `LocalCluster` of `--workers` workers.
+
+A CPU can feed at most min(workers, cores / cores-per-task) tasks at once, so the target
+is: Dask wall time <= 1.10 x serial sum / that number. Also printed: the per-task
+scheduling overhead of the cluster itself, from `--trivial` no-op tasks.
+
+    python benchmarks/sweep_overhead.py [--workers 2] [--seeds 2] [--trivial 500]
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import resource
+import tempfile
+import time
+from pathlib import Path
+
+from bodyx_sweep.runner import cluster_client, plan_sweep, run_dask
+from bodyx_sweep.spec import parse_spec
+from bodyx_sweep.tasks import build_table, generate_dataset, score_table
+from generate.run import resolve_renderer
+
+
+def spec(seeds: int):
+    return parse_spec({
+        "preset": "tiny", "seeds": seeds,
+        "set": {"robot.postures": "lattice", "robot.lattice": [4, 3]},
+        "axes": {"robot.gaze_jitter_px": [0, 6]},
+        "evaluate": {"attributes": ["disparity", "luminance", "chroma", "edge"], "classifiers": ["paper", "chance"],
+                     "subsets": [["disparity"], ["luminance"], ["disparity", "luminance"]],
+                     "failure_policy": ["zero", "exclude"], "grid_bins": [[4, 3]]},
+    }, Path("benchmark.toml"))
+
+
+def cpu_seconds() -> float:
+    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
+def serial(plan, out: Path) -> tuple[list[float], float, float]:
+    """Each task's seconds, the wall time and the CPU seconds of the whole serial run."""
+    times, datasets, tables = [], {}, {}
+    cpu0, wall0 = cpu_seconds(), time.perf_counter()
+    for gen, seed in plan.datasets:
+        t = time.perf_counter()
+        datasets[(gen, seed)] = generate_dataset(gen, seed, plan.renderer, str(plan.store))
+        times.append(time.perf_counter() - t)
+    for point, seed in plan.scores:
+        key = (point.generator, seed, point.table_build)
+        if key not in tables:
+            t = time.perf_counter()
+            tables[key] = build_table(datasets[(point.generator, seed)], plan.spec.settings(point), str(plan.store))
+            times.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        score_table(tables[key], plan.spec.settings(point), str(out))
+        times.append(time.perf_counter() - t)
+    return times, time.perf_counter() - wall0, cpu_seconds() - cpu0
+
+
+def noop(i: int) -> int:
+    return i
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--seeds", type=int, default=2)
+    ap.add_argument("--trivial", type=int, default=500, help="no-op tasks to time the scheduler's own overhead")
+    args = ap.parse_args()
+    sweep = spec(args.seeds)
+    renderer = resolve_renderer("auto")
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        plan = plan_sweep(sweep, tmp / "serial-store", renderer)
+        times, serial_wall, cpu = serial(plan, tmp / "serial-out")
+        dask_plan = plan_sweep(sweep, tmp / "dask-store", renderer)
+        t = time.perf_counter()
+        with cluster_client(None, args.workers) as client:
+            startup = time.perf_counter() - t
+            t = time.perf_counter()
+            run_dask(dask_plan, tmp / "dask-out", client, progress=False)
+            dask_wall = time.perf_counter() - t
+            t = time.perf_counter()
+            client.gather(client.map(noop, range(args.trivial), pure=False))
+            per_trivial = (time.perf_counter() - t) / args.trivial
+    serial_sum = sum(times)
+    cores_per_task = cpu / serial_wall
+    feedable = min(args.workers, (os.cpu_count() or 1) / cores_per_task)
+    target = serial_sum / feedable
+    ratio = dask_wall / target
+    print(f"tasks: {len(times)} ({len(plan.datasets)} generate, {len(plan.tables)} table, {len(plan.scores)} score)")
+    print(f"serial: sum of tasks {serial_sum:.1f} s (wall {serial_wall:.1f} s), {cores_per_task:.2f} cores busy per task")
+    print(f"dask:   wall {dask_wall:.1f} s on {args.workers} workers (cluster start {startup:.1f} s, not counted)")
+    print(f"workers the CPU can feed: min({args.workers}, {os.cpu_count()} cores / {cores_per_task:.2f}) = {feedable:.2f}")
+    print(f"ratio: dask wall / (serial sum / {feedable:.2f}) = {ratio:.3f} (target <= 1.10)")
+    print(f"overhead per task: {(dask_wall - target) / len(times) * 1000:.0f} ms over the fed ideal; "
+          f"scheduler alone {per_trivial * 1000:.2f} ms per no-op task ({args.trivial} tasks)")
+
+
+if __name__ == "__main__":
+    main()
