@@ -29,8 +29,7 @@ from tqdm import tqdm
 
 from bodyx_sweep.spec import GeneratorPoint, Point, SweepSpec
 from bodyx_sweep.store import dataset_path, is_complete
-from bodyx_sweep.tasks import (TableRef, build_table, generate_dataset, generate_on_worker, rows_with_axes,
-                               score_table, table_on_worker)
+from bodyx_sweep.tasks import TableRef, build_table, generate_dataset, generate_on_worker, rows_with_axes, score_table
 
 PRIORITY_RESULTS = 10   # table and score tasks run before further rendering
 POLL_SECONDS = 0.25     # how often the driver updates the bars
@@ -99,7 +98,7 @@ def run_serial(plan: SweepPlan, out: Path, progress: bool = True) -> pd.DataFram
             key = (point.generator, seed, point.table_build)
             if key not in tables:
                 tables[key] = build_table(datasets[(point.generator, seed)], _table_settings(plan.spec, point),
-                                          str(plan.store), frames.update)
+                                          str(plan.store))
                 tasks.update()
             frames_of_points[(point, seed)] = rows_with_axes(
                 score_table(tables[key], plan.spec.settings(point), str(out)), order[point], dict(point.values), seed)
@@ -125,8 +124,8 @@ def run_dask(plan: SweepPlan, out: Path, client, progress: bool = True,
     for point, seed in plan.scores:
         key = (point.generator, seed, point.table_build)
         if key not in table_futures:
-            table_futures[key] = client.submit(table_on_worker, gen_futures[(point.generator, seed)],
-                                               _table_settings(plan.spec, point), store, queue_name,
+            table_futures[key] = client.submit(build_table, gen_futures[(point.generator, seed)],
+                                               _table_settings(plan.spec, point), store,
                                                key=f"table-{len(table_futures)}-{uuid.uuid4().hex[:8]}",
                                                pure=False, priority=PRIORITY_RESULTS)
         score_futures[(point, seed)] = client.submit(score_table, table_futures[key], plan.spec.settings(point),
@@ -167,7 +166,8 @@ def _ordered(plan: SweepPlan, frames: dict[tuple[Point, int], pd.DataFrame]) -> 
 
 @contextmanager
 def _bars(plan: SweepPlan, progress: bool) -> Iterator[tuple[tqdm, tqdm]]:
-    """Two bars on stderr: frames rendered (the cost) and tasks finished (the whole sweep)."""
+    """Two bars on stderr: frames rendered (the cost, with its ETA) and tasks finished (the
+    whole sweep: a table task reads a dataset once, a score task takes seconds)."""
     frames = tqdm(total=plan.frames_to_render(), desc="render", unit="frame", file=sys.stderr,
                   disable=not progress, position=0, dynamic_ncols=True)
     tasks = tqdm(total=plan.n_tasks, desc="tasks ", unit="task", file=sys.stderr, disable=not progress,

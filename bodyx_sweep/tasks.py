@@ -65,11 +65,11 @@ class TableRef:
     dataset: str
 
 
-def build_table(dataset: str, settings: AblationSettings, store: str, on_frames: Report = _quiet) -> TableRef:
+def build_table(dataset: str, settings: AblationSettings, store: str) -> TableRef:
     """The dataset's cell table under `settings` (cached in the store, shared by every
     sweep and every failure policy and normalization of this one)."""
     plan = plan_table(Path(dataset), Path(store), settings)
-    load_or_build_table(plan, settings, on_frames)
+    load_or_build_table(plan, settings, _quiet)   # no bar of its own: the sweep counts tasks
     return TableRef(str(plan.table_path), plan.key, plan.scene, dataset)
 
 
@@ -111,9 +111,6 @@ def frame_reporter(queue_name: str | None) -> Report:
 def generate_on_worker(point: GeneratorPoint, seed: int, renderer: str, store: str, queue: str | None) -> str:
     return generate_dataset(point, seed, renderer, store, frame_reporter(queue))
 
-
-def table_on_worker(dataset: str, settings: AblationSettings, store: str, queue: str | None) -> TableRef:
-    return build_table(dataset, settings, store, frame_reporter(queue))
 
 
 def rows_with_axes(frame: pd.DataFrame, index: int, values: dict[str, Any], seed: int) -> pd.DataFrame:
