@@ -43,7 +43,7 @@ class SweepPlan:
     renderer: str
     store: Path
     datasets: list[tuple[GeneratorPoint, int]] = field(default_factory=list)       # seed-major
-    tables: dict[tuple[GeneratorPoint, int, tuple], Any] = field(default_factory=dict)
+    tables: set[tuple[GeneratorPoint, int, tuple]] = field(default_factory=set)   # (generator, seed, table build)
     scores: list[tuple[Point, int]] = field(default_factory=list)
     skipped: list[tuple[GeneratorPoint, int]] = field(default_factory=list)       # --only-existing
 
@@ -73,15 +73,9 @@ def plan_sweep(spec: SweepSpec, store: Path, renderer: str, only_existing: bool 
         for point in points:
             if (point.generator, seed) not in kept:
                 continue
-            plan.tables.setdefault((point.generator, seed, point.table_build), None)
+            plan.tables.add((point.generator, seed, point.table_build))
             plan.scores.append((point, seed))
     return plan
-
-
-def _table_settings(spec: SweepSpec, point: Point):
-    """The settings a table is built under: those of the point (policy and normalization
-    do not change a table, so any point of the same table gives the same key)."""
-    return spec.settings(point)
 
 
 def run_serial(plan: SweepPlan, out: Path, progress: bool = True) -> pd.DataFrame:
@@ -97,7 +91,7 @@ def run_serial(plan: SweepPlan, out: Path, progress: bool = True) -> pd.DataFram
         for point, seed in plan.scores:
             key = (point.generator, seed, point.table_build)
             if key not in tables:
-                tables[key] = build_table(datasets[(point.generator, seed)], _table_settings(plan.spec, point),
+                tables[key] = build_table(datasets[(point.generator, seed)], plan.spec.settings(point),
                                           str(plan.store))
                 tasks.update()
             frames_of_points[(point, seed)] = rows_with_axes(
@@ -125,7 +119,7 @@ def run_dask(plan: SweepPlan, out: Path, client, progress: bool = True,
         key = (point.generator, seed, point.table_build)
         if key not in table_futures:
             table_futures[key] = client.submit(build_table, gen_futures[(point.generator, seed)],
-                                               _table_settings(plan.spec, point), store,
+                                               plan.spec.settings(point), store,
                                                key=f"table-{len(table_futures)}-{uuid.uuid4().hex[:8]}",
                                                pure=False, priority=PRIORITY_RESULTS)
         score_futures[(point, seed)] = client.submit(score_table, table_futures[key], plan.spec.settings(point),
