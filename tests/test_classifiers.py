@@ -427,3 +427,17 @@ def test_unsupervised_protocol_never_reads_the_labels(name):
     a = score_cells(name, z, y, coords, random_state=0).score
     b = score_cells(name, z, 1 - y, coords, random_state=0).score
     np.testing.assert_array_equal(a, b)
+
+
+def test_ceiling_on_fewer_cells_than_folds_scores_instead_of_raising():
+    """A tiny table (4 cells per class, in 8 spatial blocks): scikit-learn's
+    StratifiedGroupKFold refuses 5 folds when no class has 5 members; the protocol uses
+    fewer folds instead of failing."""
+    from bodyx_eval.classifiers.protocol import score_cells
+
+    rng = np.random.default_rng(0)
+    is_body = np.array([1, 1, 1, 1, 0, 0, 0, 0])
+    z = np.c_[is_body + rng.normal(0, 0.1, 8), rng.normal(0, 1, 8)]
+    coords = np.array([[i, (3 * i) % 8] for i in range(8)])   # 8 spatial blocks
+    scores = score_cells("lda-oracle", z, is_body, coords)
+    assert np.isfinite(scores.score).all() and len(np.unique(scores.fold)) == 4

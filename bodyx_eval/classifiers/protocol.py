@@ -90,7 +90,8 @@ def diagnostics(estimator) -> dict:
 
 def _out_of_fold(factory, z, y, groups, random_state) -> CellScores:
     nan = np.full(len(y), np.nan)
-    n_folds = min(MAX_FOLDS, len(np.unique(groups)))
+    # scikit-learn refuses more folds than the larger class has members (tiny tables)
+    n_folds = min(MAX_FOLDS, len(np.unique(groups)), int(np.bincount(y).max()))
     if n_folds < 2 or len(np.unique(y)) < 2:
         return CellScores(nan, "needs body and world cells in at least 2 spatial blocks")
     score = nan.copy()
