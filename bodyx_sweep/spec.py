@@ -30,7 +30,7 @@ from bodyx_eval.ablation import DEFAULT_ATTRIBUTES, AblationSettings, build_opti
 from bodyx_eval.attributes import PAPER_ATTRIBUTES
 from bodyx_eval.errors import BodyxError
 from bodyx_eval.variance import FAILURE_POLICIES, NORMALIZATIONS
-from generate.config import PRESETS, ConfigError, GeneratorConfig, build_config
+from generate.config import PRESETS, ConfigError, GeneratorConfig, build_config, flatten
 
 
 class SpecError(BodyxError):
@@ -132,15 +132,6 @@ def _text(v: Any) -> str:
     return str(v)
 
 
-def _flatten(data: dict[str, Any], prefix: str = "") -> dict[str, Any]:
-    flat: dict[str, Any] = {}
-    for k, v in data.items():
-        if isinstance(v, dict):
-            flat.update(_flatten(v, f"{prefix}{k}."))
-        else:
-            flat[prefix + k] = v
-    return flat
-
 
 def load_spec(path: str | Path) -> SweepSpec:
     """Read and check a spec file; every problem is one SpecError naming file and key."""
@@ -171,12 +162,12 @@ def parse_spec(data: dict[str, Any], path: Path = Path("<spec>")) -> SweepSpec:
     for section in ("set", "axes", "evaluate"):
         if not isinstance(data.get(section, {}), dict):
             raise fail(section, "expected a table of keys")
-    fixed = {k: _freeze(v) for k, v in _flatten(data.get("set", {})).items()}
+    fixed = {k: _freeze(v) for k, v in flatten(data.get("set", {})).items()}
     for key in ("seed", "renderer", "formats", "preset"):
         if key in fixed:
             raise fail(f"set.{key}", "is set by the sweep itself (use `seeds`, `preset` or an axis)")
     axes = []
-    for key, values in _flatten(data.get("axes", {})).items():
+    for key, values in flatten(data.get("axes", {})).items():
         if key in ("seed", "renderer", "formats"):
             raise fail(f"axes.{key}", "cannot be swept (use `seeds` for seeds)")
         axes.append(Axis(key, _values(f"axes.{key}", values, fail), "generate"))

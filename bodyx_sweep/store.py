@@ -8,8 +8,9 @@ The directory name is readable (`<preset>-seed<k>-<hash12>`); the hash is what d
 Datasets made with `bodyx-generate` can be adopted: their manifest's config is resolved
 again through today's config (fields added since take their defaults, which reproduce
 what the generator did before they existed) and linked into the store under that address.
-Cell tables are cached beside the datasets, under `tables/`, keyed by
-`bodyx_eval.cells.cell_table_key`, so sweeps over the same data share them too.
+Cell tables are cached beside the datasets, under `cache/` (as `bodyx-eval ablate`
+caches them under its report), keyed by `bodyx_eval.cells.cell_table_key`, so sweeps over
+the same data share them too.
 """
 from __future__ import annotations
 
@@ -20,10 +21,9 @@ from pathlib import Path
 from typing import Any
 
 from bodyx_eval.errors import BodyxError
-from generate.config import ConfigError, GeneratorConfig, build_config, to_dict
+from generate.config import ConfigError, GeneratorConfig, build_config, flatten, to_dict
 
 MANIFEST = "manifest.json"
-TABLES = "tables"
 
 
 def dataset_key(cfg: GeneratorConfig) -> str:
@@ -44,22 +44,13 @@ def is_complete(path: Path) -> bool:
     return (path / MANIFEST).is_file()
 
 
-def _flat(data: dict[str, Any], prefix: str = "") -> dict[str, Any]:
-    flat: dict[str, Any] = {}
-    for k, v in data.items():
-        if isinstance(v, dict):
-            flat.update(_flat(v, f"{prefix}{k}."))
-        else:
-            flat[prefix + k] = v
-    return flat
-
 
 def manifest_config(dataset: Path) -> GeneratorConfig:
     """The config a finished dataset was made with, resolved through today's config, with
     `renderer` pinned to the renderer that actually drew it."""
     try:
         manifest = json.loads((dataset / MANIFEST).read_text())
-        values = _flat(dict(manifest["config"]))
+        values = flatten(dict(manifest["config"]))
         renderer = manifest["pybullet"]["renderer"]
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise BodyxError(f"--adopt '{dataset}': not a finished bodyx dataset ({exc})") from None

@@ -211,11 +211,13 @@ def _unknown(key: str) -> ConfigError:
     return ConfigError(f"unknown config key '{key}'; valid keys: {', '.join(valid_keys())}")
 
 
-def _flatten(data: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+def flatten(data: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Nested TOML/JSON tables as flat dotted keys (`{"world": {"static": true}}` ->
+    `{"world.static": True}`), the form `set_key` takes."""
     flat: dict[str, Any] = {}
     for k, v in data.items():
         if isinstance(v, dict):
-            flat.update(_flatten(v, f"{prefix}{k}."))
+            flat.update(flatten(v, f"{prefix}{k}."))
         else:
             flat[prefix + k] = v
     return flat
@@ -225,7 +227,7 @@ def load_toml(path: Path) -> dict[str, Any]:
     """Read a TOML config file into flat dotted keys."""
     try:
         with open(path, "rb") as f:
-            return _flatten(tomllib.load(f))
+            return flatten(tomllib.load(f))
     except FileNotFoundError:
         raise ConfigError(f"config file '{path}' does not exist") from None
     except tomllib.TOMLDecodeError as exc:
