@@ -18,12 +18,10 @@ import hashlib
 import json
 import os
 from pathlib import Path
-from typing import Any
 
 from bodyx_eval.errors import BodyxError
 from generate.config import ConfigError, GeneratorConfig, build_config, flatten, to_dict
-
-MANIFEST = "manifest.json"
+from generate.manifest import MANIFEST
 
 
 def dataset_key(cfg: GeneratorConfig) -> str:
