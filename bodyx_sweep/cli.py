@@ -15,7 +15,7 @@ import sys
 from pathlib import Path
 
 from bodyx_eval.errors import BodyxError
-from bodyx_sweep.report import write_report
+from bodyx_sweep.report import read_rows, write_report
 from bodyx_sweep.runner import cluster_client, plan_sweep, run_dask, run_serial
 from bodyx_sweep.spec import load_spec
 from bodyx_sweep.store import adopt
@@ -44,6 +44,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="render nothing: score only the datasets already in the store (a partial report)")
     p.add_argument("--renderer", choices=RENDERERS, default="auto",
                    help="renderer the datasets are drawn with (default: EGL where it loads); part of a dataset's address")
+    p.add_argument("--report-only", action="store_true",
+                   help="run nothing: write summary.md, points.csv and figures again from --out's sweep.csv")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     return p
 
@@ -54,6 +56,10 @@ def run(args: argparse.Namespace) -> int:
         raise BodyxError(f"--workers must be >= 1, got {args.workers}")
     if args.out.exists() and not args.out.is_dir():
         raise BodyxError(f"--out '{args.out}' exists and is not a directory")
+    if args.report_only:
+        written = write_report(spec, read_rows(args.out / "sweep.csv"), args.out)
+        print(f"bodyx-sweep: wrote {len(written)} files from {args.out / 'sweep.csv'}", file=sys.stderr)
+        return 0
     for dataset in args.adopt:
         print(f"bodyx-sweep: adopted {dataset} as {adopt(dataset, args.datasets)}", file=sys.stderr)
     renderer = resolve_renderer(args.renderer)

@@ -22,6 +22,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
+from bodyx_eval.errors import BodyxError
 from bodyx_eval.ablation import PAPER_SETS, AblationResult, aggregate, subset_label
 from bodyx_eval.report.claims import CLASSIFIER, VERSIONS, verdicts
 from bodyx_eval.report.io import save_figure, write_csv, write_text
@@ -178,7 +179,7 @@ def line_figure(spec: SweepSpec, results: list[PointResult], axis: Axis) -> Figu
     fig, axes = plt.subplots(len(combos), len(LINE_METRICS), figsize=(3.4 * len(LINE_METRICS), 2.7 * len(combos)),
                              squeeze=False, sharex=True, sharey=True)
     ns = set()
-    for row, combo in zip(axes, combos):
+    for r, (row, combo) in enumerate(zip(axes, combos)):
         for ax, (metric, title) in zip(row, LINE_METRICS):
             for i, subset in enumerate(PAPER_SETS):
                 label = subset_label(subset)
@@ -193,7 +194,7 @@ def line_figure(spec: SweepSpec, results: list[PointResult], axis: Axis) -> Figu
                 ax.fill_between(x, low, high, color=colour, alpha=0.15, linewidth=0)
             ax.set_ylim(-0.02, 1.02)
             ax.grid(linewidth=0.3)
-            if row is axes[0]:
+            if r == 0:
                 ax.set_title(title, fontsize=9)
             if ax is row[0] and combo:
                 ax.set_ylabel(", ".join(f"{k}={_cell(v)}" for k, v in combo.items()), fontsize=8)
@@ -261,6 +262,15 @@ def write_figures(spec: SweepSpec, results: list[PointResult], out: Path) -> lis
 
 def _slug(text: str) -> str:
     return "".join(c if c.isalnum() else "_" for c in text).strip("_")
+
+
+def read_rows(path: Path) -> pd.DataFrame:
+    """A sweep.csv read back as the runner returned it (an empty note is "", not NaN)."""
+    try:
+        rows = pd.read_csv(path)
+    except (OSError, ValueError) as exc:
+        raise BodyxError(f"--report-only: cannot read '{path}' ({exc}); run the sweep first") from None
+    return rows.assign(note=rows["note"].fillna("")) if "note" in rows else rows
 
 
 def write_report(spec: SweepSpec, rows: pd.DataFrame, out: Path, missing: int = 0) -> list[Path]:
