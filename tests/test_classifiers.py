@@ -441,3 +441,12 @@ def test_ceiling_on_fewer_cells_than_folds_scores_instead_of_raising():
     coords = np.array([[i, (3 * i) % 8] for i in range(8)])   # 8 spatial blocks
     scores = score_cells("lda-oracle", z, is_body, coords)
     assert np.isfinite(scores.score).all() and len(np.unique(scores.fold)) == 4
+
+
+@pytest.mark.parametrize("name", ["lda-oracle", "forest-oracle"])
+def test_ceiling_on_three_cells_gives_a_note_not_a_traceback(name):
+    from bodyx_eval.classifiers.protocol import score_cells
+
+    z = np.array([[0.0, 0.1], [0.1, 0.0], [1.0, 1.0]])
+    scores = score_cells(name, z, np.array([1, 1, 0]), np.array([[0, 0], [5, 5], [9, 9]]))
+    assert np.isnan(scores.score).all() and scores.note

@@ -28,7 +28,7 @@ seeds = 2
 [set]
 "robot.postures" = "lattice"
 "robot.lattice" = [4, 3]
-frames_per_episode = 20
+frames_per_episode = 40
 [axes]
 "robot.gaze_jitter_px" = [0, 6]
 [evaluate]
@@ -174,7 +174,7 @@ def test_sweep_point_equals_the_clis_run_by_hand(serial, tmp_path):
     out, _ = serial
     data = tmp_path / "by-hand"
     run_generate("--preset", "tiny", "--seed", "1", "--out", str(data), "--set", "robot.postures=lattice",
-                 "--set", "robot.lattice=[4, 3]", "--set", "frames_per_episode=20", "--set", "robot.gaze_jitter_px=6")
+                 "--set", "robot.lattice=[4, 3]", "--set", "frames_per_episode=40", "--set", "robot.gaze_jitter_px=6")
     assert eval_main(["ablate", str(data), "--out", str(tmp_path / "report"), "--attributes", "disparity", "luminance",
                       "chroma", "edge", "--classifiers", "paper", "lda-oracle", "chance", "--failure-policy", "exclude",
                       "--normalization", "minmax", "--quantizer", '{"name": "grid", "bins": [4, 3]}',

@@ -103,6 +103,8 @@ def _out_of_fold(factory, z, y, groups, random_state) -> CellScores:
     for k, (train, test) in enumerate(splits):
         if len(np.unique(y[train])) < 2:
             return CellScores(nan, "a training fold has only one class (too few body blocks)")
+        if len(train) <= 2:   # a discriminant needs more samples than classes
+            return CellScores(nan, "a training fold has 2 cells or fewer")
         score[test] = factory(random_state).fit(z[train], y[train]).decision_function(z[test])
         fold[test] = k
     return CellScores(score, fold=fold)
