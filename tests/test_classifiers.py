@@ -444,9 +444,10 @@ def test_ceiling_on_fewer_cells_than_folds_scores_instead_of_raising():
 
 
 @pytest.mark.parametrize("name", ["lda-oracle", "forest-oracle"])
-def test_ceiling_on_three_cells_gives_a_note_not_a_traceback(name):
+def test_ceiling_on_four_cells_gives_a_note_not_a_traceback(name):
+    """2 body and 2 world cells in 4 blocks: 2 folds, each training on 2 cells."""
     from bodyx_eval.classifiers.protocol import score_cells
 
-    z = np.array([[0.0, 0.1], [0.1, 0.0], [1.0, 1.0]])
-    scores = score_cells(name, z, np.array([1, 1, 0]), np.array([[0, 0], [5, 5], [9, 9]]))
+    z = np.array([[0.0, 0.1], [0.1, 0.0], [1.0, 1.0], [0.9, 1.1]])
+    scores = score_cells(name, z, np.array([1, 1, 0, 0]), np.array([[0, 0], [0, 9], [9, 0], [9, 9]]))
     assert np.isnan(scores.score).all() and scores.note
