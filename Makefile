@@ -13,7 +13,7 @@ REFERENCE_SEEDS ?= 0 1 2 3 4 5 6 7 8 9
 CONTROL_SEEDS ?= 0 1 2
 REFERENCE_OUT ?= reports/paper
 
-.PHONY: demo reference test test-slow setup sysdeps bench clean
+.PHONY: demo reference sweeps test test-slow setup sysdeps bench clean
 
 setup: $(VENV)/.installed sysdeps
 
@@ -56,6 +56,14 @@ reference: setup
 	$(VENV)/bin/bodyx-eval ablate $(foreach s,$(REFERENCE_SEEDS),datasets/paper-seed$(s)) \
 	  $(foreach s,$(CONTROL_SEEDS),datasets/static-seed$(s)) --out $(REFERENCE_OUT)
 	@echo "report: $(REFERENCE_OUT)/ablation.md  claims: $(REFERENCE_OUT)/claims.md"
+
+# The regime reports (README, "Where each claim holds"); resumable, datasets shared through
+# the content-addressed store datasets/store.
+SWEEPS ?= world-change sample-efficiency gaze-jitter coarse-block fine-element
+sweeps: setup
+	@for s in $(SWEEPS); do \
+	  $(VENV)/bin/bodyx-sweep sweeps/$$s.toml --out reports/sweeps/$$s || exit $$?; \
+	done
 
 test: setup
 	$(PY) -m pytest -q -m "not slow"
