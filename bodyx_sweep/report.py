@@ -27,7 +27,7 @@ from bodyx_eval.ablation import PAPER_SETS, AblationResult, aggregate, subset_la
 from bodyx_eval.report.claims import CLASSIFIER, VERSIONS, verdicts
 from bodyx_eval.report.io import save_figure, write_csv, write_text
 from bodyx_eval.report.summary_figures import SHORT
-from bodyx_sweep.spec import Axis, Point, SweepSpec
+from bodyx_sweep.spec import Axis, Point, SweepSpec, cell_value
 
 LINE_METRICS = (("recall_fine_pure", "fine-part recall (pure cells)"),
                 ("recall_coarse_pure", "coarse-part recall (pure cells)"),
@@ -68,13 +68,10 @@ def points_frame(spec: SweepSpec, results: list[PointResult]) -> pd.DataFrame:
     parts = []
     for pr in results:
         agg = pd.DataFrame(pr.result.aggregates)
-        axes = {a.name: _cell(v) for a, (_, v) in zip(spec.axes, pr.point.values) if a.name not in agg.columns}
+        axes = {a.name: cell_value(v) for a, (_, v) in zip(spec.axes, pr.point.values) if a.name not in agg.columns}
         parts.append(pd.concat([pd.DataFrame({"point": pr.index, **axes}, index=agg.index), agg], axis=1))
     return pd.concat(parts, ignore_index=True) if parts else pd.DataFrame()
 
-
-def _cell(v: Any) -> Any:
-    return "x".join(map(str, v)) if isinstance(v, tuple) else v
 
 
 def _fmt(mean: float, low: float, high: float) -> str:
@@ -96,8 +93,8 @@ def summary_markdown(spec: SweepSpec, results: list[PointResult], n_points: int,
         f"# Sweep `{spec.path.stem}`: where each claim holds",
         "",
         f"Spec `{spec.path.name}` (copied beside this file). Base preset `{spec.preset}`; fixed config: "
-        + (", ".join(f"`{k}={_cell(v)}`" for k, v in spec.fixed) or "none") + f"; seeds {seeds}. Axes: "
-        + "; ".join(f"`{a.name}` ∈ {{{', '.join(str(_cell(v)) for v in a.values)}}}" for a in spec.axes) + ".",
+        + (", ".join(f"`{k}={cell_value(v)}`" for k, v in spec.fixed) or "none") + f"; seeds {seeds}. Axes: "
+        + "; ".join(f"`{a.name}` ∈ {{{', '.join(str(cell_value(v)) for v in a.values)}}}" for a in spec.axes) + ".",
         "",
         f"{len(results)} of {n_points} points scored"
         + (f"; {missing} dataset(s) of the spec not rendered yet (run the sweep again to finish)" if missing else "")
@@ -137,14 +134,14 @@ def summary_markdown(spec: SweepSpec, results: list[PointResult], n_points: int,
 
 def _shown_values(point: Point, shown: tuple[Axis, ...]) -> list[str]:
     values = dict(point.values)
-    return [str(_cell(values[a.name])) for a in shown]
+    return [str(cell_value(values[a.name])) for a in shown]
 
 
 # ------------------------------------------------------------------ figures
 def _positions(axis: Axis) -> tuple[np.ndarray, list[str], bool]:
     """x positions of an axis's values: the values themselves when numeric, else 0..k-1."""
     numeric = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in axis.values)
-    labels = [str(_cell(v)) for v in axis.values]
+    labels = [str(cell_value(v)) for v in axis.values]
     if numeric:
         return np.array(axis.values, dtype=float), labels, True
     return np.arange(len(axis.values), dtype=float), labels, False
@@ -197,7 +194,7 @@ def line_figure(spec: SweepSpec, results: list[PointResult], axis: Axis) -> Figu
             if r == 0:
                 ax.set_title(title, fontsize=9)
             if ax is row[0] and combo:
-                ax.set_ylabel(", ".join(f"{k}={_cell(v)}" for k, v in combo.items()), fontsize=8)
+                ax.set_ylabel(", ".join(f"{k}={cell_value(v)}" for k, v in combo.items()), fontsize=8)
         for ax in row:
             ax.set_xticks(x, labels, fontsize=8)
             if not numeric:
@@ -231,13 +228,13 @@ def heat_figure(spec: SweepSpec, results: list[PointResult], x_axis: Axis, y_axi
             if np.isfinite(v):
                 ax.text(j, i, f"{v:.2f}", ha="center", va="center", fontsize=7,
                         color="white" if v < 0.75 else "black")
-        ax.set_xticks(range(len(x_axis.values)), [str(_cell(v)) for v in x_axis.values], fontsize=8)
-        ax.set_yticks(range(len(y_axis.values)), [str(_cell(v)) for v in y_axis.values], fontsize=8)
+        ax.set_xticks(range(len(x_axis.values)), [str(cell_value(v)) for v in x_axis.values], fontsize=8)
+        ax.set_yticks(range(len(y_axis.values)), [str(cell_value(v)) for v in y_axis.values], fontsize=8)
         ax.set_xlabel(x_axis.name, fontsize=8)
         ax.set_title("+".join(SHORT.get(p, p) for p in subset), fontsize=9)
     axes[0][0].set_ylabel(y_axis.name, fontsize=8)
     fig.colorbar(image, ax=axes[0].tolist(), shrink=0.85, label=f"{HEAT_METRIC} (mean over seeds)")
-    where = ", ".join(f"{k}={_cell(v)}" for k, v in rest.items())
+    where = ", ".join(f"{k}={cell_value(v)}" for k, v in rest.items())
     fig.suptitle(f"sweep `{spec.path.stem}`, classifier `{CLASSIFIER}`" + (f" ({where})" if where else ""), fontsize=9)
     return fig
 
@@ -254,7 +251,7 @@ def write_figures(spec: SweepSpec, results: list[PointResult], out: Path) -> lis
         x_axis, y_axis = spec.swept[0], spec.swept[1]
         for rest in _others(spec, (x_axis.name, y_axis.name))[:MAX_PANEL_ROWS]:
             fig = heat_figure(spec, results, x_axis, y_axis, rest)
-            suffix = "".join(f"-{_slug(k)}-{_slug(str(_cell(v)))}" for k, v in rest.items())
+            suffix = "".join(f"-{_slug(k)}-{_slug(str(cell_value(v)))}" for k, v in rest.items())
             paths.append(save_figure(fig, out / "figures" / f"heat-{_slug(x_axis.name)}-{_slug(y_axis.name)}{suffix}.png"))
             plt.close(fig)
     return paths

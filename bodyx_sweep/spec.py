@@ -124,6 +124,11 @@ class SweepSpec:
         )
 
 
+def cell_value(v: Any) -> Any:
+    """An axis value as a table cell: a tuple (a per-joint pair) as `12x8`, else itself."""
+    return "x".join(map(str, v)) if isinstance(v, tuple) else v
+
+
 def _text(v: Any) -> str:
     if isinstance(v, bool):
         return str(v).lower()

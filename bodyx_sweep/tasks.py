@@ -24,7 +24,7 @@ from bodyx_eval.ablation import (AblationSettings, evaluate_table, load_or_build
                                  scoring_code_version)
 from bodyx_eval.cells import CellTable
 from bodyx_eval.errors import BodyxError
-from bodyx_sweep.spec import GeneratorPoint
+from bodyx_sweep.spec import GeneratorPoint, cell_value
 from bodyx_sweep.store import dataset_path, is_complete
 from generate.manifest import PROGRESS
 from generate.run import generate
@@ -117,10 +117,7 @@ def rows_with_axes(frame: pd.DataFrame, index: int, values: dict[str, Any], seed
     """A score's rows with the point (its index in the spec and its axis values) and the
     dataset seed as columns first. An evaluator axis that is already a row column
     (failure_policy, normalization) is not repeated."""
-    axes = {"point": index, **{k: _cell(v) for k, v in values.items() if k not in frame.columns}}
+    axes = {"point": index, **{k: cell_value(v) for k, v in values.items() if k not in frame.columns}}
     head = pd.DataFrame({k: [v] * len(frame) for k, v in axes.items()}, index=frame.index)
     return pd.concat([head, frame.assign(seed=seed)], axis=1)
 
-
-def _cell(v: Any) -> Any:
-    return "x".join(map(str, v)) if isinstance(v, tuple) else v
