@@ -27,6 +27,7 @@ import itertools
 import os
 import sys
 import warnings
+from functools import partial
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass, field
@@ -189,24 +190,27 @@ def dataset_label(table_or_path: CellTable | str | Path) -> str:
 
 
 # ------------------------------------------------------------------ one table, all rows
-def _judge(name: str, z: np.ndarray, table: CellTable, seed: int) -> CellScores:
-    """Scores of `name` on every cell. Cells without a value for some attribute of the
-    subset (NaN in z: the `exclude` policy with too few valid visits) are not judged:
-    the classifier is fitted on the others, and they get score -inf, i.e. no body claim
-    (the robot has nothing to judge them by). For out-of-fold scores they are spread
-    over the folds so that every fold's AUROC sees its share of them."""
+def judge(name: str, z: np.ndarray, is_body: np.ndarray, cell_coords: np.ndarray, seed: int,
+          max_fit: int | None = None) -> CellScores:
+    """Scores of `name` on every row (a posture cell, or a dense key). Rows without a
+    value for some attribute of the subset (NaN in z: the `exclude` policy with too few
+    valid visits, a patch an attribute cannot measure) are not judged: the classifier is
+    fitted on the others, and they get score -inf, i.e. no body claim (the robot has
+    nothing to judge them by). For out-of-fold scores they are spread over the folds so
+    that every fold's AUROC sees its share of them."""
+    q = len(z)
     judged = ~np.isnan(z).any(axis=1)
     if judged.all():
-        return score_cells(name, z, table.is_body, table.cell_coords, random_state=seed)
+        return score_cells(name, z, is_body, cell_coords, random_state=seed, max_fit=max_fit)
     if judged.sum() < 2:
-        return CellScores(np.full(table.q, np.nan), "fewer than 2 posture cells have a value for every attribute")
-    inner = score_cells(name, z[judged], table.is_body[judged], table.cell_coords[judged], random_state=seed)
-    score = np.full(table.q, -np.inf)
+        return CellScores(np.full(q, np.nan), "fewer than 2 posture cells have a value for every attribute")
+    inner = score_cells(name, z[judged], is_body[judged], cell_coords[judged], random_state=seed, max_fit=max_fit)
+    score = np.full(q, -np.inf)
     score[judged] = inner.score
     fold = None
     if inner.fold is not None:
         folds = np.unique(inner.fold)
-        fold = np.empty(table.q, dtype=inner.fold.dtype)
+        fold = np.empty(q, dtype=inner.fold.dtype)
         fold[judged] = inner.fold
         fold[~judged] = folds[np.arange(int((~judged).sum())) % len(folds)]
     return CellScores(score, inner.note, fold=fold, diagnostics=inner.diagnostics)
@@ -249,7 +253,7 @@ def evaluate_table(table: CellTable, settings: AblationSettings, scene: str = ""
                     with warnings.catch_warnings(record=True) as caught:
                         warnings.simplefilter("always", DegenerateInputWarning)
                         warnings.simplefilter("always", ConvergenceWarning)
-                        scores = _judge(name, z, table, seed)
+                        scores = judge(name, z, table.is_body, table.cell_coords, seed)
                     notes = [scores.note] if scores.note else []
                     notes += sorted({str(w.message) for w in caught
                                      if issubclass(w.category, (DegenerateInputWarning, ConvergenceWarning))})
@@ -383,7 +387,7 @@ def load_or_build_table(plan: TablePlan, settings: AblationSettings,
 
 
 def _dataset_task(plan: TablePlan, settings: AblationSettings,
-                  on_frames: Callable[[int], None]) -> list[dict[str, Any]]:
+                  on_frames: Callable[[int], None] | None = None) -> list[dict[str, Any]]:
     """Worker: one dataset's table (cached or built), then every row on it."""
     return evaluate_table(load_or_build_table(plan, settings, on_frames), settings, scene=plan.scene)
 
@@ -394,37 +398,56 @@ def run_ablation(dataset_dirs: Sequence[str | Path], out: str | Path, settings: 
 
     One bar (stderr) counts the frames read by every table being built; cached tables
     read none, so a fully cached run shows only the datasets finished."""
-    if not dataset_dirs:
-        raise BodyxError("ablate: at least one dataset directory is needed")
-    dirs = [Path(d) for d in dataset_dirs]
-    labels = [dataset_label(d) for d in dirs]
-    repeated = sorted({n for n in labels if labels.count(n) > 1})
-    if repeated:
-        raise BodyxError(f"ablate: dataset directory name(s) given twice: {', '.join(repeated)} "
-                         f"(rows are keyed by the directory name)")
+    dirs, labels = dataset_dirs_and_labels(dataset_dirs, "ablate")
     out = Path(out)
     plans = [plan_table(d, out, settings) for d in dirs]
     if rebuild:
         for plan in plans:
             plan.table_path.unlink(missing_ok=True)
     total = sum(p.frames for p in plans if not p.table_path.is_file())
-    n_workers = max(1, min(len(dirs), workers or os.cpu_count() or 1))
-    results: dict[int, list[dict[str, Any]]] = {}
-    bar = tqdm(total=total, desc="ablate", unit="frame", file=sys.stderr, disable=not progress,
-               postfix=f"0/{len(dirs)} datasets")
+    results = map_datasets(partial(_dataset_task, settings=settings), plans, labels, total, workers,
+                           progress, desc="ablate")
+    rows = [row for rows in results for row in rows]
+    return AblationResult(settings, labels, [p.table_path for p in plans], rows, aggregate(rows),
+                          scenes={label: plan.scene for label, plan in zip(labels, plans)})
 
-    def finished(i: int, rows: list[dict[str, Any]]) -> None:
-        results[i] = rows
-        bar.set_postfix_str(f"{len(results)}/{len(dirs)} datasets (last: {labels[i]})")
+
+def dataset_dirs_and_labels(dataset_dirs: Sequence[str | Path], command: str) -> tuple[list[Path], list[str]]:
+    """The directories and their short names; none, or a name given twice, is one error line."""
+    if not dataset_dirs:
+        raise BodyxError(f"{command}: at least one dataset directory is needed")
+    dirs = [Path(d) for d in dataset_dirs]
+    labels = [dataset_label(d) for d in dirs]
+    repeated = sorted({n for n in labels if labels.count(n) > 1})
+    if repeated:
+        raise BodyxError(f"{command}: dataset directory name(s) given twice: {', '.join(repeated)} "
+                         f"(rows are keyed by the directory name)")
+    return dirs, labels
+
+
+def map_datasets(task: Callable[..., Any], plans: Sequence[Any], labels: Sequence[str], total_frames: int,
+                 workers: int | None, progress: bool, desc: str) -> list[Any]:
+    """`task(plan, on_frames=...)` for every plan, in a process pool of at most one
+    worker per core (in this process with one), results in the plans' order. One bar
+    (stderr) counts the frames the tasks report through `on_frames` (a queue across
+    processes) and names the last dataset finished."""
+    n_workers = max(1, min(len(plans), workers or os.cpu_count() or 1))
+    results: dict[int, Any] = {}
+    bar = tqdm(total=total_frames, desc=desc, unit="frame", file=sys.stderr, disable=not progress,
+               postfix=f"0/{len(plans)} datasets")
+
+    def finished(i: int, result: Any) -> None:
+        results[i] = result
+        bar.set_postfix_str(f"{len(results)}/{len(plans)} datasets (last: {labels[i]})")
 
     try:
         if n_workers == 1:
             for i, plan in enumerate(plans):
-                finished(i, _dataset_task(plan, settings, bar.update))
+                finished(i, task(plan, on_frames=bar.update))
         else:
             with Manager() as manager, ProcessPoolExecutor(max_workers=n_workers) as pool:
                 queue = manager.Queue()
-                futures = {pool.submit(_dataset_task, plan, settings, queue.put): i for i, plan in enumerate(plans)}
+                futures = {pool.submit(task, plan, on_frames=queue.put): i for i, plan in enumerate(plans)}
                 pending = set(futures)
                 while pending:
                     done, pending = wait(pending, timeout=0.25, return_when=FIRST_COMPLETED)
@@ -434,9 +457,7 @@ def run_ablation(dataset_dirs: Sequence[str | Path], out: str | Path, settings: 
                 _drain(queue, bar)
     finally:
         bar.close()
-    rows = [row for i in range(len(dirs)) for row in results[i]]
-    return AblationResult(settings, labels, [p.table_path for p in plans], rows, aggregate(rows),
-                          scenes={label: plan.scene for label, plan in zip(labels, plans)})
+    return [results[i] for i in range(len(plans))]
 
 
 def _drain(queue: Queue, bar: tqdm) -> None:

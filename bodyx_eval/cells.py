@@ -28,10 +28,10 @@ import json
 import os
 import sys
 import zipfile
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from tqdm import tqdm
@@ -48,7 +48,7 @@ from bodyx_eval.quantizer import Quantizer, get_quantizer
 from bodyx_eval.variance import (
     DEFAULT_FLOOR_RATIO,
     DEFAULT_MIN_VALID,
-    CellWelford,
+    AttributeMoments,
     apply_failure_policy,
     normalize,
 )
@@ -57,7 +57,7 @@ TABLE_FORMAT = "bodyx.celltable/2"
 # The code that decides a table's contents (paths relative to the package): changing any
 # of it changes evaluation_code_version() and so every cache key.
 TABLE_CODE = ("attributes", "cells.py", "variance.py", "groundtruth.py", "quantizer.py", "dataset.py",
-              "dataset_mcap.py")
+              "dataset_mcap.py", "dense/table.py")
 DEFAULT_MIN_VISITS = 5
 PROGRESS_EVERY = 16  # frames between `on_frames` calls: a few calls a second, cheap across processes
 
@@ -126,6 +126,9 @@ class CellTable:
     failing: list[str] = field(default_factory=list)
     failure_ranges: dict[str, list[float]] = field(default_factory=dict)
     key: str = ""
+
+    FORMAT: ClassVar[str] = TABLE_FORMAT
+    ARRAYS: ClassVar[tuple[str, ...]] = _ARRAYS
 
     @property
     def q(self) -> int:
@@ -197,11 +200,20 @@ class CellTable:
         excess = self.between_share() - chance
         return np.array([float(np.nanmedian(col)) if np.isfinite(col).any() else float("nan") for col in excess.T])
 
+    def _extra_meta(self) -> dict[str, Any]:
+        """Metadata a subclass adds to the file (none here)."""
+        return {}
+
+    @classmethod
+    def _extra_fields(cls, meta: dict[str, Any]) -> dict[str, Any]:
+        """The subclass's non-array fields, read back from `_extra_meta`'s entries."""
+        return {}
+
     def save(self, path: str | Path) -> Path:
         """Write one .npz atomically (a temporary file renamed into place)."""
         path = Path(path)
         meta = {
-            "format": TABLE_FORMAT,
+            "format": self.FORMAT,
             "dataset": self.dataset,
             "attributes": self.attributes,
             "quantizer": self.quantizer,
@@ -217,7 +229,8 @@ class CellTable:
             "failure_ranges": self.failure_ranges,
             "key": self.key,
         }
-        arrays = {name: getattr(self, name) for name in _ARRAYS}
+        meta.update(self._extra_meta())
+        arrays = {name: getattr(self, name) for name in self.ARRAYS}
         arrays.update({f"mean_attribute/{k}": v for k, v in self.mean_attribute.items()})
         tmp = path.with_name(path.name + ".tmp")
         with open(tmp, "wb") as f:
@@ -233,9 +246,9 @@ class CellTable:
         try:
             with np.load(path, allow_pickle=False) as data:
                 meta = json.loads(str(data["meta"]))
-                if meta.get("format") != TABLE_FORMAT:
-                    raise BodyxError(f"{path}: not a {TABLE_FORMAT} file (format {meta.get('format')!r})")
-                arrays = {name: data[name] for name in _ARRAYS}
+                if meta.get("format") != cls.FORMAT:
+                    raise BodyxError(f"{path}: not a {cls.FORMAT} file (format {meta.get('format')!r})")
+                arrays = {name: data[name] for name in cls.ARRAYS}
                 means = {k.split("/", 1)[1]: data[k] for k in data.files if k.startswith("mean_attribute/")}
         except (OSError, ValueError, KeyError, zipfile.BadZipFile) as exc:
             raise BodyxError(f"{path}: not a readable cell table ({exc})") from None
@@ -244,7 +257,7 @@ class CellTable:
             attributes=list(meta["attributes"]),
             quantizer=meta["quantizer"],
             grid_shape=tuple(meta["grid_shape"]) if meta["grid_shape"] is not None else None,
-            mean_attribute={a: means[a] for a in meta["attributes"]},
+            mean_attribute=means,
             excluded_cells=int(meta["excluded_cells"]),
             excluded_visits=int(meta["excluded_visits"]),
             parts={int(k): v for k, v in meta["parts"].items()},
@@ -255,6 +268,7 @@ class CellTable:
             failing=list(meta["failing"]),
             failure_ranges={k: list(v) for k, v in meta["failure_ranges"].items()},
             key=str(meta["key"]),
+            **cls._extra_fields(meta),
             **arrays,
         )
         if expect_key is not None and table.key != expect_key:
@@ -295,105 +309,52 @@ def build_cell_table(
     attrs = _instantiate(attributes, attribute_params or {})
     if min_visits < 1:
         raise BodyxError(f"min_visits must be >= 1, got {min_visits}")
-
-    joints = ds.joints(episodes)
-    if max_frames is not None:
-        joints = joints[:max_frames]
-    quant = get_quantizer(quantizer)
-    frame_cells = quant.fit_transform(joints)
-    cell_ids, dense = np.unique(frame_cells, return_inverse=True)
-    n_cells = len(cell_ids)
-
-    cameras = ds.cameras
-    width, height = int(cameras["width"]), int(cameras["height"])
+    cells = PostureCells.learn(ds, quantizer, episodes, max_frames)
+    width, height = int(ds.cameras["width"]), int(ds.cameras["height"])
     region = CentreRegion.centred(width, height, centre)
     patch_region = CentreRegion.centred(width, height, patch)
     for attr in attrs:
-        attr.prepare(cameras, region)
+        attr.prepare(ds.cameras, region)
 
-    welford = [CellWelford(n_cells, attr.dim) for attr in attrs]
-    episode_welford: list[CellWelford] = []
-    within_m2 = np.zeros((n_cells, len(attrs)), dtype=np.float64)
-    episode_counts = np.zeros((n_cells, len(attrs)), dtype=np.int64)
-    truth = GroundTruthAccumulator(n_cells, ds.parts, visit_threshold)
-    patch_sum = np.zeros((n_cells, patch_region.height, patch_region.width, 3), dtype=np.float64)
-
-    def close_episode() -> None:
-        for k, w in enumerate(episode_welford):
-            within_m2[:, k] += w.m2
-            episode_counts[:, k] += w.count > 0
-
+    moments = AttributeMoments(cells.n, [attr.dim for attr in attrs])
+    truth = GroundTruthAccumulator(cells.n, ds.parts, visit_threshold)
+    patch_sum = np.zeros((cells.n, patch_region.height, patch_region.width, 3), dtype=np.float64)
     columns = sorted({"left_rgb", "left_mask", *(c for a in attrs for c in a.columns)})
-    frames = ds.iter_frames(columns, episodes=episodes, max_frames=len(joints))
-    n, episode = 0, None
-    own_bar = on_frames is None and progress
-    with tqdm(total=len(joints), desc=f"cells {ds.name}", unit="frame", file=sys.stderr,
-              disable=not own_bar, leave=False) as bar:
-        report = bar.update if on_frames is None else on_frames
-        for frame in frames:
-            if n >= len(joints):
-                break
-            where = f"{ds.root} episode {frame['episode']} frame {frame['frame']}"
-            if n == 0:
-                _check_shape(frame, width, height, where)
-            if frame["episode"] != episode:
-                close_episode()
-                episode = frame["episode"]
-                episode_welford = [CellWelford(n_cells, attr.dim) for attr in attrs]
-            cell = int(dense[n])
-            for k, attr in enumerate(attrs):
-                value, failed = attr.evaluate(frame, region)
-                if not failed:   # a failure policy decides later what a failed visit contributes
-                    value = np.asarray(value, dtype=np.float64)
-                    welford[k].update(cell, value)
-                    episode_welford[k].update(cell, value)
-            truth.update(cell, frame["left_mask"], region, where)
-            patch_sum[cell] += patch_region.crop(frame["left_rgb"])
-            n += 1
-            if n % PROGRESS_EVERY == 0:
-                report(PROGRESS_EVERY)
-        if n % PROGRESS_EVERY:
-            report(n % PROGRESS_EVERY)
-        close_episode()
-    if n != len(joints):
-        raise BodyxError(f"{ds.root}: the joints column has {len(joints)} rows but only {n} frames were read")
+    for cell, frame, where in cells.visits(ds, columns, moments, episodes, progress, on_frames):
+        rows = np.array([cell])
+        for k, attr in enumerate(attrs):
+            value, failed = attr.evaluate(frame, region)
+            if not failed:   # a failure policy decides later what a failed visit contributes
+                moments.update(k, rows, np.asarray(value, dtype=np.float64)[None])
+        truth.update(cell, frame["left_mask"], region, where)
+        patch_sum[cell] += patch_region.crop(frame["left_rgb"])
 
+    keep = cells.kept(truth.visits, min_visits)
     counts = truth.visits
-    keep = counts >= min_visits
-    if not keep.any():
-        raise BodyxError(
-            f"{ds.root}: no posture cell has >= {min_visits} visits ({n_cells} cells, {n} frames); "
-            f"use fewer cells or lower min_visits"
-        )
-    valid_counts = np.stack([w.count for w in welford], axis=1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        within = np.where(valid_counts > 0, within_m2 / np.maximum(valid_counts, 1), np.nan)
-    kept_ids = cell_ids[keep]
     return CellTable(
         dataset=str(ds.root),
         attributes=[a.name for a in attrs],
-        quantizer=quant.config(),
-        grid_shape=quant.grid_shape,
-        cell_ids=kept_ids.astype(np.int64),
+        quantizer=cells.quantizer.config(),
+        grid_shape=cells.quantizer.grid_shape,
+        cell_ids=cells.ids[keep].astype(np.int64),
         counts=counts[keep],
-        cell_coords=quant.cell_coords(kept_ids),
-        cell_centres=quant.cell_centres(kept_ids),
-        valid_counts=valid_counts[keep],
-        valid_variance=np.stack([w.variance() for w in welford], axis=1)[keep],
-        within_variance=within[keep],
-        episode_counts=episode_counts[keep],
+        cell_coords=cells.quantizer.cell_coords(cells.ids[keep]),
+        cell_centres=cells.quantizer.cell_centres(cells.ids[keep]),
+        valid_counts=moments.valid_counts[keep],
+        valid_variance=moments.variance()[keep],
+        within_variance=moments.within()[keep],
+        episode_counts=moments.episode_counts[keep],
         body_share=truth.body_share()[keep],
         is_body=truth.is_body(cell_threshold)[keep],
         dominant_part=truth.dominant_part(cell_threshold)[keep],
         part_share=truth.part_share()[keep],
         mean_patch=np.clip(np.rint(patch_sum[keep] / counts[keep, None, None, None]), 0, 255).astype(np.uint8),
-        mean_attribute={a.name: np.where(w.count[keep, None] > 0, w.mean[keep], np.nan)
-                        for a, w in zip(attrs, welford)},
+        mean_attribute=dict(zip([a.name for a in attrs], moments.means(keep))),
         excluded_cells=int((~keep).sum()),
         excluded_visits=int(counts[~keep].sum()),
         parts=ds.parts,
-        varying_joints=list(quant.varying_joints or []),
-        n_frames=n,
+        varying_joints=list(cells.quantizer.varying_joints or []),
+        n_frames=cells.n_frames,
         shard_formats=sorted({str(s["format"]) for s in ds.shards}),
         failing=[a.name for a in attrs if a.can_fail],
         failure_ranges={a.name: [float(v) for v in a.failure_range()] for a in attrs if a.can_fail},
@@ -410,6 +371,76 @@ def build_cell_table(
             "attribute_params": {a.name: a.params for a in attrs},
         },
     )
+
+
+@dataclass
+class PostureCells:
+    """The posture cells of one dataset (the joints column quantized, before any image is
+    read) and the one streaming pass over its frames that every table builder uses."""
+
+    root: str                # the dataset, for messages
+    quantizer: Quantizer
+    ids: np.ndarray          # (n,) the distinct cell ids, sorted
+    frame_cell: np.ndarray   # (frames,) index into `ids` of each frame's cell
+    n_frames: int = 0        # frames read by `visits`
+
+    @property
+    def n(self) -> int:
+        return len(self.ids)
+
+    @classmethod
+    def learn(cls, ds: Dataset, quantizer: str | dict[str, Any] | Quantizer,
+              episodes: Sequence[int] | None, max_frames: int | None) -> "PostureCells":
+        joints = ds.joints(episodes)
+        if max_frames is not None:
+            joints = joints[:max_frames]
+        quant = get_quantizer(quantizer)
+        ids, frame_cell = np.unique(quant.fit_transform(joints), return_inverse=True)
+        return cls(str(ds.root), quant, ids, frame_cell.reshape(-1))
+
+    def visits(self, ds: Dataset, columns: Sequence[str], moments: AttributeMoments,
+               episodes: Sequence[int] | None, progress: bool,
+               on_frames: Callable[[int], None] | None) -> Iterator[tuple[int, dict[str, Any], str]]:
+        """(cell index, frame, where) for every frame, in order, telling `moments` when a
+        new episode (world) begins. Progress: `on_frames(n)` gets the frames read since its
+        last call (every `PROGRESS_EVERY` frames and at the end), so a caller can feed one
+        bar from several processes; without it, `progress` shows this pass's own bar."""
+        total = len(self.frame_cell)
+        width, height = int(ds.cameras["width"]), int(ds.cameras["height"])
+        n, episode = 0, None
+        own_bar = on_frames is None and progress
+        with tqdm(total=total, desc=f"cells {ds.name}", unit="frame", file=sys.stderr,
+                  disable=not own_bar, leave=False) as bar:
+            report = bar.update if on_frames is None else on_frames
+            for frame in ds.iter_frames(list(columns), episodes=episodes, max_frames=total):
+                if n >= total:
+                    break
+                where = f"{ds.root} episode {frame['episode']} frame {frame['frame']}"
+                if n == 0:
+                    _check_shape(frame, width, height, where)
+                if frame["episode"] != episode:
+                    moments.new_episode()
+                    episode = frame["episode"]
+                yield int(self.frame_cell[n]), frame, where
+                n += 1
+                if n % PROGRESS_EVERY == 0:
+                    report(PROGRESS_EVERY)
+            if n % PROGRESS_EVERY:
+                report(n % PROGRESS_EVERY)
+            moments.finish()
+        if n != total:
+            raise BodyxError(f"{ds.root}: the joints column has {total} rows but only {n} frames were read")
+        self.n_frames = n
+
+    def kept(self, visits: np.ndarray, min_visits: int) -> np.ndarray:
+        """(n,) the cells with >= min_visits visits; none is one BodyxError line."""
+        keep = visits >= min_visits
+        if not keep.any():
+            raise BodyxError(
+                f"{self.root}: no posture cell has >= {min_visits} visits ({self.n} cells, {self.n_frames} frames); "
+                f"use fewer cells or lower min_visits"
+            )
+        return keep
 
 
 def evaluation_code_version() -> str:

@@ -12,7 +12,7 @@ import sys
 
 from bodyx_eval.errors import BodyxError
 
-COMMANDS = ("verify", "ablate", "view")
+COMMANDS = ("verify", "ablate", "dense", "view")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -42,14 +42,18 @@ class GroundTruthAccumulator:
 
     def update(self, cell: int, mask: np.ndarray, region: CentreRegion, where: str = "") -> None:
         patch = region.crop(mask).ravel()
-        top = int(patch.max())
-        if top >= self.n_values or not self.known[np.unique(patch)].all():
+        self.add(np.array([cell]), np.bincount(patch, minlength=self.n_values)[None], where)
+
+    def add(self, cells: np.ndarray, counts: np.ndarray, where: str = "") -> None:
+        """One visit to each of `cells` (distinct), whose regions hold `counts` (r, values)
+        pixels of each mask value (0 = world, k = part k): the centre region's single
+        cell, or every patch key of a frame in the dense table."""
+        if counts.shape[1] != self.n_values or not self.known[np.flatnonzero(counts.sum(axis=0))].all():
             raise BodyxError(f"{where}: left_mask has part value(s) the manifest's robot.parts does not list")
-        counts = np.bincount(patch, minlength=self.n_values)
-        self.visits[cell] += 1
-        self.part_pixels[cell] += counts
-        robot_share = 1.0 - counts[0] / patch.size
-        self.robot_visits[cell] += int(robot_share > self.visit_threshold)
+        self.visits[cells] += 1
+        self.part_pixels[cells] += counts
+        robot_share = 1.0 - counts[:, 0] / counts.sum(axis=1)
+        self.robot_visits[cells] += robot_share > self.visit_threshold
 
     def body_share(self) -> np.ndarray:
         """(q,) share of visits whose centre region is mostly robot."""

@@ -64,10 +64,70 @@ class CellWelford:
         mean += delta / self.count[cell]
         self.m2[cell] += float(delta @ (x - mean))
 
+    def update_rows(self, rows: np.ndarray, x: np.ndarray) -> None:
+        """The same update for many distinct rows at once ((r,) row indices, (r, M) vectors),
+        e.g. every patch key of one frame in the dense table."""
+        self.count[rows] += 1
+        mean = self.mean[rows]
+        delta = x - mean
+        mean += delta / self.count[rows][:, None]
+        self.mean[rows] = mean
+        self.m2[rows] += np.einsum("ij,ij->i", delta, x - mean)
+
     def variance(self) -> np.ndarray:
         """(q,) mean squared distance to the mean (ddof = 0); NaN for a cell never visited."""
         with np.errstate(invalid="ignore", divide="ignore"):
             return np.where(self.count > 0, self.m2 / np.maximum(self.count, 1), np.nan)
+
+
+class AttributeMoments:
+    """Per row (posture cell, or dense key) and attribute: the Welford moments of the
+    successful visits, and the within-episode part of their squared distances.
+
+    `within_m2` sums, over episodes, each episode's squared distances to that episode's
+    own mean (what varies inside one world: gaze jitter, noise); `episode_counts` counts
+    the episodes with a successful visit. Call `new_episode` when the world changes and
+    `finish` after the last frame."""
+
+    def __init__(self, n_rows: int, dims: list[int]) -> None:
+        self.n_rows, self.dims = n_rows, dims
+        self.total = [CellWelford(n_rows, d) for d in dims]
+        self._episode: list[CellWelford] = []
+        self.within_m2 = np.zeros((n_rows, len(dims)))
+        self.episode_counts = np.zeros((n_rows, len(dims)), dtype=np.int64)
+
+    def new_episode(self) -> None:
+        self.finish()
+        self._episode = [CellWelford(self.n_rows, d) for d in self.dims]
+
+    def finish(self) -> None:
+        for k, w in enumerate(self._episode):
+            self.within_m2[:, k] += w.m2
+            self.episode_counts[:, k] += w.count > 0
+        self._episode = []
+
+    def update(self, k: int, rows: np.ndarray, x: np.ndarray) -> None:
+        """Successful visits of attribute k to distinct `rows` with vectors (r, M)."""
+        self.total[k].update_rows(rows, x)
+        self._episode[k].update_rows(rows, x)
+
+    @property
+    def valid_counts(self) -> np.ndarray:
+        return np.stack([w.count for w in self.total], axis=1)
+
+    def variance(self) -> np.ndarray:
+        """(rows, D) sigma^2 over the successful visits (NaN with none)."""
+        return np.stack([w.variance() for w in self.total], axis=1)
+
+    def within(self) -> np.ndarray:
+        """(rows, D) the within-episode part of sigma^2 (NaN with no successful visit)."""
+        n = self.valid_counts
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(n > 0, self.within_m2 / np.maximum(n, 1), np.nan)
+
+    def means(self, keep: np.ndarray) -> list[np.ndarray]:
+        """Per attribute, (kept rows, M) the mean of the successful visits (NaN with none)."""
+        return [np.where(w.count[keep, None] > 0, w.mean[keep], np.nan) for w in self.total]
 
 
 def merge_moments(n_a: np.ndarray, mean_a: np.ndarray, m2_a: np.ndarray,

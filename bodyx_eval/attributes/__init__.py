@@ -12,7 +12,7 @@ import inspect
 import pkgutil
 from typing import Any
 
-from bodyx_eval.attributes.base import Attribute, CentreRegion, grey
+from bodyx_eval.attributes.base import Attribute, CentreRegion, PatchGrid, grey
 from bodyx_eval.errors import BodyxError
 
 ATTRIBUTES: dict[str, type[Attribute]] = {}
@@ -50,4 +50,4 @@ for _module in pkgutil.iter_modules(__path__):
     if _module.name != "base":
         importlib.import_module(f"{__name__}.{_module.name}")
 
-__all__ = ["ATTRIBUTES", "PAPER_ATTRIBUTES", "Attribute", "CentreRegion", "get_attribute", "grey", "register"]
+__all__ = ["ATTRIBUTES", "PAPER_ATTRIBUTES", "Attribute", "CentreRegion", "PatchGrid", "get_attribute", "grey", "register"]

@@ -7,7 +7,7 @@ from typing import Any
 import numpy as np
 
 from bodyx_eval.attributes import register
-from bodyx_eval.attributes.base import LUMA, Attribute, CentreRegion
+from bodyx_eval.attributes.base import LUMA, Attribute, CentreRegion, PatchGrid
 
 
 @register
@@ -24,8 +24,14 @@ class Chroma(Attribute):
     fixed_dim = 2
 
     def measure(self, frame: dict[str, Any], region: CentreRegion) -> np.ndarray:
-        rgb = region.crop(frame["left_rgb"]).reshape(-1, 3).astype(np.float64)
-        y = rgb @ LUMA
-        u = 0.492 * (rgb[:, 2] - y)
-        v = 0.877 * (rgb[:, 0] - y)
-        return np.array([u.mean(), v.mean()])
+        return _uv(region.crop(frame["left_rgb"])).reshape(-1, 2).mean(axis=0)
+
+    def measure_grid(self, frame: dict[str, Any], grid: PatchGrid) -> tuple[np.ndarray, np.ndarray]:
+        return grid.windows(_uv(frame["left_rgb"])).mean(axis=(1, 2)), np.zeros(grid.n, dtype=bool)
+
+
+def _uv(rgb: np.ndarray) -> np.ndarray:
+    """(..., 2) per pixel U = 0.492 (B - Y), V = 0.877 (R - Y), in floating point."""
+    rgb = rgb.astype(np.float64)
+    y = rgb @ LUMA
+    return np.stack([0.492 * (rgb[..., 2] - y), 0.877 * (rgb[..., 0] - y)], axis=-1)

@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 
 from bodyx_eval.attributes import register
-from bodyx_eval.attributes.base import Attribute, CentreRegion, grey
+from bodyx_eval.attributes.base import Attribute, CentreRegion, PatchGrid, frame_grey, grey
 from bodyx_eval.errors import BodyxError
 
 MATCHERS = ("sgbm", "bm")
@@ -155,24 +155,63 @@ class Disparity(Attribute):
                 f"disparity: the region of interest ({nd} px range + {pad} px margin) does not fit a "
                 f"{left.shape[1]}x{left.shape[0]} image; lower num_disparities or min_depth"
             )
-        gl = grey(left[y0:y1, x0:x1])
-        gr = grey(right[y0:y1, x0:x1])
-        raw = self._matcher(nd).compute(_to_u8(gl), _to_u8(gr))
-        disparity = raw.astype(np.float64) / 16.0
-        # Texture: mean |central difference| over the matching window.
-        dx = np.zeros_like(gl)
-        dx[:, 1:-1] = 0.5 * np.abs(gl[:, 2:] - gl[:, :-2])
-        texture = cv2.blur(dx, (self.block_size, self.block_size), borderType=cv2.BORDER_REPLICATE)
-        valid = (raw >= 0) & (texture >= self.texture_threshold)
+        disparity, valid = self._match(grey(left[y0:y1, x0:x1]), grey(right[y0:y1, x0:x1]))
         rows = slice(pad, pad + region.height)
         cols = slice(nd + pad, nd + pad + region.width)
         return disparity[rows, cols], valid[rows, cols]
 
+    def _match(self, gl: np.ndarray, gr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(disparity px, valid) per pixel of a rectified grey pair: OpenCV's match where it
+        returns one AND the matching window has texture (see the class docstring)."""
+        raw = self._matcher(int(self.num_disparities)).compute(_to_u8(gl), _to_u8(gr))
+        # Texture: mean |central difference| over the matching window.
+        dx = np.zeros_like(gl)
+        dx[:, 1:-1] = 0.5 * np.abs(gl[:, 2:] - gl[:, :-2])
+        texture = cv2.blur(dx, (self.block_size, self.block_size), borderType=cv2.BORDER_REPLICATE)
+        return raw.astype(np.float64) / 16.0, (raw >= 0) & (texture >= self.texture_threshold)
+
+    def _patch_values(self, disparity: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """((n,) median over the valid pixels, (n,) failed) from (n, h, w) patches."""
+        valid = valid.reshape(len(valid), -1)
+        n_valid = valid.sum(axis=1)
+        failed = n_valid < self.min_valid_fraction * valid.shape[1]
+        # The median of the valid pixels: invalid ones sort last as +inf (np.nanmedian is
+        # ~10x slower on many short rows).
+        ordered = np.sort(np.where(valid, disparity.reshape(len(valid), -1), np.inf), axis=1)
+        lo = np.take_along_axis(ordered, np.maximum(n_valid - 1, 0)[:, None] // 2, axis=1)[:, 0]
+        hi = np.take_along_axis(ordered, (n_valid // 2)[:, None], axis=1)[:, 0]
+        with np.errstate(invalid="ignore"):
+            return np.where(failed, np.nan, 0.5 * (lo + hi)), failed
+
+    def measure_grid(self, frame: dict[str, Any], grid: PatchGrid) -> tuple[np.ndarray, np.ndarray]:
+        """One match of the whole image per frame (not one per patch), then each patch's
+        median as in `evaluate`. The whole-image match aggregates SGBM's smoothness over
+        more context than the centre region of interest, so the centre patch's value can
+        differ slightly from `evaluate`'s. Patches outside `grid_support` (the matcher's
+        invalid left band) get NaN and are not failures. The match is kept on the frame
+        for the frame's other stereo attributes with the same parameters (match_failure)."""
+        memo = frame.setdefault("_stereo_matches", {})
+        key = tuple(sorted(self.params.items()))
+        if key not in memo:
+            memo[key] = self._match(frame_grey(frame, "left_rgb"), frame_grey(frame, "right_rgb"))
+        disparity, valid = memo[key]
+        values, failed = self._patch_values(grid.windows(disparity), grid.windows(valid))
+        support = self.grid_support(grid)
+        return np.where(support, values, np.nan)[:, None], failed & support
+
+    def grid_support(self, grid: PatchGrid) -> np.ndarray:
+        """Patches wholly right of the band OpenCV leaves invalid: the leftmost
+        num_disparities columns plus half a matching window."""
+        if self.num_disparities is None:
+            raise RuntimeError("disparity: call prepare(cameras, region) first or pass num_disparities")
+        band = self.num_disparities + self.block_size // 2
+        rows, cols = grid.shape
+        return np.tile(grid.x0s >= band, rows)
+
     def evaluate(self, frame: dict[str, Any], region: CentreRegion) -> tuple[np.ndarray, bool]:
         disparity, valid = self.patch_disparity(frame, region)
-        if valid.mean() < self.min_valid_fraction:
-            return np.array([np.nan]), True
-        return np.array([float(np.median(disparity[valid]))]), False
+        value, failed = self._patch_values(disparity[None], valid[None])
+        return value, bool(failed[0])
 
     def measure(self, frame: dict[str, Any], region: CentreRegion) -> np.ndarray:
         """The median disparity over the valid pixels, px; [nan] on a failed match."""

@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 
 from bodyx_eval.attributes import register
-from bodyx_eval.attributes.base import Attribute, CentreRegion, grey
+from bodyx_eval.attributes.base import Attribute, CentreRegion, PatchGrid, frame_grey, grey
 
 # A gradient magnitude (Sobel units) at or below this has no orientation.
 _NO_GRADIENT = 1e-9
@@ -50,23 +50,41 @@ class EdgeDirection(Attribute):
     fixed_dim = 2
 
     def measure(self, frame: dict[str, Any], region: CentreRegion) -> np.ndarray:
-        g = grey(region.crop(frame["left_rgb"], pad=1))
-        gx = cv2.Sobel(g, cv2.CV_64F, 1, 0, ksize=3)[1:-1, 1:-1].ravel()
-        gy = cv2.Sobel(g, cv2.CV_64F, 0, 1, ksize=3)[1:-1, 1:-1].ravel()
-        mag2 = gx * gx + gy * gy
-        has = mag2 > _NO_GRADIENT**2
-        if not has.any():
-            return np.zeros(2)
-        gx, gy, mag2 = gx[has], gy[has], mag2[has]
-        # The gradient's unit doubled-angle vector is ((gx^2 - gy^2), 2 gx gy) / |g|^2; the
-        # edge is perpendicular (+pi/2), which flips its sign.
-        mean = np.array([((gy * gy - gx * gx) / mag2).mean(), (-2.0 * gx * gy / mag2).mean()])
-        norm = float(np.hypot(mean[0], mean[1]))
-        if norm <= 1e-9:
-            return np.zeros(2)
-        return mean / norm
+        vectors, has = _pixel_orientations(grey(region.crop(frame["left_rgb"], pad=1)))
+        vectors, has = vectors[1:-1, 1:-1].reshape(-1, 2), has[1:-1, 1:-1].ravel()
+        return _mean_orientation(vectors.sum(axis=0)[None], has.sum()[None])[0]
+
+    def measure_grid(self, frame: dict[str, Any], grid: PatchGrid) -> tuple[np.ndarray, np.ndarray]:
+        """The same per-pixel Sobel over the whole image (reflected at the image border,
+        where `measure` would have no room for its 1 px margin), summed per patch."""
+        vectors, has = _pixel_orientations(frame_grey(frame))
+        sums = grid.windows(vectors).sum(axis=(1, 2))
+        return _mean_orientation(sums, grid.windows(has).sum(axis=(1, 2))), np.zeros(grid.n, dtype=bool)
 
     @staticmethod
     def angle(vector: np.ndarray) -> np.ndarray:
         """Edge orientation phi in [0, pi) from doubled-angle vectors (..., 2)."""
         return np.mod(0.5 * np.arctan2(vector[..., 1], vector[..., 0]), np.pi)
+
+
+def _pixel_orientations(g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(H, W, 2) each pixel's edge orientation as a unit doubled-angle vector (0 where the
+    gradient is numerically zero) and (H, W) whether it has one. The gradient's unit
+    doubled-angle vector is (gx^2 - gy^2, 2 gx gy) / |g|^2; the edge is perpendicular
+    (+pi/2), which flips its sign."""
+    gx = cv2.Sobel(g, cv2.CV_64F, 1, 0, ksize=3)
+    gy = cv2.Sobel(g, cv2.CV_64F, 0, 1, ksize=3)
+    mag2 = gx * gx + gy * gy
+    has = mag2 > _NO_GRADIENT**2
+    safe = np.where(has, mag2, 1.0)
+    vectors = np.stack([(gy * gy - gx * gx) / safe, -2.0 * gx * gy / safe], axis=-1)
+    return np.where(has[..., None], vectors, 0.0), has
+
+
+def _mean_orientation(sums: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """(N, 2) unit vector of the mean orientation from per-patch sums of unit vectors and
+    counts of pixels with an orientation; (0, 0) where there is none or they cancel."""
+    mean = sums / np.maximum(counts, 1)[:, None]
+    norm = np.hypot(mean[:, 0], mean[:, 1])
+    ok = (counts > 0) & (norm > 1e-9)
+    return np.where(ok[:, None], mean / np.where(ok, norm, 1.0)[:, None], 0.0)

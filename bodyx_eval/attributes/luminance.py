@@ -7,7 +7,7 @@ from typing import Any
 import numpy as np
 
 from bodyx_eval.attributes import register
-from bodyx_eval.attributes.base import Attribute, CentreRegion, grey
+from bodyx_eval.attributes.base import Attribute, CentreRegion, PatchGrid, frame_grey, grey
 
 
 @register
@@ -27,3 +27,7 @@ class Luminance(Attribute):
 
     def measure(self, frame: dict[str, Any], region: CentreRegion) -> np.ndarray:
         return grey(region.crop(frame["left_rgb"])).ravel()
+
+    def measure_grid(self, frame: dict[str, Any], grid: PatchGrid) -> tuple[np.ndarray, np.ndarray]:
+        values = grid.windows(frame_grey(frame)).reshape(grid.n, -1)
+        return values, np.zeros(grid.n, dtype=bool)

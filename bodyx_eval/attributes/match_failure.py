@@ -7,7 +7,7 @@ from typing import Any
 import numpy as np
 
 from bodyx_eval.attributes import register
-from bodyx_eval.attributes.base import Attribute, CentreRegion
+from bodyx_eval.attributes.base import Attribute, CentreRegion, PatchGrid
 from bodyx_eval.attributes.disparity import Disparity
 
 
@@ -67,3 +67,13 @@ class MatchFailure(Attribute):
     def measure(self, frame: dict[str, Any], region: CentreRegion) -> np.ndarray:
         _, failed = self.disparity.evaluate(frame, region)
         return np.array([1.0 if failed else 0.0])
+
+    def measure_grid(self, frame: dict[str, Any], grid: PatchGrid) -> tuple[np.ndarray, np.ndarray]:
+        """The wrapped disparity's per-patch failures (one whole-image match, shared with a
+        `disparity` attribute of the same parameters); NaN outside its support."""
+        _, failed = self.disparity.measure_grid(frame, grid)
+        values = np.where(self.grid_support(grid), failed.astype(np.float64), np.nan)
+        return values[:, None], np.zeros(grid.n, dtype=bool)
+
+    def grid_support(self, grid: PatchGrid) -> np.ndarray:
+        return self.disparity.grid_support(grid)

@@ -67,15 +67,29 @@ def spatial_groups(cell_coords: np.ndarray, blocks_per_axis: int = BLOCKS_PER_AX
 
 
 def score_cells(name: str, z: np.ndarray, is_body: np.ndarray, cell_coords: np.ndarray,
-                random_state: int = 0) -> CellScores:
-    """Decision scores of classifier `name` on the cells (rows of z)."""
+                random_state: int = 0, max_fit: int | None = None) -> CellScores:
+    """Decision scores of classifier `name` on the cells (rows of z).
+
+    `max_fit`: fit on at most this many rows, drawn at random (seeded by
+    `random_state`), and score every row: the dense table has ~10^5 keys, where 50 EM
+    restarts or a forest per fold on all of them would cost minutes per subset while a
+    sample of 2 x 10^4 rows pins a 2-component mixture in 4-D just as well. A supervised
+    ceiling samples within each training fold, so held-out rows stay held out."""
     spec = get_classifier(name)
+    rng = np.random.default_rng(random_state)
     with threadpool_limits(limits=1):
         if not spec.uses_labels:
-            estimator = spec.factory(random_state).fit(z)
+            estimator = spec.factory(random_state).fit(z[_sample(len(z), max_fit, rng)])
             return CellScores(estimator.decision_function(z), diagnostics=diagnostics(estimator))
         return _out_of_fold(spec.factory, z, np.asarray(is_body, dtype=int),
-                            spatial_groups(cell_coords), random_state)
+                            spatial_groups(cell_coords), random_state, lambda rows: rows[_sample(len(rows), max_fit, rng)])
+
+
+def _sample(n: int, max_fit: int | None, rng: np.random.Generator) -> np.ndarray | slice:
+    """Indices of at most `max_fit` of n rows, sorted (all of them: a plain slice)."""
+    if max_fit is None or n <= max_fit:
+        return slice(None)
+    return np.sort(rng.choice(n, size=max_fit, replace=False))
 
 
 def diagnostics(estimator) -> dict:
@@ -88,7 +102,7 @@ def diagnostics(estimator) -> dict:
     return out
 
 
-def _out_of_fold(factory, z, y, groups, random_state) -> CellScores:
+def _out_of_fold(factory, z, y, groups, random_state, subsample=lambda rows: rows) -> CellScores:
     nan = np.full(len(y), np.nan)
     # scikit-learn refuses more folds than the larger class has members (tiny tables)
     n_folds = min(MAX_FOLDS, len(np.unique(groups)), int(np.bincount(y).max()))
@@ -105,6 +119,7 @@ def _out_of_fold(factory, z, y, groups, random_state) -> CellScores:
             return CellScores(nan, "a training fold has only one class (too few body blocks)")
         if len(train) <= 2:   # a discriminant needs more samples than classes
             return CellScores(nan, "a training fold has 2 cells or fewer")
-        score[test] = factory(random_state).fit(z[train], y[train]).decision_function(z[test])
+        fit = subsample(train)
+        score[test] = factory(random_state).fit(z[fit], y[fit]).decision_function(z[test])
         fold[test] = k
     return CellScores(score, fold=fold)

@@ -1,46 +1,76 @@
-"""`bodyx-eval view DIR --out recording.rrd [--results reports/NAME]`: a rerun recording."""
+"""`bodyx-eval view DIR [--out recording.rrd] [--results reports/NAME]`: a rerun recording.
+
+Where the recording goes follows rerun's script conventions (`rr.script_add_args`):
+`--out FILE.rrd` or `--save FILE.rrd` writes a file; `--connect [--url URL]` sends it to a
+running viewer, `--serve` serves it to a web viewer (until Ctrl-C), `--stdout` pipes it,
+and `--spawn` (also the default when no destination is given) opens a new native viewer.
+Exactly one destination: a combination is refused in one line, before anything is read.
+"""
 from __future__ import annotations
 
 import argparse
 import sys
 
+import rerun as rr  # for its script options only: the recording's heavy modules load in `run`
+
 from bodyx_eval.errors import BodyxError
+
+LIVE = ("connect", "serve", "stdout", "spawn")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "view",
-        help="write a rerun recording (.rrd) of a dataset and, optionally, of its evaluation",
-        description="Write a rerun recording of a dataset (cameras, images, masks, depth point cloud, "
-        "joints) and, with --results, of an evaluation report (variance maps, correction mosaic, "
-        "predicted vs true body cells, mixture scatters). Open it with `rerun FILE`.",
+        help="write or show a rerun recording of a dataset and, optionally, of its evaluation",
+        description="Record a dataset (cameras, images, masks, depth point cloud, posture on the "
+        "cell grid, joints) and, with --results, an evaluation report (variance maps, correction "
+        "mosaic, predicted vs true body cells, mixture scatters) for rerun. Write it with --out "
+        "FILE.rrd and open it with `rerun FILE`, or show it live with rerun's --connect, --serve "
+        "or --spawn.",
     )
     parser.add_argument("dataset", metavar="DIR", help="dataset directory (with manifest.json)")
-    parser.add_argument("--out", required=True, metavar="FILE.rrd", help="recording to write")
+    parser.add_argument("--out", metavar="FILE.rrd", help="recording to write (the same as --save)")
     parser.add_argument("--results", metavar="REPORT_DIR", help="report directory written by `bodyx-eval ablate`")
     parser.add_argument("--max-frames", type=int, metavar="N", help="record only the first N frames")
     parser.add_argument("--episodes", metavar="LIST", help="comma-separated episode indices, e.g. 0,2,5")
     parser.add_argument("--voxel", type=float, default=0.05, metavar="M", help="point-cloud voxel size in metres (default 0.05)")
+    rr.script_add_args(parser)
+    parser.add_argument("--spawn", action="store_true", help="open a new native viewer (the default without another destination)")
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from bodyx_eval.view import build_recording  # rerun and open3d load only for this command
+    from bodyx_eval.view import recording  # open3d and the evaluation code load only for this command
 
-    counts = build_recording(
-        args.dataset,
-        args.out,
-        results=args.results,
-        max_frames=args.max_frames,
-        episodes=_episodes(args.episodes),
-        voxel_m=args.voxel,
-    )
-    print(
-        f"wrote {args.out}: {counts['frames']} frames, {counts['evaluation_entities']} evaluation entities; "
-        f"open it with: rerun {args.out}",
-        file=sys.stderr,
-    )
+    out = _file_destination(args)
+    episodes = _episodes(args.episodes)
+    if out is not None:
+        counts = recording.build_recording(args.dataset, out, results=args.results, max_frames=args.max_frames,
+                                           episodes=episodes, voxel_m=args.voxel)  # fmt: skip
+        print(f"wrote {out}: {_counted(counts)}; open it with: rerun {out}", file=sys.stderr)
+        return 0
+    source = recording.open_source(args.dataset, results=args.results, max_frames=args.max_frames, episodes=episodes)
+    counts = recording.stream_recording(args, source, voxel_m=args.voxel)
+    print(f"sent {_counted(counts)}", file=sys.stderr)
     return 0
+
+
+def _file_destination(args: argparse.Namespace) -> str | None:
+    """The file to write, or None to stream; refuses an impossible or ambiguous choice."""
+    chosen = [f"--{name}" for name in ("out", "save") if getattr(args, name) is not None]
+    chosen += [f"--{name}" for name in LIVE if getattr(args, name)]
+    if len(chosen) > 1:
+        raise BodyxError(f"{' and '.join(chosen)}: choose one destination for the recording")
+    if args.url is not None and not args.connect:
+        raise BodyxError(f"--url {args.url}: a viewer to connect to needs --connect")
+    if args.headless and chosen in ([], ["--spawn"]):
+        raise BodyxError("--headless: no viewer would show the recording and no file would keep it; "
+                         "add --out FILE.rrd, --connect or --serve")
+    return args.out if args.out is not None else args.save
+
+
+def _counted(counts: dict[str, int]) -> str:
+    return f"{counts['frames']} frames, {counts['evaluation_entities']} evaluation entities"
 
 
 def _episodes(text: str | None) -> list[int] | None:

@@ -1,33 +1,42 @@
-"""The screen a first-time user sees: the 3D world, the two cameras, masks, joints, maps.
+"""The screen a first-time user sees: one tab for the dataset, one for its evaluation.
 
-Top row: the 3D world (cameras as frusta with their images, the depth point cloud, the
-base axes) beside the two camera images, with the masks and the depth below them.
-Bottom row: the joint time series and, when a report is included, one tab per kind of
-evaluation map (observing variance per attribute, the correction mosaic, predicted vs
-true body cells per attribute set, the mixture scatters).
+The side panels (blueprint, selection) start collapsed and the time panel in its
+one-line form: with them open, a 1600 x 1000 window left about 950 x 600 px for views.
+Each top-level tab then gets the whole window:
+
+- "dataset": the 3D world (cameras as frusta with their images, the depth point cloud,
+  the base axes) beside the two camera images, the masks with a legend of the robot's
+  parts, the depth, and the posture as a point on the posture-cell grid (the joint time
+  series sit in a tab behind it: of random postures they are a solid band);
+- "evaluation" (with a report): one tab per kind of evaluation map (observing variance
+  per attribute, the correction mosaic, predicted vs true body cells per attribute set,
+  the mixture scatters) and the summary.
 """
 from __future__ import annotations
 
 import rerun.blueprint as rrb
 
-from bodyx_eval.view import evaluation, frames
+from bodyx_eval.view import evaluation, frames, posture
 from bodyx_eval.view.evaluation import Report
+from bodyx_eval.view.posture import PostureGrid
 
 LEFT, RIGHT = frames.CAMERAS["left"], frames.CAMERAS["right"]
+DATASET_TAB, EVALUATION_TAB = "dataset", "evaluation"
 
 
-def layout(report: Report | None) -> rrb.Blueprint:
-    cameras = rrb.Vertical(
-        rrb.Horizontal(
-            rrb.Spatial2DView(name="left camera", origin=LEFT, contents=[f"{LEFT}/rgb"]),
-            rrb.Spatial2DView(name="right camera", origin=RIGHT, contents=[f"{RIGHT}/rgb"]),
-        ),
-        rrb.Horizontal(
-            rrb.Spatial2DView(name="left mask (robot parts)", origin=LEFT, contents=[f"{LEFT}/mask"]),
-            rrb.Spatial2DView(name="right mask (robot parts)", origin=RIGHT, contents=[f"{RIGHT}/mask"]),
-            rrb.Spatial2DView(name="left depth", origin=LEFT, contents=[f"{LEFT}/depth"]),
-        ),
+def layout(report: Report | None, grid: PostureGrid | None, n_mask_classes: int) -> rrb.Blueprint:
+    """The default blueprint; `grid` None means the dataset has no posture to show."""
+    dataset = _dataset_tab(report, grid, n_mask_classes)
+    root = rrb.Tabs(dataset, _evaluation_tab(report), active_tab=0) if report is not None else dataset
+    return rrb.Blueprint(
+        root,
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
+        rrb.TimePanel(state="collapsed", timeline="frame"),
     )
+
+
+def _dataset_tab(report: Report | None, grid: PostureGrid | None, n_mask_classes: int) -> rrb.Container:
     # In 3D the cameras show only their colour images: the depth is already the point
     # cloud, and masks over the frusta would hide the images.
     world = rrb.Spatial3DView(
@@ -35,20 +44,54 @@ def layout(report: Report | None) -> rrb.Blueprint:
         origin=frames.WORLD,
         contents=["+ $origin/**", f"- {LEFT}/depth", f"- {LEFT}/mask", f"- {RIGHT}/mask"],
     )
-    top = rrb.Horizontal(world, cameras, column_shares=[2, 3])
-    joints = rrb.TimeSeriesView(name="joints (rad)", origin=frames.JOINTS)
-    bottom = rrb.Horizontal(joints, *([_evaluation_tabs(report)] if report is not None else []))
-    return rrb.Blueprint(
-        rrb.Vertical(top, bottom, row_shares=[3, 2]),
-        rrb.TimePanel(state="expanded", timeline="frame"),
-        collapse_panels=False,
+    x_range, y_range = frames.legend_bounds(n_mask_classes)
+    legend = rrb.Spatial2DView(name="robot parts", origin=frames.LEGEND,
+                               visual_bounds=rrb.VisualBounds2D(x_range=x_range, y_range=y_range))
+    cameras = rrb.Vertical(
+        rrb.Horizontal(
+            rrb.Spatial2DView(name="left camera", origin=LEFT, contents=[f"{LEFT}/rgb"]),
+            rrb.Spatial2DView(name="right camera", origin=RIGHT, contents=[f"{RIGHT}/rgb"]),
+        ),
+        rrb.Horizontal(
+            rrb.Spatial2DView(name="left mask", origin=LEFT, contents=[f"{LEFT}/mask"]),
+            rrb.Spatial2DView(name="right mask", origin=RIGHT, contents=[f"{RIGHT}/mask"]),
+            legend,
+            column_shares=[3, 3, 2],
+        ),
+        rrb.Horizontal(
+            rrb.Spatial2DView(name="left depth", origin=LEFT, contents=[f"{LEFT}/depth"]),
+            _posture_tabs(report, grid),
+        ),
     )
+    return rrb.Horizontal(world, cameras, column_shares=[2, 3], name=DATASET_TAB)
 
 
-def _evaluation_tabs(report: Report) -> rrb.Tabs:
-    tabs = [
-        rrb.Grid(*(rrb.Spatial2DView(name=name, origin=entity) for entity, name in views), name=title)
+def _posture_tabs(report: Report | None, grid: PostureGrid | None) -> rrb.Tabs | rrb.View:
+    joints = rrb.TimeSeriesView(name="joints (rad)", origin=frames.JOINTS)
+    if grid is None:
+        return joints
+    # With a report, its true body cells lie under the grid: where the posture is, the body is or is not.
+    truth = [f"{evaluation.ROOT}/truth"] if report is not None and report.has_grid else []
+    x_range, y_range = grid.bounds()
+    cells = rrb.Spatial2DView(
+        name="posture on the true body cells" if truth else "posture on the cell grid", origin=posture.ROOT, contents=["$origin/**", *truth],
+        visual_bounds=rrb.VisualBounds2D(x_range=x_range, y_range=y_range),
+    )
+    return rrb.Tabs(cells, joints, active_tab=0)
+
+
+def _evaluation_tab(report: Report) -> rrb.Tabs:
+    tabs: list[rrb.Container | rrb.View] = [
+        rrb.Grid(*(_evaluation_view(entity, name) for entity, name in views), name=title)
         for title, views in report.panels()
     ]
     tabs.append(rrb.TextDocumentView(name="summary", origin=f"{evaluation.ROOT}/summary"))
-    return rrb.Tabs(*tabs, name="evaluation")
+    return rrb.Tabs(*tabs, name=EVALUATION_TAB)
+
+
+def _evaluation_view(entity: str, name: str) -> rrb.Spatial2DView:
+    """A 2D view of one evaluation entity; a mixture plot's bounds take in its legend."""
+    if entity.startswith(f"{evaluation.ROOT}/mixture/"):
+        x_range, y_range = evaluation.MIXTURE_BOUNDS
+        return rrb.Spatial2DView(name=name, origin=entity, visual_bounds=rrb.VisualBounds2D(x_range=x_range, y_range=y_range))
+    return rrb.Spatial2DView(name=name, origin=entity)

@@ -5,13 +5,17 @@ dataset's cached `CellTable`); the `paper` classifier is re-fitted on the cached
 with the run's seed, exactly as the report's figures do, so the recording shows the
 same judgement as `figures/<dataset>/extracted-*.png`. Entities (all static):
 
-    evaluation/variance/<attribute>    per-cell observing variance z over the posture grid
+    evaluation/variance/<attribute>    per-cell observing variance z over the posture grid: a
+                                       scalar image (DepthImage, viridis over 0..1, NaN where
+                                       the grid has no cell) with a colour bar under it and,
+                                       if some grid positions have no cell, `no_cell` over it
     evaluation/correction_mosaic       the mean centre patch of every cell (paper Fig. 4a)
     evaluation/truth                   true body cells by the texture of their part
     evaluation/extracted/<set>         `paper` on each of the paper's attribute sets (a-b-c):
                                        found / false alarm / missed / world, per cell
     evaluation/mixture/<a>-<b>         z of a two-attribute set, coloured by truth, with
-                                       the fitted mixture's means, 2σ ellipses and g = 0
+                                       the fitted mixture's means, 2σ ellipses and g = 0;
+                                       a legend right of the plot and captions under it
     evaluation/summary                 the paper classifier's rows of ablation.csv
 
 Grid layout as in the report's mosaics: the first varying joint runs left to right,
@@ -24,12 +28,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import matplotlib
 import numpy as np
 import pandas as pd
 import rerun as rr
 
-from bodyx_eval.ablation import PAPER_SETS, subset_label
+from bodyx_eval.ablation import PAPER_ATTRIBUTES, PAPER_SETS, subset_label
 from bodyx_eval.cells import CellTable
 from bodyx_eval.classifiers import make_classifier
 from bodyx_eval.classifiers.protocol import score_cells
@@ -37,15 +40,25 @@ from bodyx_eval.dataset import Dataset
 from bodyx_eval.errors import BodyxError
 from bodyx_eval.metrics import texture_of_cells
 from bodyx_eval.report.figures import mosaic, mosaic_layout
+from bodyx_eval.view.legend import log_legend
 
 ROOT = "evaluation"
 SCATTER_SCALE = 100.0  # z in [0, 1] -> 2D view units; y is flipped so larger variance is up
+# What the mixture view must show: the unit square, the captions under it, the legend right of it.
+MIXTURE_BOUNDS = ((-14.0, 150.0), (-6.0, 122.0))
+LEGEND_X, LEGEND_TOP, LEGEND_STEP = 125.0, 4.0, 10.0
+VARIANCE_COLORMAP = "viridis"  # as the report's variance figures
+VARIANCE_RANGE = (0.0, 1.0)  # z is min-max normalised (the defaults)
+COLOUR_BAR_STEPS = 64
+# Short names for attributes in view titles, so a title fits a small view.
+ABBREVIATIONS = {"disparity": "disp", "luminance": "lum", "match_failure": "fail"}
 SUMMARY_METRICS = ("recall_fine", "recall_coarse", "precision", "recall", "iou", "balanced_accuracy")
 
 # One annotation context for every evaluation image: class id -> (label, colour).
 NO_CELL, WORLD = 0, 1
 TRUTH = {"fine": 2, "coarse": 3, "plain": 4}
 FOUND, FALSE_ALARM, MISSED, WORLD_JUDGED_WORLD = 5, 6, 7, 8
+NO_VALUE = 9  # drawn over a variance map where the grid has no cell
 CLASSES = {
     NO_CELL: ("no cell (too few visits)", (0, 0, 0, 0)),
     WORLD: ("world", (158, 158, 158, 255)),
@@ -56,6 +69,7 @@ CLASSES = {
     FALSE_ALARM: ("world judged body", (215, 48, 39, 255)),
     MISSED: ("body missed", (253, 174, 97, 255)),
     WORLD_JUDGED_WORLD: ("world judged world", (224, 224, 224, 255)),
+    NO_VALUE: ("no cell (too few visits)", (128, 128, 128, 255)),
 }
 
 
@@ -78,14 +92,24 @@ class Report:
         """(tab title, [(entity, view name)]) in the order a reader goes through them."""
         panels = []
         if self.has_grid:
-            panels.append(("observing variance", [(variance_entity(a), f"z of {a}") for a in self.table.attributes]))
+            panels.append(("observing variance z", [(variance_entity(a), a) for a in self.table.attributes]))
             panels.append(("correction mosaic", [(f"{ROOT}/correction_mosaic", "mean centre patch per cell"),
                                                  (f"{ROOT}/truth", "true body cells")]))
-            panels.append(("extracted cells", [(f"{ROOT}/truth", "true body cells")]
-                           + [(extracted_entity(label), f"paper on {label}") for label in self.extracted]))
+            panels.append(("extracted cells (paper)", [(f"{ROOT}/truth", "truth")]
+                           + [(extracted_entity(label), short_name(label)) for label in self.extracted]))
         if self.scatter_sets:
             panels.append(("mixture", [(mixture_entity(pair), f"z: {pair[0]} vs {pair[1]}") for pair in self.scatter_sets]))
         return panels
+
+
+def short_name(label: str) -> str:
+    """A view title for an attribute-set label: "disparity", "disp+lum", "all four"."""
+    attributes = label.split("+")
+    if len(attributes) == 1:
+        return label
+    if tuple(attributes) == tuple(PAPER_ATTRIBUTES):
+        return "all four"
+    return "+".join(ABBREVIATIONS.get(a, a) for a in attributes)
 
 
 def variance_entity(attribute: str) -> str:
@@ -183,7 +207,7 @@ def log_report(rec: rr.RecordingStream, report: Report) -> int:
     if report.has_grid:
         z = table.normalized()   # the defaults: failures as 0 px, min-max (the paper's)
         for i, attribute in enumerate(table.attributes):
-            rec.log(variance_entity(attribute), rr.Image(_colour_map(grid_image(table, z[:, i]))), static=True)
+            log_variance_map(rec, variance_entity(attribute), grid_image(table, z[:, i]))
             logged.append(variance_entity(attribute))
         rec.log(f"{ROOT}/correction_mosaic", rr.Image(mosaic(table)), static=True)
         rec.log(f"{ROOT}/truth", rr.SegmentationImage(grid_image(table, truth_classes(table), fill=NO_CELL)), static=True)
@@ -223,33 +247,79 @@ def extraction_classes(is_body: np.ndarray, predicted: np.ndarray) -> np.ndarray
     return classes
 
 
-def _colour_map(values: np.ndarray) -> np.ndarray:
-    """viridis RGB of values in [0, 1]; cells without data mid-grey."""
-    rgb = (matplotlib.colormaps["viridis"](np.nan_to_num(values, nan=0.0))[..., :3] * 255).astype(np.uint8)
-    rgb[np.isnan(values)] = 128
-    return rgb
+def log_variance_map(rec: rr.RecordingStream, entity: str, z: np.ndarray) -> None:
+    """z as a colormapped scalar image, so hovering a cell reads its value, with a colour bar.
+
+    rerun's scalar image with a colormap and a fixed range is the DepthImage (meter = 1:
+    the value is shown as it is). Grid positions without a cell are NaN, which the viewer
+    colours like some value (the top of the range, with software GL), so a grey
+    `no_cell` mask is drawn over them.
+    """
+    rec.log(entity, _scalar_image(z), static=True)
+    missing = np.isnan(z)
+    if missing.any():
+        rec.log(f"{entity}/no_cell", rr.SegmentationImage(np.where(missing, NO_VALUE, NO_CELL).astype(np.uint8),
+                                                          opacity=1.0, draw_order=5.0), static=True)  # fmt: skip
+    rows, columns = z.shape
+    bar = np.linspace(*VARIANCE_RANGE, COLOUR_BAR_STEPS, dtype=np.float32)[np.newaxis, :]
+    top = rows + 0.4
+    rec.log(f"{entity}/colour_bar", rr.Transform3D(translation=[0.0, top, 0.0], scale=[columns / COLOUR_BAR_STEPS, 0.6, 1.0]),
+            static=True)
+    rec.log(f"{entity}/colour_bar", _scalar_image(bar), static=True)
+    ticks = [(0.0, top + 1.2), (columns / 2, top + 1.2), (float(columns), top + 1.2)]
+    lo, hi = VARIANCE_RANGE
+    rec.log(f"{entity}/colour_bar_ticks", rr.Points2D(ticks, labels=[f"{lo:g}", "z", f"{hi:g}"], colors=[(60, 60, 60)],
+                                                    radii=rr.Radius.ui_points(0.1), show_labels=True), static=True)
+
+
+def _scalar_image(values: np.ndarray) -> rr.DepthImage:
+    return rr.DepthImage(values.astype(np.float32), meter=1.0, colormap=VARIANCE_COLORMAP, depth_range=VARIANCE_RANGE)
 
 
 def _log_mixture(rec: rr.RecordingStream, entity: str, table: CellTable, pair: tuple[str, str], seed: int) -> None:
+    """The scatter, the fitted mixture and g = 0, with the names in a legend beside the plot:
+    labels drawn on the data covered each other (a mean sits at its ellipse's centre)."""
     z = table.subset(list(pair))
-    rec.log(entity, rr.Points2D(_to_view(z), class_ids=truth_classes(table), radii=1.2), static=True)
+    truth = truth_classes(table)
+    rec.log(entity, rr.Points2D(_to_view(z), class_ids=truth, radii=1.2), static=True)
+    legend = [CLASSES[k] for k in sorted(set(truth.tolist()))]
     classifier = make_classifier("paper", random_state=seed).fit(z)
-    if getattr(classifier, "degenerate_", None) is not None:
-        return  # no mixture was fitted (e.g. every cell has the same z); the points say it all
+    if getattr(classifier, "degenerate_", None) is None:  # else no mixture was fitted: the points say it all
+        legend += _log_fit(rec, entity, classifier)
+    frame = np.array([[0, 0], [1, 0], [1, 1], [0, 1], [0, 0]], dtype=np.float64)
+    rec.log(f"{entity}/axes", rr.LineStrips2D([_to_view(frame)], colors=[(60, 60, 60)]), static=True)
+    _log_captions(rec, f"{entity}/captions", pair)
+    log_legend(rec, f"{entity}/legend", legend, x=LEGEND_X, top=LEGEND_TOP, step=LEGEND_STEP, swatch_px=7.0)
+
+
+def _log_fit(rec: rr.RecordingStream, entity: str, classifier: Any) -> list[tuple[str, tuple[int, ...]]]:
+    """The two components (mean and 2σ ellipse) and the boundary; returns their legend entries.
+    Each keeps its label for hovering, but does not draw it."""
+    components = (classifier.body_component_, classifier.world_component_)
+    names = ["body component: mean, 2σ", "world component: mean, 2σ"]
+    colours = [(26, 152, 80, 255), (90, 90, 90, 255)]
     mixture = classifier.mixture_
-    ellipses = [_ellipse(mixture.means_[k], mixture.covariances_[k]) for k in (classifier.body_component_, classifier.world_component_)]
-    rec.log(f"{entity}/components", rr.LineStrips2D([_to_view(e) for e in ellipses], colors=[(26, 152, 80), (120, 120, 120)],
-                                                   labels=["body component (2σ)", "world component (2σ)"]), static=True)
-    means = mixture.means_[[classifier.body_component_, classifier.world_component_]]
-    rec.log(f"{entity}/means", rr.Points2D(_to_view(means), radii=3.0, colors=[(26, 152, 80), (90, 90, 90)],
-                                           labels=["body mean", "world mean"]), static=True)
+    ellipses = [_to_view(_ellipse(mixture.means_[k], mixture.covariances_[k])) for k in components]
+    rec.log(f"{entity}/components", rr.LineStrips2D(ellipses, colors=colours, labels=names, show_labels=False), static=True)
+    rec.log(f"{entity}/means", rr.Points2D(_to_view(mixture.means_[list(components)]), radii=3.0, colors=colours,
+                                           labels=names, show_labels=False), static=True)  # fmt: skip
+    legend = list(zip(names, colours))
     boundary = _zero_line(classifier.coef_, classifier.intercept_)
     if boundary is not None:
-        rec.log(f"{entity}/boundary", rr.LineStrips2D([_to_view(boundary)], colors=[(215, 48, 39)], labels=["g = 0 (paper)"]),
-                static=True)
-    frame = np.array([[0, 0], [1, 0], [1, 1], [0, 1], [0, 0]], dtype=np.float64)
-    rec.log(f"{entity}/axes", rr.LineStrips2D([_to_view(frame)], colors=[(60, 60, 60)],
-                                              labels=[f"x: z {pair[0]}, y: z {pair[1]} (0..1)"]), static=True)
+        label, colour = "g = 0 (paper's boundary)", (215, 48, 39, 255)
+        rec.log(f"{entity}/boundary", rr.LineStrips2D([_to_view(boundary)], colors=[colour], labels=[label],
+                                                      show_labels=False), static=True)  # fmt: skip
+        legend.append((label, colour))
+    return legend
+
+
+def _log_captions(rec: rr.RecordingStream, entity: str, pair: tuple[str, str]) -> None:
+    """Tick values at the square's corners and what the axes are, all outside the square."""
+    s = SCATTER_SCALE
+    anchors = [(0.0, s + 5.0), (s, s + 5.0), (-6.0, 0.0), (-6.0, s), (s / 2, s + 12.0)]
+    labels = ["0", "1", "1", "0", f"x: z of {pair[0]}, y: z of {pair[1]} (larger is up)"]
+    rec.log(entity, rr.Points2D(anchors, labels=labels, radii=rr.Radius.ui_points(0.1), colors=[(60, 60, 60)],
+                                show_labels=True), static=True)  # fmt: skip
 
 
 def _to_view(z: np.ndarray) -> np.ndarray:

@@ -2,7 +2,8 @@
 
 Layout (world frame z up, cameras with OpenCV axes, as the dataset contract has them):
 
-    world                      ViewCoordinates, AnnotationContext (mask value -> part name)
+    world                      ViewCoordinates, AnnotationContext (mask value -> part name
+                               and an opaque colour: the world dark, each part saturated)
     world/base                 Transform3D of the mobile base (from `base_pose`)
     world/left_camera          Transform3D (T_world_left) + Pinhole
     world/left_camera/rgb      EncodedImage (PNG)
@@ -11,7 +12,9 @@ Layout (world frame z up, cameras with OpenCV axes, as the dataset contract has 
     world/right_camera         Transform3D (T_world_left @ left_to_right) + Pinhole
     world/right_camera/rgb, world/right_camera/mask
     world/left_depth_points    Points3D: the left depth in the world, coloured by RGB
-    joints/<name>              Scalars, one series per joint, named
+    joints/<name>              Scalars, one series per joint, named, each its own colour
+    legend/robot_parts/...     a swatch and the name of each mask class (bodyx_eval.view.legend)
+    posture/...                the posture on the cell grid (bodyx_eval.view.posture)
 
 Timelines: `frame` (the frame's index over the whole dataset, so it is the same number
 whatever subset is viewed) and `episode`. Everything per-frame is sent with
@@ -36,19 +39,30 @@ from scipy.spatial.transform import Rotation
 from tqdm import tqdm
 
 from bodyx_eval.dataset import Dataset, decode_image
+from bodyx_eval.view import legend
 from bodyx_eval.view.pointcloud import depth_cloud
+from bodyx_eval.view.posture import PostureTrack
 
 WORLD = "world"
 BASE = "world/base"
 CAMERAS = {"left": "world/left_camera", "right": "world/right_camera"}
 POINTS = "world/left_depth_points"
 JOINTS = "joints"
+LEGEND = "legend/robot_parts"
+LEGEND_STEP = 1.0  # legend rows apart (view units)
 COLUMNS = ("joints", "base_pose", "T_world_left", "left_rgb", "right_rgb", "left_depth", "left_mask", "right_mask")
 ENCODED = ("left_rgb", "right_rgb")  # read as PNG bytes and logged as they are
 
 BATCH_FRAMES = 64  # rows per send_columns call: large enough to amortise, small enough for memory
 WORKERS = min(4, os.cpu_count() or 1)
-PART_COLOURS = [(230, 25, 75), (60, 180, 75), (0, 130, 200), (245, 130, 48), (145, 30, 180), (70, 240, 240)]
+# Opaque and far apart, so a part is seen at a glance even as a sliver at the image's edge;
+# the world is near-black rather than transparent, which showed the (white) view background.
+WORLD_COLOUR = (30, 30, 30, 255)
+PART_COLOURS = [(230, 25, 75, 255), (60, 180, 75, 255), (0, 130, 200, 255), (245, 130, 48, 255),
+                (145, 30, 180, 255), (70, 240, 240, 255), (240, 50, 230, 255), (210, 245, 60, 255)]
+# tab10: one clearly different colour per joint series.
+JOINT_COLOURS = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189),
+                 (140, 86, 75), (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207)]
 
 
 def joint_entity(name: str) -> str:
@@ -56,10 +70,11 @@ def joint_entity(name: str) -> str:
 
 
 def log_static(rec: rr.RecordingStream, dataset: Dataset) -> None:
-    """What does not change over time: axes, the mask legend, intrinsics, series names."""
+    """What does not change over time: axes, the mask classes and legend, intrinsics, series."""
     cameras = dataset.cameras
     rec.log(WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     rec.log(WORLD, rr.AnnotationContext(annotation_classes(dataset.parts)), static=True)
+    log_legend(rec, dataset.parts)
     rec.log(BASE, rr.TransformAxes3D(0.3), static=True)
     for entity in CAMERAS.values():
         rec.log(
@@ -81,18 +96,35 @@ def log_static(rec: rr.RecordingStream, dataset: Dataset) -> None:
     for side in CAMERAS:
         rec.log(f"{CAMERAS[side]}/mask", rr.SegmentationImage.from_fields(
             format=rr.components.ImageFormat(width=width, height=height, channel_datatype=mask_type),
+            opacity=1.0,
         ), static=True)
-    for name in dataset.joint_names:
-        rec.log(joint_entity(name), rr.SeriesLines(names=[name]), static=True)
+    for j, name in enumerate(dataset.joint_names):
+        rec.log(joint_entity(name), rr.SeriesLines(names=[name], colors=[JOINT_COLOURS[j % len(JOINT_COLOURS)]]), static=True)
+
+
+def mask_classes(parts: dict[int, dict[str, Any]]) -> list[tuple[int, str, tuple[int, int, int, int]]]:
+    """(mask value, label, RGBA): 0 = the world, k = robot part k (name and texture)."""
+    classes = [(0, "world", WORLD_COLOUR)]
+    for k, part in sorted(parts.items()):
+        classes.append((k, f"{part['name']} ({part.get('texture', '?')})", PART_COLOURS[(k - 1) % len(PART_COLOURS)]))
+    return classes
 
 
 def annotation_classes(parts: dict[int, dict[str, Any]]) -> list[rr.AnnotationInfo]:
-    """Mask value 0 = the world, k = robot part k, named and coloured for the legend."""
-    classes = [rr.AnnotationInfo(id=0, label="world", color=(0, 0, 0, 0))]
-    for k, part in sorted(parts.items()):
-        label = f"{part['name']} ({part.get('texture', '?')})"
-        classes.append(rr.AnnotationInfo(id=k, label=label, color=PART_COLOURS[(k - 1) % len(PART_COLOURS)]))
-    return classes
+    """The mask classes as rerun reads them: every mask is coloured and named by these."""
+    return [rr.AnnotationInfo(id=k, label=label, color=colour) for k, label, colour in mask_classes(parts)]
+
+
+def log_legend(rec: rr.RecordingStream, parts: dict[int, dict[str, Any]]) -> None:
+    """The mask classes' colours and names for the legend view: without it the part names
+    are seen only by hovering a mask."""
+    entries = [(label, colour) for _, label, colour in mask_classes(parts)]
+    legend.log_legend(rec, LEGEND, entries, x=0.0, top=0.0, step=LEGEND_STEP)
+
+
+def legend_bounds(n_classes: int) -> tuple[tuple[float, float], tuple[float, float]]:
+    """(x range, y range) of the legend view."""
+    return legend.bounds(n_classes, x=0.0, top=0.0, step=LEGEND_STEP, half_width=1.0)
 
 
 def log_frames(
@@ -102,8 +134,10 @@ def log_frames(
     max_frames: int | None = None,
     voxel_m: float = 0.05,
     progress: bool = True,
+    posture: PostureTrack | None = None,
 ) -> int:
-    """Send every selected frame; returns the number of frames sent."""
+    """Send every selected frame (and, with `posture`, the posture on the cell grid);
+    returns the number of frames sent."""
     offsets = _global_offsets(dataset)
     episodes = None if episodes is None else list(episodes)
     total = sum(int(s["rows"]) for s in dataset.shards if episodes is None or int(s["episode"]) in episodes)
@@ -122,11 +156,11 @@ def log_frames(
         for batch in _batches(frames, BATCH_FRAMES):
             work = [pool.submit(prepare, frame) for frame in batch]
             if pending is not None:
-                sent += _send_batch(rec, *pending, offsets, left_to_right, dataset)
+                sent += _send_batch(rec, *pending, offsets, left_to_right, dataset, posture)
                 bar.update(len(pending[0]))
             pending = (batch, work)
         if pending is not None:
-            sent += _send_batch(rec, *pending, offsets, left_to_right, dataset)
+            sent += _send_batch(rec, *pending, offsets, left_to_right, dataset, posture)
             bar.update(len(pending[0]))
     return sent
 
@@ -146,6 +180,7 @@ def _send_batch(
     offsets: dict[int, int],
     left_to_right: np.ndarray,
     dataset: Dataset,
+    posture: PostureTrack | None,
 ) -> int:
     """One `send_columns` per entity for the whole batch; returns the batch size."""
     prepared = [w.result() for w in work]
@@ -186,6 +221,8 @@ def _send_batch(
     joints = np.stack([np.asarray(f["joints"], dtype=np.float64) for f in batch])
     for j, name in enumerate(dataset.joint_names):
         rec.send_columns(joint_entity(name), times, rr.Scalars.columns(scalars=joints[:, j]))
+    if posture is not None:
+        posture.send(rec, times, joints, episode)
     return len(batch)
 
 

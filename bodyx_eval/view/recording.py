@@ -1,23 +1,78 @@
-"""Build one .rrd: the dataset's frames, optionally an evaluation report, and a layout.
+"""Build one recording: the dataset's frames, optionally an evaluation report, and a layout.
 
-Everything is checked before the first byte is written (the dataset must open and pass
-its checksums; the results folder must hold what a recording shows), and the recording
-goes to a temporary name that replaces `out` only once rerun has flushed it, so a failed
-or interrupted run never leaves a file that looks like a finished recording.
+Everything is checked before the first byte is sent (the dataset must open and pass its
+checksums; the results folder must hold what a recording shows). A recording goes either
+to a file (`build_recording`) or, as rerun's example scripts do, wherever rerun's script
+options say (`stream_recording`: a spawned viewer, `--connect`, `--serve`, `--stdout`).
+A file goes to a temporary name that replaces `out` only once rerun has flushed it, so a
+failed or interrupted run never leaves a file that looks like a finished recording.
 """
 from __future__ import annotations
 
+import argparse
 import os
 from collections.abc import Iterable
+from dataclasses import dataclass
 from pathlib import Path
 
 import rerun as rr
+import rerun.blueprint as rrb
 
 from bodyx_eval.dataset import Dataset
 from bodyx_eval.errors import BodyxError
-from bodyx_eval.view import blueprint, evaluation, frames
+from bodyx_eval.view import blueprint, evaluation, frames, posture
+from bodyx_eval.view.evaluation import Report
+from bodyx_eval.view.posture import PostureGrid, PostureTrack
 
-APPLICATION_ID = "bodyx"
+APPLICATION_ID = "bodyx_view"
+
+
+@dataclass
+class Source:
+    """What one recording shows, checked and ready to send."""
+
+    dataset: Dataset
+    report: Report | None
+    episodes: list[int] | None
+    max_frames: int | None
+    grid: PostureGrid | None
+
+    def blueprint(self) -> rrb.Blueprint:
+        return blueprint.layout(self.report, self.grid, len(frames.mask_classes(self.dataset.parts)))
+
+
+def open_source(
+    dataset_dir: str | Path,
+    results: str | Path | None = None,
+    max_frames: int | None = None,
+    episodes: Iterable[int] | None = None,
+) -> Source:
+    """Open and check everything a recording needs; raises `BodyxError` for bad input."""
+    if max_frames is not None and max_frames < 1:
+        raise BodyxError(f"--max-frames {max_frames}: expected a positive number of frames")
+    dataset = Dataset.open(dataset_dir)
+    episodes = None if episodes is None else sorted(set(int(e) for e in episodes))
+    if episodes is not None:
+        unknown = sorted(set(episodes) - set(dataset.episodes))
+        if unknown:
+            raise BodyxError(f"{dataset.root}: no episode(s) {unknown}; the dataset has {dataset.episodes}")
+    report = evaluation.load_report(Path(results), dataset) if results is not None else None
+    return Source(dataset, report, episodes, max_frames, posture.posture_grid(dataset, report))
+
+
+def log_source(rec: rr.RecordingStream, source: Source, voxel_m: float = 0.05, progress: bool = True) -> dict[str, int]:
+    """Send everything `source` shows to `rec`; returns counts for the caller to print:
+    frames sent and evaluation entities logged."""
+    rec.send_recording_name(source.dataset.name)
+    frames.log_static(rec, source.dataset)
+    track = None
+    if source.grid is not None:
+        posture.log_static(rec, source.grid)
+        track = PostureTrack(source.grid)
+    sent = frames.log_frames(rec, source.dataset, episodes=source.episodes, max_frames=source.max_frames,
+                             voxel_m=voxel_m, progress=progress, posture=track)  # fmt: skip
+    logged = evaluation.log_report(rec, source.report) if source.report is not None else 0
+    return {"frames": sent, "evaluation_entities": logged}
 
 
 def build_recording(
@@ -35,27 +90,15 @@ def build_recording(
     Raises `BodyxError` for bad input, before anything is written.
     """
     out = Path(out)
-    if max_frames is not None and max_frames < 1:
-        raise BodyxError(f"--max-frames {max_frames}: expected a positive number of frames")
     if out.suffix != ".rrd":
         raise BodyxError(f"{out}: expected an output path ending in .rrd")
-    dataset = Dataset.open(dataset_dir)
-    episodes = None if episodes is None else sorted(set(int(e) for e in episodes))
-    if episodes is not None:
-        unknown = sorted(set(episodes) - set(dataset.episodes))
-        if unknown:
-            raise BodyxError(f"{dataset.root}: no episode(s) {unknown}; the dataset has {dataset.episodes}")
-    report = evaluation.load_report(Path(results), dataset) if results is not None else None
-
+    source = open_source(dataset_dir, results=results, max_frames=max_frames, episodes=episodes)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(out.name + ".tmp")
     rec = rr.RecordingStream(APPLICATION_ID)
     try:
-        rec.save(tmp, default_blueprint=blueprint.layout(report))
-        rec.send_recording_name(dataset.name)
-        frames.log_static(rec, dataset)
-        sent = frames.log_frames(rec, dataset, episodes=episodes, max_frames=max_frames, voxel_m=voxel_m, progress=progress)
-        logged = evaluation.log_report(rec, report) if report is not None else 0
+        rec.save(tmp, default_blueprint=source.blueprint())
+        counts = log_source(rec, source, voxel_m=voxel_m, progress=progress)
         rec.flush()
         rec.disconnect()
         os.replace(tmp, out)
@@ -63,4 +106,14 @@ def build_recording(
         rec.disconnect()
         tmp.unlink(missing_ok=True)
         raise
-    return {"frames": sent, "evaluation_entities": logged}
+    return counts
+
+
+def stream_recording(args: argparse.Namespace, source: Source, voxel_m: float = 0.05, progress: bool = True) -> dict[str, int]:
+    """Send `source` where rerun's script options in `args` say (`rr.script_add_args`),
+    exactly as rerun's examples do; with `--serve` this keeps serving until Ctrl-C."""
+    rec = rr.script_setup(args, APPLICATION_ID, default_blueprint=source.blueprint())
+    counts = log_source(rec, source, voxel_m=voxel_m, progress=progress)
+    rec.flush()
+    rr.script_teardown(args)
+    return counts

@@ -1,0 +1,63 @@
+"""`bodyx-eval dense DIR [DIR ...] --out reports/NAME/dense`: every patch of every frame
+classified by its (posture cell, patch) key; masks scored per pixel against the truth."""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from bodyx_eval.attributes import PAPER_ATTRIBUTES
+from bodyx_eval.commands.ablate import _quantizer
+from bodyx_eval.dense.evaluate import DENSE_CLASSIFIERS, DenseSettings
+from bodyx_eval.errors import BodyxError
+from bodyx_eval.variance import FAILURE_POLICIES, NORMALIZATIONS
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "dense", help="dense body image: classify every patch, score masks by IoU -> dense.csv/.md, figures",
+        description=__doc__.splitlines()[0] + " " + __doc__.splitlines()[1],
+    )
+    p.add_argument("datasets", nargs="+", metavar="DIR", help="dataset directories (e.g. one per seed)")
+    p.add_argument("--out", required=True, type=Path, help="report directory, e.g. reports/paper/dense")
+    p.add_argument("--patch", type=int, default=8, metavar="PX", help="patch side (default 8, the paper's centre)")
+    p.add_argument("--stride", type=int, default=8, metavar="PX", help="patch spacing (default 8: tiles)")
+    p.add_argument("--classifiers", nargs="+", default=list(DENSE_CLASSIFIERS), metavar="NAME",
+                   help=f"classifiers (default: {' '.join(DENSE_CLASSIFIERS)})")
+    p.add_argument("--failure-policy", nargs="+", default=[FAILURE_POLICIES[0]], choices=FAILURE_POLICIES,
+                   dest="failure_policies", metavar="POLICY",
+                   help=f"failure policies to evaluate (default: the evaluator's primary, {FAILURE_POLICIES[0]}; "
+                        f"any of {', '.join(FAILURE_POLICIES)})")
+    p.add_argument("--normalization", default=NORMALIZATIONS[0], choices=NORMALIZATIONS,
+                   help=f"log-variance scaling (default {NORMALIZATIONS[0]})")
+    p.add_argument("--quantizer", default="grid", help="posture quantizer, as for `ablate`")
+    p.add_argument("--max-fit", type=int, default=20_000, metavar="N",
+                   help="fit each classifier on at most N rows (seeded sample), score all (default 20000)")
+    p.add_argument("--seed", type=int, default=0, help="classifiers' random_state, CV folds, 'random' draws")
+    p.add_argument("--max-frames", type=int, default=None, help="use only the first N frames of each dataset")
+    p.add_argument("--workers", type=int, default=None, help="parallel datasets (default: one per core)")
+    p.add_argument("--rebuild", action="store_true", help="recompute cached tables")
+    p.add_argument("--no-figures", action="store_true", help="write dense.csv and dense.md only")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from bodyx_eval.dense.report import write_dense_report   # matplotlib loads for this command only
+    from bodyx_eval.dense.run import run_dense
+
+    for what, value in (("--workers", args.workers), ("--max-frames", args.max_frames), ("--max-fit", args.max_fit)):
+        if value is not None and value < 1:
+            raise BodyxError(f"{what} must be >= 1, got {value}")
+    settings = DenseSettings(
+        attributes=tuple(PAPER_ATTRIBUTES), classifiers=tuple(args.classifiers),
+        failure_policies=tuple(args.failure_policies), normalization=args.normalization, patch=args.patch,
+        stride=args.stride, quantizer=_quantizer(args.quantizer), seed=args.seed, max_frames=args.max_frames,
+        max_fit=args.max_fit,
+    )
+    print(f"dense: {len(args.datasets)} dataset(s), {args.patch}px patches every {args.stride}px, "
+          f"{len(settings.classifiers)} classifiers x {len(settings.failure_policies)} failure policies -> {args.out}",
+          file=sys.stderr)
+    result = run_dense(args.datasets, args.out, settings, workers=args.workers, rebuild=args.rebuild)
+    write_dense_report(result, args.out, figures=not args.no_figures)
+    print(f"dense: wrote {args.out / 'dense.md'}, {args.out / 'dense.csv'}", file=sys.stderr)
+    return 0

@@ -1,0 +1,193 @@
+"""Scoring dense keys: the same classifiers, then masks scored per pixel against truth.
+
+Per dataset, failure policy, attribute subset and classifier, three methods side by side:
+
+- `dense`: every (posture cell, patch) key normalized and classified together (pooled);
+- `dense-per-row`: normalized and classified separately per patch row, because the
+  world's statistics depend on the image height (ceiling at the top, floor at the
+  bottom) while the body's invariance does not;
+- `centre`: the paper's method, one centre region per posture cell (the ordinary
+  CellTable of the same dataset and quantizer), its decision painted over the centre
+  region alone: the baseline.
+
+A classifier gets only z rows (bodyx_eval.ablation.judge), never positions; the
+supervised ceilings' folds are blocks of posture cells, so a key and its neighbours in
+posture space never sit on both sides of a fold. Pixel scores come from
+bodyx_eval.dense.masks; key-level balanced accuracy and AUROC are kept beside them.
+"""
+from __future__ import annotations
+
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from sklearn.exceptions import ConvergenceWarning
+
+from bodyx_eval.ablation import PAPER_SETS, dataset_label, judge, subset_label
+from bodyx_eval.attributes import PAPER_ATTRIBUTES
+from bodyx_eval.cells import CellTable
+from bodyx_eval.classifiers import get_classifier
+from bodyx_eval.classifiers._base import DegenerateInputWarning
+from bodyx_eval.classifiers.protocol import CellScores
+from bodyx_eval.dense.masks import PixelTruth, cell_masks, centre_masks
+from bodyx_eval.dense.table import DenseTable
+from bodyx_eval.errors import BodyxError
+from bodyx_eval.metrics import cell_metrics, mean_and_ci, texture_of_cells
+from bodyx_eval.variance import DEFAULT_MIN_VALID, FAILURE_POLICIES, NORMALIZATIONS, normalize
+
+METHODS = ("dense", "dense-per-row", "centre")
+DENSE_CLASSIFIERS = ("paper", "gmm-map", "lda-oracle", "forest-oracle", "chance")
+PIXEL_METRICS = ("iou", "iou_interior", "iou_band", "iou_centre", "precision", "recall", "precision_interior",
+                 "recall_interior", "precision_band", "recall_band",
+                 "iou_fine", "recall_fine", "precision_fine", "iou_coarse", "recall_coarse", "precision_coarse",
+                 "iou_rest", "recall_rest", "precision_rest", "band_share")
+KEY_METRICS = ("key_balanced_accuracy", "key_auroc")
+
+
+@dataclass(frozen=True)
+class DenseSettings:
+    """What a dense run computes; `table_build` is what a dense table's cache key covers."""
+
+    attributes: tuple[str, ...] = tuple(PAPER_ATTRIBUTES)
+    subsets: tuple[tuple[str, ...], ...] = PAPER_SETS
+    classifiers: tuple[str, ...] = DENSE_CLASSIFIERS
+    failure_policies: tuple[str, ...] = (FAILURE_POLICIES[0],)   # the primary; the others on request
+    normalization: str = "minmax"
+    patch: int = 8
+    stride: int = 8
+    centre: int = 8
+    quantizer: str | dict[str, Any] = "grid"
+    seed: int = 0
+    min_valid: int = DEFAULT_MIN_VALID
+    max_frames: int | None = None
+    max_fit: int | None = 20_000   # rows a classifier is fitted on (classifiers.protocol.score_cells)
+
+    def __post_init__(self) -> None:
+        for subset in self.subsets:
+            missing = [a for a in subset if a not in self.attributes]
+            if not subset or missing:
+                raise BodyxError(f"dense: attribute subset {subset_label(subset) or '(empty)'} needs attributes "
+                                 f"outside --attributes ({', '.join(self.attributes)})")
+        bad = [p for p in self.failure_policies if p not in FAILURE_POLICIES]
+        if not self.failure_policies or bad:
+            raise BodyxError(f"--failure-policy: expected one or more of {', '.join(FAILURE_POLICIES)}, "
+                             f"got {', '.join(self.failure_policies) or 'none'}")
+        if self.normalization not in NORMALIZATIONS:
+            raise BodyxError(f"--normalization: expected one of {', '.join(NORMALIZATIONS)}, got {self.normalization}")
+        for name in self.classifiers:
+            get_classifier(name)
+        for what, value in (("--patch", self.patch), ("--stride", self.stride), ("--centre", self.centre)):
+            if value < 1:
+                raise BodyxError(f"{what}: expected a positive number of pixels, got {value}")
+
+    def table_build(self) -> dict[str, Any]:
+        return {"dense": {"patch": self.patch, "stride": self.stride}, "attributes": list(self.attributes),
+                "quantizer": self.quantizer, "max_frames": self.max_frames}
+
+
+def dense_rows(dense: DenseTable, centre: CellTable, settings: DenseSettings, scene: str = "") -> list[dict[str, Any]]:
+    """One row per method x failure policy x subset x classifier on one dataset."""
+    if not np.array_equal(dense.posture_ids, centre.cell_ids):
+        raise BodyxError(f"{dense.dataset}: the dense and the centre table hold different posture cells "
+                         f"(built with other quantizer or min_visits settings)")
+    truth = PixelTruth(dense, settings.centre)
+    rows_of_patch = dense.patch_grid.rows[dense.patch]
+    key_texture = texture_of_cells(dense.dominant_part, dense.parts)
+    cell_texture = texture_of_cells(centre.dominant_part, centre.parts)
+    common = {"scene": scene, "dataset": dataset_label(dense), "n_cells": dense.n_cells, "n_keys": dense.q,
+              "n_body_keys": int(dense.is_body.sum()), "normalization": settings.normalization,
+              "patch": settings.patch, "stride": settings.stride}
+    rows: list[dict[str, Any]] = []
+    memo: dict[tuple, tuple[CellScores, list[str]]] = {}
+    floor = float(dense.params.get("floor_ratio", 1e-3))
+    for policy in settings.failure_policies:
+        variance = dense.observing_variance(policy, settings.seed, settings.min_valid)
+        z_by_method = {
+            "dense": normalize(variance, settings.normalization, floor),
+            "dense-per-row": _per_row(variance, rows_of_patch, settings.normalization, floor),
+            "centre": centre.normalized(policy, settings.normalization, settings.seed, settings.min_valid),
+        }
+        for method in METHODS:
+            table = centre if method == "centre" else dense
+            for subset in settings.subsets:
+                columns = [table.attributes.index(a) for a in subset]
+                z = z_by_method[method][:, columns]
+                fails = any(a in table.failing for a in subset)
+                for name in settings.classifiers:
+                    spec = get_classifier(name)
+                    if spec.single_attribute and len(subset) > 1:
+                        continue
+                    key = (method, name, subset, policy if fails else "")
+                    if key not in memo:
+                        groups = rows_of_patch if method == "dense-per-row" else None
+                        memo[key] = _scores(name, z, table, groups, settings.seed, settings.max_fit)
+                    scores, notes = memo[key]
+                    masks = (centre_masks(dense, scores.predicted, settings.centre) if method == "centre"
+                             else cell_masks(dense, scores.predicted))
+                    texture = cell_texture if method == "centre" else key_texture
+                    keys = cell_metrics(table.is_body, scores.predicted, scores.score, texture, fold=scores.fold)
+                    rows.append({**common, "method": method, "attributes": subset_label(subset),
+                                 "classifier": name, "uses_labels": spec.uses_labels, "failure_policy": policy,
+                                 **truth.score(masks), "key_balanced_accuracy": keys["balanced_accuracy"],
+                                 "key_auroc": keys["auroc"], "predicted_body_rows": int(scores.predicted.sum()),
+                                 "note": "; ".join(notes)})
+    return rows
+
+
+def _per_row(variance: np.ndarray, rows: np.ndarray, normalization: str, floor: float) -> np.ndarray:
+    """z normalized separately within each patch row."""
+    z = np.full_like(variance, np.nan)
+    for r in np.unique(rows):
+        z[rows == r] = normalize(variance[rows == r], normalization, floor)
+    return z
+
+
+def _scores(name: str, z: np.ndarray, table: CellTable, groups: np.ndarray | None,
+            seed: int, max_fit: int | None) -> tuple[CellScores, list[str]]:
+    """`judge` on all rows, or separately within each group (patch row): per-group scores
+    and folds, concatenated (fold ids made distinct per group), notes collected."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", DegenerateInputWarning)
+        warnings.simplefilter("always", ConvergenceWarning)
+        if groups is None:
+            scores = judge(name, z, table.is_body, table.cell_coords, seed, max_fit)
+            parts = [scores]
+        else:
+            score = np.full(len(z), np.nan)
+            fold: np.ndarray | None = None
+            parts = []
+            for g in np.unique(groups):
+                at = groups == g
+                inner = judge(name, z[at], table.is_body[at], table.cell_coords[at], seed, max_fit)
+                score[at] = inner.score
+                if inner.fold is not None:
+                    fold = np.full(len(z), -1) if fold is None else fold
+                    fold[at] = inner.fold + 100 * int(g)
+                parts.append(inner)
+            scores = CellScores(score, fold=fold)
+    notes = sorted({p.note for p in parts if p.note} |
+                   {str(w.message) for w in caught if issubclass(w.category, (DegenerateInputWarning, ConvergenceWarning))})
+    return scores, notes
+
+
+GROUP = ("scene", "method", "attributes", "classifier", "failure_policy")
+
+
+def aggregate_dense(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per scene x method x subset x classifier x policy: the mean over datasets of every
+    pixel and key metric with its 95 % t interval (`<m>_ci_low`, `<m>_ci_high`, `<m>_n`)."""
+    groups: dict[tuple, list[dict[str, Any]]] = {}
+    for row in rows:
+        groups.setdefault(tuple(row[k] for k in GROUP), []).append(row)
+    out = []
+    for key, members in groups.items():
+        agg: dict[str, Any] = {**dict(zip(GROUP, key)), "dataset": "ALL", "n_datasets": len(members),
+                               "uses_labels": members[0]["uses_labels"]}
+        for metric in (*PIXEL_METRICS, *KEY_METRICS):
+            mean, low, high, n = mean_and_ci([m[metric] for m in members])
+            agg.update({metric: mean, f"{metric}_ci_low": low, f"{metric}_ci_high": high, f"{metric}_n": n})
+        agg["note"] = "; ".join(sorted({m["note"] for m in members if m["note"]}))
+        out.append(agg)
+    return out

@@ -1,0 +1,251 @@
+"""The dense report: dense.csv, dense.md and figures, written atomically into a directory.
+
+dense.md puts the three methods side by side for the paper's attribute sets (IoU on the
+interior and on the boundary band, the mean over datasets with a 95 % t interval, n
+stated), per part group, and the ceilings with a check that no unsupervised row beats the
+best supervised one; figures: IoU per subset and per part, a body-image mosaic over the
+posture grid, and example frames with the predicted mask, the true mask and their
+agreement.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from matplotlib.figure import Figure
+from matplotlib.patches import Patch
+
+from bodyx_eval.ablation import subset_label
+from bodyx_eval.cells import PostureCells
+from bodyx_eval.dataset import Dataset
+from bodyx_eval.dense.evaluate import METHODS, DenseSettings, _scores
+from bodyx_eval.dense.masks import body_images, cell_masks
+from bodyx_eval.dense.run import DenseResult
+from bodyx_eval.dense.table import DenseTable
+from bodyx_eval.report.io import save_figure, write_csv, write_text
+
+UNSUPERVISED = "paper"
+METHOD_COLOURS = {"dense": "#1f77b4", "dense-per-row": "#17becf", "centre": "#7f7f7f"}
+AGREEMENT = {"found (TP)": (26, 152, 80), "false alarm (FP)": (215, 48, 39), "missed (FN)": (253, 174, 97)}
+EXAMPLE_FRAMES = 4
+
+
+def write_dense_report(result: DenseResult, out: Path, figures: bool = True) -> list[Path]:
+    out = Path(out)
+    rows = pd.DataFrame(result.rows + result.aggregates)
+    written = [write_csv(out / "dense.csv", rows), write_text(out / "dense.md", dense_markdown(result))]
+    if figures and result.aggregates:
+        agg = pd.DataFrame(result.aggregates)
+        policy = result.settings.failure_policies[0]
+        written.append(save_figure(_iou_figure(agg, result.settings, policy), out / "figures" / "iou-per-subset.png"))
+        written.append(save_figure(_part_figure(agg, result.settings, policy), out / "figures" / "iou-per-part.png"))
+        table = DenseTable.load(result.dense_paths[0])
+        subset = result.settings.subsets[-1]
+        z = table.subset(list(subset), policy, result.settings.normalization, result.settings.seed,
+                         result.settings.min_valid)
+        scores, _ = _scores(UNSUPERVISED, z, table, None, result.settings.seed, result.settings.max_fit)
+        name = result.datasets[0]
+        caption = f"{name}: `{UNSUPERVISED}` on {subset_label(subset)}, failures `{policy}`, dense (pooled)"
+        mosaic = _mosaic_figure(table, scores.predicted, caption)
+        if mosaic is not None:
+            written.append(save_figure(mosaic, out / "figures" / f"body-image-{name}.png"))
+        written.append(save_figure(_frames_figure(table, scores.predicted, caption), out / "figures" / f"frames-{name}.png"))
+    return written
+
+
+def _fmt(row: pd.Series, metric: str) -> str:
+    mean, low, high = row[metric], row[f"{metric}_ci_low"], row[f"{metric}_ci_high"]
+    if pd.isna(mean):
+        return "–"
+    if pd.isna(low):
+        return f"{mean:.2f}"
+    return f"{mean:.2f} [{low:.2f}, {high:.2f}]"
+
+
+def _pick(agg: pd.DataFrame, **where: Any) -> pd.Series | None:
+    sel = agg
+    for k, v in where.items():
+        sel = sel[sel[k] == v]
+    return None if sel.empty else sel.iloc[0]
+
+
+def dense_markdown(result: DenseResult) -> str:
+    s = result.settings
+    agg = pd.DataFrame(result.aggregates)
+    n = len(result.datasets)
+    scene = agg["scene"].iloc[0] if len(agg) else ""
+    lines = [
+        "# Dense body image: every patch of every frame, scored per pixel",
+        "",
+        f"{n} dataset(s) ({', '.join(result.datasets)}), scene `{scene}`; patches {s.patch}×{s.patch} px every "
+        f"{s.stride} px, keyed by (posture cell, patch); normalization `{s.normalization}`; classifiers fitted on at "
+        f"most {s.max_fit} rows each; the centre-only baseline judges one {s.centre}×{s.centre} region per cell.",
+        "Mean over datasets with a 95 % t interval over seeds (n = " + str(n) + "). IoU over every pixel of every "
+        "frame of the kept posture cells; **interior** = pixels on which all visits to the cell agree about robot "
+        "vs world, **band** = pixels where they disagree (the outline's sweep under within-cell gaze jitter); "
+        "**at centre** = the centre region only, where both methods judge.",
+        "",
+    ]
+    for policy in s.failure_policies:
+        lines += [f"## `{UNSUPERVISED}`, failures `{policy}`", "",
+                  "| attributes | dense interior | dense band | per-row interior | per-row band | centre-only (all px) "
+                  "| dense at centre | centre-only at centre |", "|---|---|---|---|---|---|---|---|"]
+        for subset in s.subsets:
+            label = subset_label(subset)
+            d = _pick(agg, method="dense", attributes=label, classifier=UNSUPERVISED, failure_policy=policy)
+            r = _pick(agg, method="dense-per-row", attributes=label, classifier=UNSUPERVISED, failure_policy=policy)
+            c = _pick(agg, method="centre", attributes=label, classifier=UNSUPERVISED, failure_policy=policy)
+            if d is None or r is None or c is None:
+                continue
+            lines.append(f"| {label} | {_fmt(d, 'iou_interior')} | {_fmt(d, 'iou_band')} | {_fmt(r, 'iou_interior')} "
+                         f"| {_fmt(r, 'iou_band')} | {_fmt(c, 'iou')} | {_fmt(d, 'iou_centre')} | {_fmt(c, 'iou_centre')} |")
+        lines.append("")
+    policy = s.failure_policies[0]
+    lines += [f"## Per part (`{UNSUPERVISED}`, failures `{policy}`)", "",
+              "| attributes | method | fine IoU | fine recall | coarse IoU | coarse recall | rest IoU | rest recall "
+              "| precision |", "|---|---|---|---|---|---|---|---|---|"]
+    for subset in s.subsets:
+        for method in METHODS[:2]:
+            row = _pick(agg, method=method, attributes=subset_label(subset), classifier=UNSUPERVISED,
+                        failure_policy=policy)
+            if row is not None:
+                lines.append(f"| {subset_label(subset)} | {method} | " + " | ".join(
+                    _fmt(row, m) for m in ("iou_fine", "recall_fine", "iou_coarse", "recall_coarse", "iou_rest",
+                                           "recall_rest", "precision")) + " |")
+    lines += ["", "## Every classifier (all pixels; key-level balanced accuracy)", "",
+              "| attributes | failures | classifier | method | IoU | IoU interior | IoU band | key bal. acc. |",
+              "|---|---|---|---|---|---|---|---|"]
+    for _, row in agg.sort_values(["failure_policy", "attributes", "classifier", "method"]).iterrows():
+        mark = " †" if row["uses_labels"] else ""
+        lines.append(f"| {row['attributes']} | {row['failure_policy']} | {row['classifier']}{mark} | {row['method']} "
+                     f"| {_fmt(row, 'iou')} | {_fmt(row, 'iou_interior')} | {_fmt(row, 'iou_band')} "
+                     f"| {_fmt(row, 'key_balanced_accuracy')} |")
+    lines += ["", "† uses the labels (spatially grouped out-of-fold). " + ceiling_check(agg), ""]
+    notes = sorted({str(x) for x in agg["note"] if isinstance(x, str) and x})
+    if notes:
+        lines += ["Notes from the fits:", ""] + [f"- {x}" for x in notes] + [""]
+    return "\n".join(lines)
+
+
+def ceiling_check(agg: pd.DataFrame, metric: str = "iou") -> str:
+    """Whether an unsupervised row's mean IoU lies beyond the best ceiling's interval on
+    the same method, subset and policy (then that ceiling is not one: said, not hidden)."""
+    beaten = []
+    for (method, subset, policy), group in agg.groupby(["method", "attributes", "failure_policy"]):
+        ceilings = group[group["uses_labels"]]
+        if ceilings.empty or ceilings[metric].isna().all():
+            continue
+        best = ceilings.loc[ceilings[metric].idxmax()]
+        for _, row in group[~group["uses_labels"]].iterrows():
+            if row[metric] > best[f"{metric}_ci_high"]:
+                beaten.append(f"{row['classifier']} beats {best['classifier']} ({method}, {subset}, {policy})")
+    if beaten:
+        return "**Ceiling beaten** (so it is no ceiling there): " + "; ".join(beaten) + "."
+    return "No unsupervised row's mean IoU lies above the best ceiling's interval."
+
+
+def _bars(ax, labels: list[str], series: dict[str, list[pd.Series | None]], metric: str) -> None:
+    width = 0.8 / max(len(series), 1)
+    for i, (method, rows) in enumerate(series.items()):
+        x = np.arange(len(labels)) + (i - (len(series) - 1) / 2) * width
+        means = [r[metric] if r is not None else np.nan for r in rows]
+        low = [r[metric] - r[f"{metric}_ci_low"] if r is not None else np.nan for r in rows]
+        high = [r[f"{metric}_ci_high"] - r[metric] if r is not None else np.nan for r in rows]
+        ax.bar(x, means, width, yerr=[np.nan_to_num(low), np.nan_to_num(high)], capsize=3,
+               color=METHOD_COLOURS.get(method), label=method)
+    ax.set_xticks(np.arange(len(labels)), labels, rotation=15)
+    ax.set_ylim(0, 1)
+    ax.grid(axis="y", alpha=0.3)
+
+
+def _iou_figure(agg: pd.DataFrame, s: DenseSettings, policy: str) -> Figure:
+    labels = [subset_label(x) for x in s.subsets]
+    fig = Figure(figsize=(11, 4))
+    for ax, metric, title in zip(fig.subplots(1, 2), ("iou_interior", "iou_band"), ("interior", "boundary band")):
+        series = {m: [_pick(agg, method=m, attributes=a, classifier=UNSUPERVISED, failure_policy=policy)
+                      for a in labels] for m in METHODS}
+        _bars(ax, labels, series, metric)
+        ax.set_title(f"IoU, {title}")
+    fig.axes[0].legend(loc="upper left", fontsize=8)
+    fig.suptitle(f"`{UNSUPERVISED}`, failures `{policy}`: mean over datasets, 95 % t interval")
+    return fig
+
+
+def _part_figure(agg: pd.DataFrame, s: DenseSettings, policy: str) -> Figure:
+    label = subset_label(s.subsets[-1])
+    fig = Figure(figsize=(7, 4))
+    ax = fig.subplots()
+    groups = ["fine", "coarse", "rest"]
+    series = {}
+    for method in METHODS[:2]:
+        row = _pick(agg, method=method, attributes=label, classifier=UNSUPERVISED, failure_policy=policy)
+        series[method] = [None if row is None else pd.Series(
+            {"v": row[f"iou_{g}"], "v_ci_low": row[f"iou_{g}_ci_low"], "v_ci_high": row[f"iou_{g}_ci_high"]})
+            for g in groups]
+    _bars(ax, groups, series, "v")
+    ax.set_title(f"IoU per part, `{UNSUPERVISED}` on {label}, failures `{policy}`")
+    ax.legend(fontsize=8)
+    return fig
+
+
+def _mosaic_figure(table: DenseTable, decisions: np.ndarray, caption: str, scale: int = 4) -> Figure | None:
+    """Every posture cell's body image (1/scale size) at its place on the posture grid."""
+    shape = table.grid_shape
+    if shape is None or len(shape) != 2:
+        return None
+    images = body_images(table, decisions)[:, ::scale, ::scale]
+    h, w = images.shape[1:3]
+    gap = 2   # white lines between cells
+    coords = table.cell_coords[::table.patch_grid.n]
+    canvas = np.full((shape[1] * (h + gap), shape[0] * (w + gap), 3), 255, dtype=np.uint8)
+    for (col, row), image in zip(coords, images):
+        canvas[row * (h + gap):row * (h + gap) + h, col * (w + gap):col * (w + gap) + w] = image
+    fig = Figure(figsize=(12, 12 * canvas.shape[0] / canvas.shape[1] + 0.4))
+    ax = fig.subplots()
+    ax.imshow(canvas)
+    ax.set_xticks([])
+    ax.set_yticks([])
+    ax.set_title(f"Body image per posture cell (mean patch where judged body, grey elsewhere; white: no cell)\n"
+                 f"{caption}", fontsize=9)
+    return fig
+
+
+def _frames_figure(table: DenseTable, decisions: np.ndarray, caption: str) -> Figure:
+    """A few frames with most robot in view, from different posture cells: the left
+    image, the predicted and the true mask, and their agreement."""
+    ds = Dataset.open(table.dataset, verify_checksums=False)
+    cells = PostureCells.learn(ds, table.quantizer, table.params.get("episodes"), table.params.get("max_frames"))
+    index = {int(c): i for i, c in enumerate(table.posture_ids)}
+    masks = cell_masks(table, decisions)
+    picked: dict[int, dict[str, Any]] = {}
+    for n, frame in enumerate(ds.iter_frames(["left_rgb", "left_mask"], max_frames=len(cells.frame_cell))):
+        cell = index.get(int(cells.ids[cells.frame_cell[n]]))
+        share = float((frame["left_mask"] > 0).mean())
+        if cell is None or share < 0.1:
+            continue
+        if cell not in picked or share > picked[cell]["share"]:
+            picked[cell] = {"share": share, "rgb": frame["left_rgb"], "truth": frame["left_mask"] > 0}
+        if len(picked) >= 40:
+            break
+    chosen = sorted(picked.items(), key=lambda kv: -kv[1]["share"])[:EXAMPLE_FRAMES]
+    fig = Figure(figsize=(12, 2.6 * max(len(chosen), 1) + 0.5))
+    axes = fig.subplots(max(len(chosen), 1), 4, squeeze=False)
+    for row, (cell, shot) in zip(axes, chosen):
+        predicted, truth = masks[cell], shot["truth"]
+        agreement = np.full(truth.shape + (3,), 235, dtype=np.uint8)
+        for (name, colour), where in zip(AGREEMENT.items(), (predicted & truth, predicted & ~truth, ~predicted & truth)):
+            agreement[where] = colour
+        overlay = shot["rgb"].copy()
+        overlay[predicted] = (0.5 * overlay[predicted] + 0.5 * np.array(AGREEMENT["found (TP)"])).astype(np.uint8)
+        for ax, image, title in zip(row, (shot["rgb"], overlay, truth, agreement),
+                                    ("left image", "predicted body (overlay)", "true body (left_mask > 0)", "agreement")):
+            ax.imshow(image, cmap="gray" if image.ndim == 2 else None)
+            ax.set_title(title, fontsize=8)
+            ax.set_xticks([])
+            ax.set_yticks([])
+    fig.legend(handles=[Patch(color=np.array(c) / 255, label=n) for n, c in AGREEMENT.items()], loc="lower center",
+               ncol=3, fontsize=8)
+    fig.suptitle(caption, fontsize=9)
+    return fig

@@ -1,0 +1,104 @@
+"""A dense run over datasets: per dataset the centre table and the dense table (each
+cached under its key, like the ablation's), then every row of bodyx_eval.dense.evaluate.
+Datasets run in parallel, one per core, with one bar of frames read."""
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+from bodyx_eval.ablation import (
+    CACHE_DIR,
+    AblationSettings,
+    TablePlan,
+    build_options,
+    dataset_dirs_and_labels,
+    dataset_label,
+    load_or_build_table,
+    map_datasets,
+    plan_table,
+)
+from bodyx_eval.cells import cell_table_key
+from bodyx_eval.dataset import Dataset
+from bodyx_eval.dense.evaluate import DenseSettings, aggregate_dense, dense_rows
+from bodyx_eval.dense.table import DenseTable, build_dense_table
+from bodyx_eval.errors import BodyxError
+
+
+@dataclass(frozen=True)
+class DensePlan:
+    """One dataset of a dense run: its centre table's plan and its dense table's cache."""
+
+    centre: TablePlan
+    dense_path: Path
+    dense_key: str
+
+    @property
+    def frames_to_read(self) -> int:
+        cached = (self.centre.table_path.is_file(), self.dense_path.is_file())
+        return self.centre.frames * sum(not c for c in cached)
+
+
+@dataclass
+class DenseResult:
+    settings: DenseSettings
+    datasets: list[str]
+    dense_paths: list[Path]
+    rows: list[dict[str, Any]]
+    aggregates: list[dict[str, Any]] = field(default_factory=list)
+
+
+def centre_settings(settings: DenseSettings) -> AblationSettings:
+    """The ablation settings whose cell table is the centre-only baseline of a dense run."""
+    return AblationSettings(attributes=settings.attributes, classifiers=("chance",), quantizer=settings.quantizer,
+                            seed=settings.seed, max_frames=settings.max_frames,
+                            build=build_options(centre=settings.centre if settings.centre != 8 else None))
+
+
+def plan_dense(dataset_dir: Path, out: Path, settings: DenseSettings) -> DensePlan:
+    centre = plan_table(dataset_dir, out, centre_settings(settings))
+    ds = Dataset.open(dataset_dir, verify_checksums=False)
+    key = cell_table_key(ds.manifest, centre.shard_formats, settings.table_build())
+    return DensePlan(centre, out / CACHE_DIR / f"{dataset_label(dataset_dir)}-{key}.dense.npz", key)
+
+
+def load_or_build_dense(plan: DensePlan, settings: DenseSettings,
+                        on_frames: Callable[[int], None] | None = None) -> DenseTable:
+    """The cached dense table if built under the plan's key, else built and cached."""
+    if plan.dense_path.is_file():
+        try:
+            return DenseTable.load(plan.dense_path, expect_key=plan.dense_key)
+        except BodyxError:
+            pass   # stale or unreadable: rebuilt, never reused
+    table = build_dense_table(Dataset.open(plan.centre.dataset), list(settings.attributes),
+                              quantizer=settings.quantizer, patch=settings.patch, stride=settings.stride,
+                              max_frames=settings.max_frames, on_frames=on_frames, key=plan.dense_key)
+    plan.dense_path.parent.mkdir(parents=True, exist_ok=True)
+    table.save(plan.dense_path)
+    return table
+
+
+def _dense_task(plan: DensePlan, settings: DenseSettings,
+                on_frames: Callable[[int], None] | None = None) -> list[dict[str, Any]]:
+    centre = load_or_build_table(plan.centre, centre_settings(settings), on_frames)
+    dense = load_or_build_dense(plan, settings, on_frames)
+    return dense_rows(dense, centre, settings, scene=plan.centre.scene)
+
+
+def run_dense(dataset_dirs: Sequence[str | Path], out: str | Path, settings: DenseSettings,
+              workers: int | None = None, rebuild: bool = False, progress: bool = True) -> DenseResult:
+    """Every dataset's rows and the aggregates over seeds per scene."""
+    dirs, labels = dataset_dirs_and_labels(dataset_dirs, "dense")
+    out = Path(out)
+    plans = [plan_dense(d, out, settings) for d in dirs]
+    if rebuild:
+        for plan in plans:
+            plan.centre.table_path.unlink(missing_ok=True)
+            plan.dense_path.unlink(missing_ok=True)
+    total = sum(p.frames_to_read for p in plans)
+    results = map_datasets(partial(_dense_task, settings=settings), plans, labels, total, workers, progress,
+                           desc="dense")
+    rows = [row for rows in results for row in rows]
+    return DenseResult(settings, labels, [p.dense_path for p in plans], rows, aggregate_dense(rows))

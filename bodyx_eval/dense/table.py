@@ -1,0 +1,193 @@
+"""The dense table: observing variance keyed by (posture cell, patch position).
+
+Beyond the paper, which judges one patch per frame (the centre): a patch at image
+position p under posture cell theta sees the same surface on every visit if that surface
+is the body, so the invariance cue works at every retinal position. `build_dense_table`
+streams a dataset once, like `build_cell_table`, measuring every attribute on every patch
+of a `PatchGrid` (`Attribute.measure_grid`: one stereo match per frame, not per patch),
+and folds each visit into per-key Welford moments. Memory grows with cells x patches,
+never with frames.
+
+A `DenseTable` is a `CellTable` whose rows are keys (key id = cell id x patches + patch),
+so every classifier, failure policy and normalization runs on it unchanged: a classifier
+never knows whether its rows are centre cells or dense keys. Beside the per-key truth it
+keeps, per posture cell, the number of visits on which each pixel showed each robot part
+(`part_visits`): every pixel metric of a mask composed from per-key decisions is a sum
+over these counts, so scoring needs no second pass over the frames (bodyx_eval.dense.masks).
+"""
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+
+from bodyx_eval.attributes import Attribute, CentreRegion, PatchGrid
+from bodyx_eval.cells import _ARRAYS, DEFAULT_MIN_VISITS, CellTable, PostureCells, _instantiate
+from bodyx_eval.dataset import Dataset
+from bodyx_eval.errors import BodyxError
+from bodyx_eval.groundtruth import CELL_THRESHOLD, VISIT_THRESHOLD, GroundTruthAccumulator
+from bodyx_eval.quantizer import Quantizer
+from bodyx_eval.variance import DEFAULT_FLOOR_RATIO, DEFAULT_MIN_VALID, AttributeMoments
+
+DENSE_FORMAT = "bodyx.densetable/1"
+
+
+@dataclass
+class DenseTable(CellTable):
+    """One row per (kept posture cell, patch) key, cell-major; q = cells x patches.
+
+    Beyond CellTable: `grid` (the PatchGrid's size, stride and image size), per key
+    `patch` (its patch index), `cell` (its posture cell's index in `posture_ids`) and
+    `supported` (q, D) (False where an attribute can never be measured, e.g. disparity in
+    the matcher's left band: no value under any failure policy); per kept posture cell
+    `posture_ids`, `posture_visits` and `part_visits` (c, parts, H, W) uint16, the visits
+    on which each pixel showed robot part k + 1. `mean_attribute` holds the attributes
+    that can fail only (the failure policies need their means; a luminance mean per key
+    would be the largest array of the file and is never read)."""
+
+    grid: dict[str, int] = field(default_factory=dict)
+    patch: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    cell: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    supported: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), dtype=bool))
+    posture_ids: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    posture_visits: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    part_visits: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 0, 0), dtype=np.uint16))
+
+    FORMAT: ClassVar[str] = DENSE_FORMAT
+    ARRAYS: ClassVar[tuple[str, ...]] = (*_ARRAYS, "patch", "cell", "supported", "posture_ids",
+                                         "posture_visits", "part_visits")
+
+    @property
+    def patch_grid(self) -> PatchGrid:
+        return PatchGrid(**self.grid)
+
+    @property
+    def n_cells(self) -> int:
+        return len(self.posture_ids)
+
+    def observing_variance(self, failure_policy: str = "zero", seed: int = 0,
+                           min_valid: int = DEFAULT_MIN_VALID) -> np.ndarray:
+        """CellTable's, with NaN (no value) wherever the attribute is not `supported`."""
+        variance = super().observing_variance(failure_policy, seed, min_valid)
+        return np.where(self.supported, variance, np.nan)
+
+    def _extra_meta(self) -> dict[str, Any]:
+        return {"grid": self.grid}
+
+    @classmethod
+    def _extra_fields(cls, meta: dict[str, Any]) -> dict[str, Any]:
+        return {"grid": {k: int(v) for k, v in meta["grid"].items()}}
+
+
+def build_dense_table(
+    dataset: Dataset | str | Path,
+    attributes: Sequence[str | Attribute],
+    quantizer: str | dict[str, Any] | Quantizer = "grid",
+    patch: int = 8,
+    stride: int = 8,
+    min_visits: int = DEFAULT_MIN_VISITS,
+    progress: bool = True,
+    attribute_params: dict[str, dict[str, Any]] | None = None,
+    episodes: Sequence[int] | None = None,
+    max_frames: int | None = None,
+    floor_ratio: float = DEFAULT_FLOOR_RATIO,
+    visit_threshold: float = VISIT_THRESHOLD,
+    cell_threshold: float = CELL_THRESHOLD,
+    on_frames: Callable[[int], None] | None = None,
+    key: str = "",
+) -> DenseTable:
+    """Quantize postures, then stream the frames once into a DenseTable.
+
+    Patches of side `patch` every `stride` px (PatchGrid, aligned on the centre region).
+    The attributes are prepared with the centre region of side `patch` (so an attribute
+    whose length depends on the region, e.g. luminance, has one length for every patch,
+    and disparity its usual range). Per key, the truth is the centre table's rule applied
+    to the key's patch (bodyx_eval.groundtruth). Cells with fewer than `min_visits` visits
+    are dropped, with all their keys. Progress as in `build_cell_table`."""
+    ds = dataset if isinstance(dataset, Dataset) else Dataset.open(dataset)
+    attrs = _instantiate(attributes, attribute_params or {})
+    if min_visits < 1:
+        raise BodyxError(f"min_visits must be >= 1, got {min_visits}")
+    cells = PostureCells.learn(ds, quantizer, episodes, max_frames)
+    width, height = int(ds.cameras["width"]), int(ds.cameras["height"])
+    grid = PatchGrid(width, height, patch, stride)
+    for attr in attrs:
+        attr.prepare(ds.cameras, CentreRegion.centred(width, height, patch))
+    support = np.stack([attr.grid_support(grid) for attr in attrs], axis=1)   # (P, D)
+
+    n_keys = cells.n * grid.n
+    moments = AttributeMoments(n_keys, [attr.dim for attr in attrs])
+    truth = GroundTruthAccumulator(n_keys, ds.parts, visit_threshold)
+    n_values = truth.n_values
+    part_visits = np.zeros((cells.n, max(n_values - 1, 0), height, width), dtype=np.uint16)
+    patch_sum = np.zeros((n_keys, patch, patch, 3), dtype=np.float32)
+    patch_of_pixel = np.repeat(np.arange(grid.n), patch * patch)
+    columns = sorted({"left_rgb", "left_mask", *(c for a in attrs for c in a.columns)})
+    for cell, frame, where in cells.visits(ds, columns, moments, episodes, progress, on_frames):
+        keys = cell * grid.n + np.arange(grid.n)
+        for k, attr in enumerate(attrs):
+            values, failed = attr.measure_grid(frame, grid)
+            ok = ~failed & support[:, k]
+            moments.update(k, keys[ok], values[ok])
+        mask = frame["left_mask"]
+        if int(mask.max()) >= n_values:
+            raise BodyxError(f"{where}: left_mask has part value(s) the manifest's robot.parts does not list")
+        counts = np.bincount(patch_of_pixel * n_values + grid.windows(mask).ravel(),
+                             minlength=grid.n * n_values).reshape(grid.n, n_values)
+        truth.add(keys, counts, where)
+        for k in range(1, n_values):
+            part_visits[cell, k - 1] += mask == k
+        patch_sum[cell * grid.n:(cell + 1) * grid.n] += grid.windows(frame["left_rgb"])
+
+    keep_cells = cells.kept(truth.visits[::grid.n], min_visits)
+    keep = np.repeat(keep_cells, grid.n)
+    counts = truth.visits
+    key_ids = (cells.ids[:, None] * grid.n + np.arange(grid.n)[None, :]).ravel()
+    posture_coords = np.repeat(cells.quantizer.cell_coords(cells.ids[keep_cells]), grid.n, axis=0)
+    failing = [a.name for a in attrs if a.can_fail]
+    means = dict(zip([a.name for a in attrs], moments.means(keep)))
+    return DenseTable(
+        dataset=str(ds.root),
+        attributes=[a.name for a in attrs],
+        quantizer=cells.quantizer.config(),
+        grid_shape=cells.quantizer.grid_shape,
+        cell_ids=key_ids[keep].astype(np.int64),
+        counts=counts[keep],
+        cell_coords=posture_coords,
+        cell_centres=np.repeat(cells.quantizer.cell_centres(cells.ids[keep_cells]), grid.n, axis=0),
+        valid_counts=moments.valid_counts[keep],
+        valid_variance=moments.variance()[keep],
+        within_variance=moments.within()[keep],
+        episode_counts=moments.episode_counts[keep],
+        body_share=truth.body_share()[keep],
+        is_body=truth.is_body(cell_threshold)[keep],
+        dominant_part=truth.dominant_part(cell_threshold)[keep],
+        part_share=truth.part_share()[keep],
+        mean_patch=np.clip(np.rint(patch_sum[keep] / counts[keep, None, None, None]), 0, 255).astype(np.uint8),
+        mean_attribute={name: means[name] for name in failing},
+        excluded_cells=int((~keep_cells).sum()),
+        excluded_visits=int(counts[::grid.n][~keep_cells].sum()),
+        parts=ds.parts,
+        varying_joints=list(cells.quantizer.varying_joints or []),
+        n_frames=cells.n_frames,
+        shard_formats=sorted({str(s["format"]) for s in ds.shards}),
+        failing=failing,
+        failure_ranges={a.name: [float(v) for v in a.failure_range()] for a in attrs if a.can_fail},
+        key=key,
+        params={
+            "patch": patch, "stride": stride, "min_visits": min_visits, "floor_ratio": floor_ratio,
+            "visit_threshold": visit_threshold, "cell_threshold": cell_threshold,
+            "episodes": None if episodes is None else [int(e) for e in episodes],
+            "max_frames": max_frames, "attribute_params": {a.name: a.params for a in attrs},
+        },
+        grid={"width": width, "height": height, "size": patch, "stride": stride},
+        patch=np.tile(np.arange(grid.n), int(keep_cells.sum())).astype(np.int64),
+        cell=np.repeat(np.arange(int(keep_cells.sum())), grid.n).astype(np.int64),
+        supported=np.tile(support, (int(keep_cells.sum()), 1)),
+        posture_ids=cells.ids[keep_cells].astype(np.int64),
+        posture_visits=counts[::grid.n][keep_cells],
+        part_visits=part_visits[keep_cells],
+    )
