@@ -1,0 +1,197 @@
+"""The dense body image: keys, masks and pixel scores against an independent computation
+on the frames of a tiny real dataset (PyBullet render, OpenCV stereo, scikit-learn fits)."""
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from sklearn.metrics import jaccard_score, precision_score, recall_score
+
+from bodyx_eval.attributes import CentreRegion, PatchGrid, get_attribute
+from bodyx_eval.cells import PostureCells, build_cell_table
+from bodyx_eval.classifiers.protocol import score_cells
+from bodyx_eval.dataset import Dataset
+from bodyx_eval.dense.evaluate import DenseSettings, dense_rows
+from bodyx_eval.dense.masks import PixelTruth, cell_masks
+from bodyx_eval.dense.table import DenseTable, build_dense_table
+from bodyx_eval.errors import BodyxError
+
+ATTRS = ["disparity", "luminance", "chroma", "edge"]
+QUANT = {"name": "grid", "bins": 3}
+
+
+@pytest.fixture(scope="module")
+def dense(tiny_dataset) -> DenseTable:
+    return build_dense_table(tiny_dataset, ATTRS, quantizer=QUANT, min_visits=3, progress=False)
+
+
+@pytest.fixture(scope="module")
+def frames(tiny_dataset, dense) -> list[dict]:
+    """Every frame with its kept posture cell's index (None if dropped)."""
+    ds = Dataset.open(tiny_dataset, verify_checksums=False)
+    cells = PostureCells.learn(ds, QUANT, None, None)
+    index = {int(c): i for i, c in enumerate(dense.posture_ids)}
+    out = []
+    for n, frame in enumerate(ds.iter_frames(["left_rgb", "right_rgb", "left_mask"])):
+        out.append({**frame, "cell": index.get(int(cells.ids[cells.frame_cell[n]]))})
+    return out
+
+
+def test_grid_is_aligned_on_the_centre_region_and_windows_are_the_crops():
+    image = np.random.default_rng(0).integers(0, 255, (72, 96, 3), dtype=np.uint8)
+    for size, stride in ((8, 8), (8, 4), (6, 5)):
+        grid = PatchGrid(96, 72, size, stride)
+        centre = CentreRegion.centred(96, 72, size)
+        assert centre.x0 in grid.x0s and centre.y0 in grid.y0s
+        windows = grid.windows(image)
+        for p in (0, grid.n // 2, grid.n - 1):
+            assert np.array_equal(windows[p], grid.region(p).crop(image))
+    with pytest.raises(BodyxError, match="does not fit"):
+        PatchGrid(96, 72, 0, 8)
+
+
+def test_composing_all_body_gives_the_union_of_patches():
+    for size, stride in ((8, 8), (8, 4), (8, 11)):
+        grid = PatchGrid(96, 72, size, stride)
+        union = np.zeros((72, 96), dtype=bool)
+        for p in range(grid.n):
+            r = grid.region(p)
+            union[r.y0:r.y0 + r.height, r.x0:r.x0 + r.width] = True
+        assert np.array_equal(grid.compose(np.ones(grid.n, dtype=bool), fill=False), union)
+        assert not grid.compose(np.zeros(grid.n, dtype=bool), fill=False).any()
+
+
+def test_composing_tiles_paints_each_decision_over_its_own_patch():
+    grid = PatchGrid(96, 72, 8, 8)
+    decisions = np.random.default_rng(1).random(grid.n) < 0.5
+    mask = grid.compose(decisions, fill=False)
+    for p in range(grid.n):
+        assert grid.region(p).crop(mask).all() == decisions[p] and grid.region(p).crop(mask).any() == decisions[p]
+    patches = np.random.default_rng(2).integers(0, 255, (grid.n, 8, 8, 3), dtype=np.uint8)
+    image = grid.compose_patches(patches)
+    assert all(np.array_equal(grid.region(p).crop(image), patches[p]) for p in range(grid.n))
+
+
+def test_grid_measurements_equal_the_patch_by_patch_ones(tiny_dataset, frames):
+    ds = Dataset.open(tiny_dataset, verify_checksums=False)
+    grid = PatchGrid(int(ds.cameras["width"]), int(ds.cameras["height"]))
+    interior = [p for p in range(grid.n) if 0 < grid.region(p).x0 and grid.region(p).x0 + 8 < grid.width
+                and 0 < grid.region(p).y0 and grid.region(p).y0 + 8 < grid.height]
+    for name in ("luminance", "chroma", "edge"):
+        attr = get_attribute(name)
+        attr.prepare(ds.cameras, CentreRegion.centred(grid.width, grid.height, 8))
+        for frame in frames[::17]:
+            values, failed = attr.measure_grid(dict(frame), grid)
+            assert not failed.any()
+            expected = np.stack([attr.measure(frame, grid.region(p)) for p in interior])
+            np.testing.assert_allclose(values[interior], expected, atol=1e-9, err_msg=name)
+
+
+def test_the_disparity_band_has_no_value_under_any_failure_policy(dense, tiny_dataset):
+    ds = Dataset.open(tiny_dataset, verify_checksums=False)
+    disparity = get_attribute("disparity")
+    disparity.prepare(ds.cameras, CentreRegion.centred(int(ds.cameras["width"]), int(ds.cameras["height"]), 8))
+    grid = dense.patch_grid
+    x0 = grid.x0s[dense.patch % grid.shape[1]]
+    band = x0 < disparity.num_disparities + disparity.block_size // 2
+    assert band.any() and (~band).any()
+    k = dense.attributes.index("disparity")
+    assert np.array_equal(dense.supported[:, k], ~band)
+    assert (dense.valid_counts[band, k] == 0).all()
+    for policy in ("zero", "exclude", "random"):
+        variance = dense.observing_variance(policy)
+        assert np.isnan(variance[band, k]).all() and not np.isnan(variance[~band, dense.attributes.index("luminance")]).any()
+    # one frame: NaN in the band, and never called a failure there
+    frame = dict(next(iter(ds.iter_frames(["left_rgb", "right_rgb"]))))
+    values, failed = disparity.measure_grid(frame, grid)
+    in_band = np.tile(grid.x0s < disparity.num_disparities + disparity.block_size // 2, grid.shape[0])
+    assert np.isnan(values[in_band]).all() and not failed[in_band].any()
+
+
+def test_a_keys_truth_is_the_mask_pixels_it_covers(dense, frames):
+    grid = dense.patch_grid
+    n_values = dense.part_share.shape[1]
+    pixels = np.zeros((dense.q, n_values), dtype=np.int64)
+    robot_visits = np.zeros(dense.q, dtype=np.int64)
+    part_visits = np.zeros_like(dense.part_visits, dtype=np.int64)
+    for frame in frames:
+        if frame["cell"] is None:
+            continue
+        for p in range(grid.n):
+            patch = grid.region(p).crop(frame["left_mask"]).ravel()
+            key = frame["cell"] * grid.n + p
+            pixels[key] += np.bincount(patch, minlength=n_values)
+            robot_visits[key] += (patch > 0).mean() > 0.5
+        for k in range(1, n_values):
+            part_visits[frame["cell"], k - 1] += frame["left_mask"] == k
+    np.testing.assert_allclose(dense.part_share, pixels / pixels.sum(axis=1, keepdims=True))
+    np.testing.assert_array_equal(dense.is_body, robot_visits / dense.counts > 0.5)
+    np.testing.assert_array_equal(dense.part_visits, part_visits)
+    assert dense.is_body.any() and (~dense.is_body).any()
+
+
+def test_pixel_scores_equal_scikit_learn_on_every_frames_mask(dense, frames):
+    rng = np.random.default_rng(3)
+    decisions = rng.random(dense.q) < 0.4
+    masks = cell_masks(dense, decisions)
+    scores = PixelTruth(dense).score(masks)
+    kept = [f for f in frames if f["cell"] is not None]
+    truth = np.stack([f["left_mask"] > 0 for f in kept])
+    predicted = np.stack([masks[f["cell"]] for f in kept])
+    # the band, independently: pixels on which the visits of a cell disagree
+    band = np.zeros_like(truth)
+    for cell in {f["cell"] for f in kept}:
+        at = np.array([f["cell"] == cell for f in kept])
+        band[at] = truth[at].any(axis=0) & ~truth[at].all(axis=0)
+    for suffix, where in (("", np.ones_like(truth)), ("_interior", ~band), ("_band", band)):
+        y, p = truth[where], predicted[where]
+        assert scores[f"iou{suffix}"] == pytest.approx(jaccard_score(y, p))
+        assert scores[f"precision{suffix}"] == pytest.approx(precision_score(y, p))
+        assert scores[f"recall{suffix}"] == pytest.approx(recall_score(y, p))
+    assert scores["frames_scored"] == len(kept)
+
+
+def test_save_load_round_trip(dense, tmp_path):
+    path = dense.save(tmp_path / "t.dense.npz")
+    back = DenseTable.load(path)
+    assert back.grid == dense.grid and back.patch_grid == dense.patch_grid
+    for name in DenseTable.ARRAYS:
+        np.testing.assert_array_equal(getattr(back, name), getattr(dense, name), err_msg=name)
+    np.testing.assert_array_equal(back.normalized("random"), dense.normalized("random"))
+
+
+def test_dense_rows_put_the_three_methods_side_by_side(dense, tiny_dataset):
+    centre = build_cell_table(tiny_dataset, ATTRS, quantizer=QUANT, min_visits=3, progress=False)
+    settings = DenseSettings(classifiers=("paper", "lda-oracle", "chance"), subsets=(("luminance",), tuple(ATTRS)))
+    rows = dense_rows(dense, centre, settings)
+    assert {(r["method"], r["classifier"], r["attributes"]) for r in rows} == {
+        (m, c, a) for m in ("dense", "dense-per-row", "centre") for c in settings.classifiers
+        for a in ("luminance", "+".join(ATTRS))}
+    centre_rows = [r for r in rows if r["method"] == "centre"]
+    # the centre-only method judges the centre region alone: no body claim outside it
+    assert all(r["recall"] <= r["robot_px_centre"] / r["robot_px"] + 1e-12 for r in centre_rows)
+    assert all(0 <= r["iou"] <= 1 for r in rows if not np.isnan(r["iou"]))
+
+
+def test_fitting_on_a_sample_scores_every_row(dense):
+    z = dense.subset(["luminance", "edge"])
+    full = score_cells("paper", z, dense.is_body, dense.cell_coords, random_state=0)
+    same = score_cells("paper", z, dense.is_body, dense.cell_coords, random_state=0, max_fit=len(z))
+    np.testing.assert_array_equal(full.score, same.score)
+    sampled = score_cells("lda-oracle", z, dense.is_body, dense.cell_coords, random_state=0, max_fit=50)
+    assert np.isfinite(sampled.score).all() and sampled.fold is not None
+
+
+def test_cli_writes_the_report_and_refuses_bad_input_in_one_line(tiny_dataset, tmp_path):
+    cmd = [sys.executable, "-m", "bodyx_eval.cli", "dense", str(tiny_dataset), "--out", str(tmp_path / "d"),
+           "--quantizer", '{"name": "grid", "bins": 3}', "--classifiers", "paper", "chance", "--workers", "1"]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    for name in ("dense.csv", "dense.md", "figures/iou-per-subset.png", "figures/iou-per-part.png",
+                 f"figures/frames-{tiny_dataset.name}.png", f"figures/body-image-{tiny_dataset.name}.png"):
+        assert (tmp_path / "d" / name).is_file(), name
+    bad = subprocess.run(cmd[:-2] + ["--patch", "0"], capture_output=True, text=True)
+    assert bad.returncode == 2 and "Traceback" not in bad.stderr
+    assert bad.stderr.strip().count("\n") == 0 and "patch" in bad.stderr
