@@ -22,7 +22,6 @@ reference without mixing into it.
 """
 from __future__ import annotations
 
-import hashlib
 import itertools
 import os
 import sys
@@ -42,7 +41,7 @@ from tqdm import tqdm
 
 import bodyx_eval
 from bodyx_eval.attributes import ATTRIBUTES, PAPER_ATTRIBUTES
-from bodyx_eval.cells import CellTable, build_cell_table, cell_table_key, evaluation_code_version
+from bodyx_eval.cells import CellTable, build_cell_table, cell_table_key, code_version, evaluation_code_version
 from bodyx_eval.classifiers import classifier_names, get_classifier
 from bodyx_eval.classifiers._base import DegenerateInputWarning
 from bodyx_eval.classifiers.protocol import CellScores, score_cells
@@ -469,20 +468,14 @@ def _drain(queue: Queue, bar: tqdm) -> None:
             return
 
 
-SCORING_CODE = ("ablation.py", "classifiers", "metrics.py", "groundtruth.py")
+SCORING_CODE = ("ablation.py", "classifiers", "metrics.py", "groundtruth.py", "dense")
 
 
 def scoring_code_version() -> str:
     """sha256 (16 hex digits) of what turns a cell table into rows: the table code
     (`evaluation_code_version`) and the classifiers, metrics and this module. A cached
     row set (a sweep's score task) is reused only under the same code."""
-    root = Path(__file__).resolve().parent
-    files = sorted(f for name in SCORING_CODE
-                   for f in ((root / name).rglob("*.py") if (root / name).is_dir() else [root / name]))
-    digest = hashlib.sha256(evaluation_code_version().encode())
-    for f in files:
-        digest.update(f.relative_to(root).as_posix().encode() + b"\0" + f.read_bytes() + b"\0")
-    return digest.hexdigest()[:16]
+    return code_version(SCORING_CODE, prefix=evaluation_code_version())
 
 
 def settings_record(result: AblationResult, out: Path) -> dict[str, Any]:

@@ -447,10 +447,16 @@ def evaluation_code_version() -> str:
     """sha256 (16 hex digits) of the source of every module that decides what a cell table
     holds (TABLE_CODE): attributes, quantizer, ground truth, the pass, the readers. A
     package version number would not change when an attribute does; this does."""
+    return code_version(TABLE_CODE)
+
+
+def code_version(names: Sequence[str], prefix: str = "") -> str:
+    """sha256 (16 hex digits) of `prefix` and the source of the package's modules and
+    sub-packages `names` (paths relative to the package), in a fixed order."""
     root = Path(__file__).resolve().parent
-    files = sorted(f for name in TABLE_CODE
+    files = sorted(f for name in names
                    for f in ((root / name).rglob("*.py") if (root / name).is_dir() else [root / name]))
-    digest = hashlib.sha256()
+    digest = hashlib.sha256(prefix.encode())
     for f in files:
         digest.update(f.relative_to(root).as_posix().encode() + b"\0" + f.read_bytes() + b"\0")
     return digest.hexdigest()[:16]

@@ -27,7 +27,10 @@ class Chroma(Attribute):
         return _uv(region.crop(frame["left_rgb"])).reshape(-1, 2).mean(axis=0)
 
     def measure_grid(self, frame: dict[str, Any], grid: PatchGrid) -> tuple[np.ndarray, np.ndarray]:
-        return grid.windows(_uv(frame["left_rgb"])).mean(axis=(1, 2)), np.zeros(grid.n, dtype=bool)
+        """U and V are linear in RGB, so the mean over a patch is U, V of its mean colour
+        (integer sums per patch: no per-pixel floating point)."""
+        rgb = grid.windows(frame["left_rgb"]).sum(axis=(1, 2), dtype=np.int64) / (grid.size * grid.size)
+        return _uv(rgb), np.zeros(grid.n, dtype=bool)
 
 
 def _uv(rgb: np.ndarray) -> np.ndarray:

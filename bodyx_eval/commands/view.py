@@ -35,7 +35,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--episodes", metavar="LIST", help="comma-separated episode indices, e.g. 0,2,5")
     parser.add_argument("--voxel", type=float, default=0.05, metavar="M", help="point-cloud voxel size in metres (default 0.05)")
     rr.script_add_args(parser)
-    parser.add_argument("--spawn", action="store_true", help="open a new native viewer (the default without another destination)")
+    parser.add_argument("--spawn", action="store_true",
+                        help="open a new native viewer (the default without another destination)")
     parser.set_defaults(func=run)
 
 

@@ -3,11 +3,16 @@ cached under its key, like the ablation's), then every row of bodyx_eval.dense.e
 Datasets run in parallel, one per core, with one bar of frames read."""
 from __future__ import annotations
 
+import hashlib
+import json
+import os
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from functools import partial
 from pathlib import Path
 from typing import Any
+
+import pandas as pd
 
 from bodyx_eval.ablation import (
     CACHE_DIR,
@@ -19,6 +24,7 @@ from bodyx_eval.ablation import (
     load_or_build_table,
     map_datasets,
     plan_table,
+    scoring_code_version,
 )
 from bodyx_eval.cells import cell_table_key
 from bodyx_eval.dataset import Dataset
@@ -34,9 +40,12 @@ class DensePlan:
     centre: TablePlan
     dense_path: Path
     dense_key: str
+    rows_path: Path   # the dataset's scored rows, cached under the tables' keys, settings and scoring code
 
     @property
     def frames_to_read(self) -> int:
+        if self.rows_path.is_file():
+            return 0
         cached = (self.centre.table_path.is_file(), self.dense_path.is_file())
         return self.centre.frames * sum(not c for c in cached)
 
@@ -61,7 +70,11 @@ def plan_dense(dataset_dir: Path, out: Path, settings: DenseSettings) -> DensePl
     centre = plan_table(dataset_dir, out, centre_settings(settings))
     ds = Dataset.open(dataset_dir, verify_checksums=False)
     key = cell_table_key(ds.manifest, centre.shard_formats, settings.table_build())
-    return DensePlan(centre, out / CACHE_DIR / f"{dataset_label(dataset_dir)}-{key}.dense.npz", key)
+    ident = {"dense": key, "centre": centre.key, "settings": asdict(settings), "code": scoring_code_version()}
+    rows = hashlib.sha256(json.dumps(ident, sort_keys=True, default=str).encode()).hexdigest()[:16]
+    label = dataset_label(dataset_dir)
+    return DensePlan(centre, out / CACHE_DIR / f"{label}-{key}.dense.npz", key,
+                     out / CACHE_DIR / f"{label}-{rows}.rows.parquet")
 
 
 def load_or_build_dense(plan: DensePlan, settings: DenseSettings,
@@ -82,9 +95,20 @@ def load_or_build_dense(plan: DensePlan, settings: DenseSettings,
 
 def _dense_task(plan: DensePlan, settings: DenseSettings,
                 on_frames: Callable[[int], None] | None = None) -> list[dict[str, Any]]:
+    """The dataset's rows: cached ones if scored under the same keys, settings and code
+    (scoring dense keys costs minutes per dataset), else built, scored and cached."""
+    if plan.rows_path.is_file():
+        try:
+            return pd.read_parquet(plan.rows_path).to_dict("records")
+        except (OSError, ValueError):
+            pass   # unreadable: scored again
     centre = load_or_build_table(plan.centre, centre_settings(settings), on_frames)
     dense = load_or_build_dense(plan, settings, on_frames)
-    return dense_rows(dense, centre, settings, scene=plan.centre.scene)
+    rows = dense_rows(dense, centre, settings, scene=plan.centre.scene)
+    tmp = plan.rows_path.with_name(plan.rows_path.name + f".tmp-{os.getpid()}")
+    pd.DataFrame(rows).to_parquet(tmp)
+    os.replace(tmp, plan.rows_path)
+    return rows
 
 
 def run_dense(dataset_dirs: Sequence[str | Path], out: str | Path, settings: DenseSettings,
@@ -97,6 +121,7 @@ def run_dense(dataset_dirs: Sequence[str | Path], out: str | Path, settings: Den
         for plan in plans:
             plan.centre.table_path.unlink(missing_ok=True)
             plan.dense_path.unlink(missing_ok=True)
+            plan.rows_path.unlink(missing_ok=True)
     total = sum(p.frames_to_read for p in plans)
     results = map_datasets(partial(_dense_task, settings=settings), plans, labels, total, workers, progress,
                            desc="dense")

@@ -74,7 +74,9 @@ def _posture_tabs(report: Report | None, grid: PostureGrid | None) -> rrb.Tabs |
     truth = [f"{evaluation.ROOT}/truth"] if report is not None and report.has_grid else []
     x_range, y_range = grid.bounds()
     cells = rrb.Spatial2DView(
-        name="posture on the true body cells" if truth else "posture on the cell grid", origin=posture.ROOT, contents=["$origin/**", *truth],
+        name="posture on the true body cells" if truth else "posture on the cell grid",
+        origin=posture.ROOT,
+        contents=["$origin/**", *truth],
         visual_bounds=rrb.VisualBounds2D(x_range=x_range, y_range=y_range),
     )
     return rrb.Tabs(cells, joints, active_tab=0)
@@ -93,5 +95,6 @@ def _evaluation_view(entity: str, name: str) -> rrb.Spatial2DView:
     """A 2D view of one evaluation entity; a mixture plot's bounds take in its legend."""
     if entity.startswith(f"{evaluation.ROOT}/mixture/"):
         x_range, y_range = evaluation.MIXTURE_BOUNDS
-        return rrb.Spatial2DView(name=name, origin=entity, visual_bounds=rrb.VisualBounds2D(x_range=x_range, y_range=y_range))
+        bounds = rrb.VisualBounds2D(x_range=x_range, y_range=y_range)
+        return rrb.Spatial2DView(name=name, origin=entity, visual_bounds=bounds)
     return rrb.Spatial2DView(name=name, origin=entity)

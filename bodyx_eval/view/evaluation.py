@@ -260,11 +260,15 @@ def log_variance_map(rec: rr.RecordingStream, entity: str, z: np.ndarray) -> Non
     if missing.any():
         rec.log(f"{entity}/no_cell", rr.SegmentationImage(np.where(missing, NO_VALUE, NO_CELL).astype(np.uint8),
                                                           opacity=1.0, draw_order=5.0), static=True)  # fmt: skip
-    rows, columns = z.shape
+    _log_colour_bar(rec, entity, *z.shape)
+
+
+def _log_colour_bar(rec: rr.RecordingStream, entity: str, rows: int, columns: int) -> None:
+    """The colormap over the value range as a strip under the map, with its end values."""
     bar = np.linspace(*VARIANCE_RANGE, COLOUR_BAR_STEPS, dtype=np.float32)[np.newaxis, :]
     top = rows + 0.4
-    rec.log(f"{entity}/colour_bar", rr.Transform3D(translation=[0.0, top, 0.0], scale=[columns / COLOUR_BAR_STEPS, 0.6, 1.0]),
-            static=True)
+    scale = [columns / COLOUR_BAR_STEPS, 0.6, 1.0]  # the strip as wide as the map
+    rec.log(f"{entity}/colour_bar", rr.Transform3D(translation=[0.0, top, 0.0], scale=scale), static=True)
     rec.log(f"{entity}/colour_bar", _scalar_image(bar), static=True)
     ticks = [(0.0, top + 1.2), (columns / 2, top + 1.2), (float(columns), top + 1.2)]
     lo, hi = VARIANCE_RANGE
@@ -300,7 +304,8 @@ def _log_fit(rec: rr.RecordingStream, entity: str, classifier: Any) -> list[tupl
     colours = [(26, 152, 80, 255), (90, 90, 90, 255)]
     mixture = classifier.mixture_
     ellipses = [_to_view(_ellipse(mixture.means_[k], mixture.covariances_[k])) for k in components]
-    rec.log(f"{entity}/components", rr.LineStrips2D(ellipses, colors=colours, labels=names, show_labels=False), static=True)
+    rec.log(f"{entity}/components", rr.LineStrips2D(ellipses, colors=colours, labels=names, show_labels=False),
+            static=True)
     rec.log(f"{entity}/means", rr.Points2D(_to_view(mixture.means_[list(components)]), radii=3.0, colors=colours,
                                            labels=names, show_labels=False), static=True)  # fmt: skip
     legend = list(zip(names, colours))

@@ -99,7 +99,8 @@ def log_static(rec: rr.RecordingStream, dataset: Dataset) -> None:
             opacity=1.0,
         ), static=True)
     for j, name in enumerate(dataset.joint_names):
-        rec.log(joint_entity(name), rr.SeriesLines(names=[name], colors=[JOINT_COLOURS[j % len(JOINT_COLOURS)]]), static=True)
+        colour = JOINT_COLOURS[j % len(JOINT_COLOURS)]
+        rec.log(joint_entity(name), rr.SeriesLines(names=[name], colors=[colour]), static=True)
 
 
 def mask_classes(parts: dict[int, dict[str, Any]]) -> list[tuple[int, str, tuple[int, int, int, int]]]:

@@ -37,6 +37,8 @@ def log_legend(
                                            radii=rr.Radius.ui_points(0.1), show_labels=True), static=True)  # fmt: skip
 
 
-def bounds(n: int, x: float, top: float, step: float, half_width: float) -> tuple[tuple[float, float], tuple[float, float]]:
+def bounds(
+    n: int, x: float, top: float, step: float, half_width: float
+) -> tuple[tuple[float, float], tuple[float, float]]:
     """(x range, y range) that shows a legend of `n` entries and `half_width` either side."""
     return (x - half_width, x + half_width), (top - 0.4 * step, top + (n - 1 + 0.4 + NAME_OFFSET) * step)

@@ -77,23 +77,21 @@ class PostureGrid:
 def posture_grid(dataset: Dataset, report: Report | None) -> PostureGrid | None:
     """The grid the evaluation uses (see the module docstring); None if no joint varies."""
     config = report.table.quantizer if report is not None else {}
-    if config.get("name") == "grid" and config.get("lower") is not None and config.get("grid_shape"):
-        joints, lower, upper, shape = (config["varying_joints"], config["lower"], config["upper"], config["grid_shape"])
-    else:
+    if not (config.get("name") == "grid" and config.get("lower") is not None and config.get("grid_shape")):
         quantizer = GridQuantizer()
         try:
             quantizer.fit(dataset.joints())
         except BodyxError:
             return None  # nothing moves: there is no posture to show
-        assert quantizer.lower is not None and quantizer.upper is not None and quantizer.grid_shape is not None
-        joints, lower, upper, shape = (quantizer.varying_joints or [], quantizer.lower, quantizer.upper, quantizer.grid_shape)
+        config = quantizer.config()
+    joints = [int(j) for j in config["varying_joints"][:2]]
     names = dataset.joint_names
     return PostureGrid(
-        joints=tuple(int(j) for j in joints[:2]),
-        names=tuple(names[j] if j < len(names) else f"joint {j}" for j in joints[:2]),
-        lower=tuple(float(v) for v in lower[:2]),
-        upper=tuple(float(v) for v in upper[:2]),
-        shape=tuple(int(v) for v in shape[:2]),
+        joints=tuple(joints),
+        names=tuple(names[j] if j < len(names) else f"joint {j}" for j in joints),
+        lower=tuple(float(v) for v in config["lower"][:2]),
+        upper=tuple(float(v) for v in config["upper"][:2]),
+        shape=tuple(int(v) for v in config["grid_shape"][:2]),
     )
 
 
@@ -115,7 +113,8 @@ def log_static(rec: rr.RecordingStream, grid: PostureGrid) -> None:
 
 def _caption(grid: PostureGrid, axis: int) -> str:
     arrow = "→" if axis == 0 else "↓"
-    return f"{arrow} {grid.names[axis]} {grid.lower[axis]:+.2f} … {grid.upper[axis]:+.2f} rad, {grid.shape[axis]} cells"
+    span = f"{grid.lower[axis]:+.2f} … {grid.upper[axis]:+.2f} rad"
+    return f"{arrow} {grid.names[axis]} {span}, {grid.shape[axis]} cells"
 
 
 class PostureTrack:
@@ -126,7 +125,10 @@ class PostureTrack:
         self.recent: deque[np.ndarray] = deque(maxlen=RECENT_FRAMES)
         self.episode: int | None = None
 
-    def send(self, rec: rr.RecordingStream, times: list[rr.TimeColumn], joints: np.ndarray, episodes: np.ndarray) -> None:
+    def send(
+        self, rec: rr.RecordingStream, times: list[rr.TimeColumn], joints: np.ndarray, episodes: np.ndarray
+    ) -> None:
+        """The batch's postures (`joints`: (n, N) joint vectors, `episodes`: (n,) episode ids)."""
         positions = self.grid.positions(joints)
         rec.send_columns(CURRENT, times, rr.Points2D.columns(positions=positions))
         trails = []

@@ -109,7 +109,9 @@ def build_recording(
     return counts
 
 
-def stream_recording(args: argparse.Namespace, source: Source, voxel_m: float = 0.05, progress: bool = True) -> dict[str, int]:
+def stream_recording(
+    args: argparse.Namespace, source: Source, voxel_m: float = 0.05, progress: bool = True
+) -> dict[str, int]:
     """Send `source` where rerun's script options in `args` say (`rr.script_add_args`),
     exactly as rerun's examples do; with `--serve` this keeps serving until Ctrl-C."""
     rec = rr.script_setup(args, APPLICATION_ID, default_blueprint=source.blueprint())

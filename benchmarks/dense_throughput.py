@@ -1,0 +1,132 @@
+"""Dense pass vs centre-only pass on the same frames, and the dense pass's peak memory.
+
+    python benchmarks/dense_throughput.py                         # datasets/paper-seed0, 600 frames
+    python benchmarks/dense_throughput.py --dataset DIR --frames 1000
+
+1. Throughput, in one process on the same first N frames: the centre-only cell-table
+   pass (`build_cell_table`, the paper's four attributes at the centre region) against
+   the dense pass (`build_dense_table`: the same attributes on every 8x8 patch, one
+   stereo match of the whole image per frame). Alternated twice, the best of each kept
+   (the machine is shared). Target: dense <= 3x the centre pass.
+2. Memory: the dense pass on the first N and the first 2N frames, each in a fresh
+   process: peak resident memory (sampled every 2 ms) and the Python/numpy heap peak
+   (tracemalloc, a separate run). The pass streams: memory grows with posture cells x
+   patches, not frames. Target: < 1.2x for twice the frames.
+
+Prints a summary and writes it to reports/bench/dense_throughput.json.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from bodyx_eval.cells import build_cell_table  # noqa: E402
+from bodyx_eval.dataset import Dataset  # noqa: E402
+from bodyx_eval.dense.table import build_dense_table  # noqa: E402
+
+PAPER = ["disparity", "luminance", "chroma", "edge"]
+
+
+def timed(build, ds: Dataset, frames: int) -> float:
+    start = time.perf_counter()
+    build(ds, PAPER, max_frames=frames, min_visits=1, progress=False)
+    return time.perf_counter() - start
+
+
+def memory_child(path: str, frames: int, trace: bool) -> None:
+    """One dense pass in this fresh process; its memory figures (bytes) as JSON."""
+    import psutil
+
+    ds = Dataset.open(path, verify_checksums=False)
+    if trace:
+        import tracemalloc
+
+        build_dense_table(ds, PAPER, min_visits=1, progress=False, max_frames=8)   # first-use imports
+        tracemalloc.start()
+        table = build_dense_table(ds, PAPER, min_visits=1, progress=False, max_frames=frames)
+        print(json.dumps({"python_peak": tracemalloc.get_traced_memory()[1], "frames": table.n_frames}))
+        return
+    proc = psutil.Process()
+    baseline = proc.memory_info().rss
+    peak = baseline
+    done = threading.Event()
+
+    def sample() -> None:
+        nonlocal peak
+        while not done.is_set():
+            peak = max(peak, proc.memory_info().rss)
+            time.sleep(0.002)
+
+    sampler = threading.Thread(target=sample, daemon=True)
+    sampler.start()
+    table = build_dense_table(ds, PAPER, min_visits=1, progress=False, max_frames=frames)
+    done.set()
+    sampler.join()
+    print(json.dumps({"baseline": baseline, "peak": max(peak, proc.memory_info().rss), "frames": table.n_frames,
+                      "cells": table.n_cells, "keys": table.q}))
+
+
+def measure_memory(path: Path, frames: int, trace: bool = False) -> dict:
+    cmd = [sys.executable, __file__, "--memory-child", str(path), "--frames", str(frames)]
+    out = subprocess.run(cmd + (["--trace"] if trace else []), check=True, capture_output=True, text=True).stdout
+    return json.loads(out.strip().splitlines()[-1])
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--dataset", type=Path, default=ROOT / "datasets" / "paper-seed0")
+    parser.add_argument("--frames", type=int, default=600)
+    parser.add_argument("--out", type=Path, default=ROOT / "reports" / "bench" / "dense_throughput.json")
+    parser.add_argument("--memory-child", help=argparse.SUPPRESS)
+    parser.add_argument("--trace", action="store_true", help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.memory_child:
+        memory_child(args.memory_child, args.frames, args.trace)
+        return
+    ds = Dataset.open(args.dataset, verify_checksums=False)
+    frames = min(args.frames, ds.n_frames)
+    if 2 * frames > ds.n_frames:
+        raise SystemExit(f"{args.dataset}: {ds.n_frames} frames; the memory part needs 2 x {frames}")
+    print(f"dense vs centre pass on {args.dataset} ({ds.cameras['width']}x{ds.cameras['height']}, {frames} frames)")
+    timed(build_cell_table, ds, 16)   # warm the file cache and first-use imports
+    centre, dense = [], []
+    for _ in range(2):
+        centre.append(timed(build_cell_table, ds, frames))
+        dense.append(timed(build_dense_table, ds, frames))
+    ratio = min(dense) / min(centre)
+    print(f"  centre-only pass: {frames / min(centre):7.1f} frames/s (runs: {', '.join(f'{x:.1f} s' for x in centre)})")
+    print(f"  dense pass:       {frames / min(dense):7.1f} frames/s (runs: {', '.join(f'{x:.1f} s' for x in dense)})")
+    print(f"  ratio dense / centre: {ratio:.2f} (target <= 3)")
+    mib = 2.0**20
+    memory = {}
+    for label, n in (("N", frames), ("2N", 2 * frames)):
+        r = measure_memory(args.dataset, n)
+        r.update(measure_memory(args.dataset, n, trace=True))
+        memory[label] = r
+        print(f"  {n:5d} frames, {r['cells']} cells, {r['keys']} keys: peak RSS {r['peak'] / mib:7.1f} MiB "
+              f"(baseline {r['baseline'] / mib:.1f}); Python/numpy peak {r['python_peak'] / mib:7.1f} MiB")
+    growth = memory["2N"]["peak"] / memory["N"]["peak"]
+    live = memory["2N"]["python_peak"] / memory["N"]["python_peak"]
+    print(f"  frames x2 -> peak RSS x{growth:.3f}, Python/numpy peak x{live:.3f} (target < 1.2)")
+    summary = {"dataset": str(args.dataset.relative_to(ROOT) if args.dataset.is_relative_to(ROOT) else args.dataset),
+               "frames": frames, "centre_s": centre, "dense_s": dense, "ratio_dense_centre": ratio,
+               "memory": memory, "peak_rss_growth_2x": growth, "python_peak_growth_2x": live, "cpus": os.cpu_count()}
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = args.out.with_name(args.out.name + ".tmp")
+    tmp.write_text(json.dumps(summary, indent=2) + "\n")
+    os.replace(tmp, args.out)
+    print(f"  wrote {args.out}")
+
+
+if __name__ == "__main__":
+    os.environ.setdefault("PYTHONUNBUFFERED", "1")
+    main()
