@@ -190,14 +190,22 @@ class Disparity(Attribute):
         differ slightly from `evaluate`'s. Patches outside `grid_support` (the matcher's
         invalid left band) get NaN and are not failures. The match is kept on the frame
         for the frame's other stereo attributes with the same parameters (match_failure)."""
+        disparity, valid = self.disparity_image(frame)
+        values, failed = self._patch_values(grid.windows(disparity), grid.windows(valid))
+        support = self.grid_support(grid)
+        return np.where(support, values, np.nan)[:, None], failed & support
+
+    def disparity_image(self, frame: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+        """(H, W) disparity px and valid mask of the whole left image, one match per frame
+        (kept on the frame for its other stereo attributes with the same parameters).
+        Columns left of `num_disparities` + half a window are never valid."""
+        if self.num_disparities is None:
+            raise RuntimeError("disparity: call prepare(cameras, region) first or pass num_disparities")
         memo = frame.setdefault("_stereo_matches", {})
         key = tuple(sorted(self.params.items()))
         if key not in memo:
             memo[key] = self._match(frame_grey(frame, "left_rgb"), frame_grey(frame, "right_rgb"))
-        disparity, valid = memo[key]
-        values, failed = self._patch_values(grid.windows(disparity), grid.windows(valid))
-        support = self.grid_support(grid)
-        return np.where(support, values, np.nan)[:, None], failed & support
+        return memo[key]
 
     def grid_support(self, grid: PatchGrid) -> np.ndarray:
         """Patches wholly right of the band OpenCV leaves invalid: the leftmost
