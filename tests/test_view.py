@@ -11,7 +11,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+import rerun as rr
+import rerun.blueprint as rrb
 import rerun.chunk as rc
+import rerun.encodings as rre
 
 from bodyx_eval.ablation import AblationSettings, run_ablation
 from bodyx_eval.cells import CellTable
@@ -20,7 +23,7 @@ from bodyx_eval.cli import main
 from bodyx_eval.dataset import Dataset, sha256_file
 from bodyx_eval.report import write_report
 from bodyx_eval.report.figures import mosaic
-from bodyx_eval.view import build_recording
+from bodyx_eval.view import build_recording, frames, posture
 from bodyx_eval.view import evaluation as ev
 
 RERUN = Path(sys.executable).with_name("rerun")
@@ -41,15 +44,46 @@ def read_rrd(path: Path) -> dict[str, dict[str, list]]:
     return entities
 
 
-def blueprint_origins(path: Path) -> list[str]:
+def read_blueprint(path: Path) -> dict[str, dict[str, object]]:
+    """blueprint entity (without the leading /) -> column -> its value: a single component
+    as itself, a list-valued one (a container's contents) as the list."""
     reader = rc.RrdReader(path)
     (blueprint,) = reader.blueprints()
-    origins = []
+    parts: dict[str, dict[str, object]] = {}
     for chunk in reader.store(store=blueprint).stream():
         batch = chunk.to_record_batch()
-        if "ViewBlueprint:space_origin" in batch.schema.names:
-            origins += [row[0] for row in batch.column("ViewBlueprint:space_origin").to_pylist()]
-    return origins
+        for name in batch.schema.names:
+            if ":" in name:
+                (value,) = batch.column(name).to_pylist()
+                plural = name in ("ContainerBlueprint:contents", "ViewContents:query")
+                parts.setdefault(chunk.entity_path.lstrip("/"), {})[name] = value if plural else value[0]
+    return parts
+
+
+def blueprint_origins(path: Path) -> list[str]:
+    return [p["ViewBlueprint:space_origin"] for p in read_blueprint(path).values() if "ViewBlueprint:space_origin" in p]
+
+
+def root_container(parts: dict[str, dict[str, object]]) -> str:
+    import uuid
+
+    return f"container/{uuid.UUID(bytes=bytes(parts['viewport']['ViewportBlueprint:root_container']))}"
+
+
+def views_under(parts: dict[str, dict[str, object]], node: str) -> list[dict[str, object]]:
+    """Every view inside container or view `node`, depth first."""
+    if node.startswith("view/"):
+        return [parts[node]]
+    return [v for child in parts[node]["ContainerBlueprint:contents"] for v in views_under(parts, child)]
+
+
+def view_named(parts: dict[str, dict[str, object]], name: str) -> str:
+    (path,) = [k for k, p in parts.items() if k.startswith("view/") and p.get("ViewBlueprint:display_name") == name]
+    return path
+
+
+def rgba(packed: int) -> tuple[int, int, int, int]:
+    return tuple(int(packed).to_bytes(4, "big"))  # rerun packs colours as 0xRRGGBBAA
 
 
 @pytest.fixture(scope="module")
@@ -166,7 +200,7 @@ def test_evaluation_entities_match_the_report(rrd_data, report_dir):
     data = rrd_data
     columns, rows = table.grid_shape
     for attribute in table.attributes:
-        ((fmt,),) = data[f"/evaluation/variance/{attribute}"]["static:Image:format"]
+        ((fmt,),) = data[f"/evaluation/variance/{attribute}"]["static:DepthImage:format"]
         assert (fmt["width"], fmt["height"]) == (columns, rows)
     ((buffer,),) = data["/evaluation/correction_mosaic"]["static:Image:buffer"]
     np.testing.assert_array_equal(np.array(buffer, dtype=np.uint8), mosaic(table).ravel())
@@ -184,7 +218,8 @@ def test_evaluation_entities_match_the_report(rrd_data, report_dir):
     assert (np.array(truth) == ev.WORLD).sum() == (~table.is_body).sum()
     scatter = data["/evaluation/mixture/disparity-luminance"]
     assert len(scatter["static:Points2D:positions"][0]) == table.q
-    assert "/evaluation/mixture/disparity-luminance/boundary" in data or "/evaluation/mixture/disparity-luminance/means" in data
+    (means,) = data["/evaluation/mixture/disparity-luminance/means"]["static:Points2D:positions"]
+    assert len(means) == 2  # the tiny scene's mixture is fitted: a body and a world mean
     ((summary,),) = data["/evaluation/summary"]["static:TextDocument:text"]
     assert "disparity+luminance" in summary
 
@@ -192,9 +227,148 @@ def test_evaluation_entities_match_the_report(rrd_data, report_dir):
 def test_the_blueprint_lays_out_logged_entities(recording, rrd_data):
     entities = set(rrd_data)
     origins = blueprint_origins(recording)
-    assert "world" in origins and "joints" in origins and "evaluation/correction_mosaic" in origins
+    assert {"world", "joints", "posture", "legend/robot_parts", "evaluation/correction_mosaic"} <= set(origins)
     for origin in origins:
         assert f"/{origin}" in entities or any(e.startswith(f"/{origin}/") for e in entities), origin
+
+
+# ------------------------------------------------------- what a person sees on screen
+def test_dataset_and_evaluation_each_get_a_whole_window(recording):
+    parts = read_blueprint(recording)
+    root = parts[root_container(parts)]
+    assert root["ContainerBlueprint:container_kind"] == rrb.components.ContainerKind.Tabs.value
+    dataset, evaluation = root["ContainerBlueprint:contents"]
+    assert root["ContainerBlueprint:active_tab"] == dataset
+    assert (parts[dataset]["ContainerBlueprint:display_name"], parts[evaluation]["ContainerBlueprint:display_name"]) \
+        == ("dataset", "evaluation")  # fmt: skip
+    shown = {v["ViewBlueprint:space_origin"] for v in views_under(parts, dataset)}
+    assert {"world", "world/left_camera", "posture", "legend/robot_parts"} <= shown
+    assert not any(o.startswith("evaluation") for o in shown)
+    assert all(v["ViewBlueprint:space_origin"].startswith("evaluation") for v in views_under(parts, evaluation))
+    collapsed = rrb.components.PanelState.Collapsed.value
+    for panel in ("blueprint_panel", "selection_panel"):
+        assert parts[panel]["PanelBlueprint:state"] == collapsed
+    assert parts["time_panel"]["TimePanelBlueprint:state"] == collapsed
+
+
+def test_the_posture_grid_not_the_joint_plot_is_in_front(recording):
+    parts = read_blueprint(recording)
+    joints = view_named(parts, "joints (rad)")
+    (tabs,) = [p for p in parts.values() if joints in p.get("ContainerBlueprint:contents", [])]
+    assert tabs["ContainerBlueprint:container_kind"] == rrb.components.ContainerKind.Tabs.value
+    front = parts[tabs["ContainerBlueprint:active_tab"]]
+    assert front["ViewBlueprint:space_origin"] == "posture" and front["ViewBlueprint:class_identifier"] == "2D"
+
+
+def test_extracted_cell_views_have_short_distinct_titles(recording):
+    parts = read_blueprint(recording)
+    (grid,) = [k for k, p in parts.items() if p.get("ContainerBlueprint:display_name") == "extracted cells (paper)"]
+    titles = [v["ViewBlueprint:display_name"] for v in views_under(parts, grid)]
+    assert titles == ["truth", "disparity", "luminance", "disp+lum", "all four"]
+
+
+def test_variance_maps_are_colormapped_scalar_images(rrd_data, report_dir):
+    """Hovering a cell shows its z: each map is a float DepthImage with a colormap and a
+    fixed range (not pre-coloured RGB), with a colour bar of the same mapping under it."""
+    run = json.loads((report_dir / "run.json").read_text())
+    table = CellTable.load(report_dir / run["datasets"][0]["table"])
+    z = table.normalized()
+    for i, attribute in enumerate(table.attributes):
+        image = rrd_data[f"/evaluation/variance/{attribute}"]
+        assert "static:Image:buffer" not in image
+        assert image["static:DepthImage:colormap"] == [[rr.components.Colormap.Viridis.value]]
+        assert image["static:DepthImage:depth_range"] == [[[0.0, 1.0]]]
+        ((fmt,),) = image["static:DepthImage:format"]
+        assert fmt["channel_datatype"] == rre.ChannelDatatype.F32.value
+        ((buffer,),) = image["static:DepthImage:buffer"]
+        values = np.frombuffer(bytes(buffer), dtype=np.float32).reshape(fmt["height"], fmt["width"])
+        expected = ev.grid_image(table, z[:, i]).astype(np.float32)
+        np.testing.assert_array_equal(values, expected)  # NaN exactly where the grid has no cell
+        assert (f"/evaluation/variance/{attribute}/no_cell" in rrd_data) == bool(np.isnan(expected).any())
+        bar = rrd_data[f"/evaluation/variance/{attribute}/colour_bar"]
+        assert bar["static:DepthImage:colormap"] == image["static:DepthImage:colormap"]
+        assert bar["static:DepthImage:depth_range"] == image["static:DepthImage:depth_range"]
+
+
+def test_grid_positions_without_a_cell_are_drawn_as_no_cell(tmp_path):
+    """The viewer colours NaN like a value; an opaque 'no cell' mask covers exactly those."""
+    z = np.array([[0.0, 0.5, np.nan], [np.nan, 1.0, 0.25]])
+    out = tmp_path / "nan.rrd"
+    rec = rr.RecordingStream("bodyx_test")
+    rec.save(out)
+    ev.log_variance_map(rec, "evaluation/variance/x", z)
+    rec.flush()
+    rec.disconnect()
+    data = read_rrd(out)
+    ((buffer,),) = data["/evaluation/variance/x/no_cell"]["static:SegmentationImage:buffer"]
+    np.testing.assert_array_equal(np.array(buffer, dtype=np.uint8).reshape(z.shape),
+                                  np.where(np.isnan(z), ev.NO_VALUE, ev.NO_CELL))  # fmt: skip
+    assert ev.CLASSES[ev.NO_VALUE][1][3] == 255 and ev.CLASSES[ev.NO_CELL][1][3] == 0
+
+
+def test_the_mixture_plot_keeps_its_names_off_the_data(rrd_data, recording):
+    entity = "/evaluation/mixture/disparity-luminance"
+    for part, archetype in (("components", "LineStrips2D"), ("means", "Points2D"), ("boundary", "LineStrips2D")):
+        assert rrd_data[f"{entity}/{part}"][f"static:{archetype}:show_labels"] == [[False]]  # names on hover only
+    (legend,) = rrd_data[f"{entity}/legend/swatches"]["static:Points2D:positions"]
+    (names,) = rrd_data[f"{entity}/legend/names"]["static:Points2D:labels"]
+    assert {"body component: mean, 2σ", "world component: mean, 2σ", "world"} <= set(names)
+    (captions,) = rrd_data[f"{entity}/captions"]["static:Points2D:positions"]
+    square = ev.SCATTER_SCALE
+    outside = [x < 0 or x > square or y < 0 or y > square for x, y in captions + legend]
+    assert all(outside), "a legend entry or caption lies on the data"
+    parts = read_blueprint(recording)
+    view = view_named(parts, "z: disparity vs luminance")
+    bounds = parts[f"{view}/VisualBounds2D"]["VisualBounds2D:range"]
+    xs, ys = [x for x, _ in captions + legend] + [0, square], [y for _, y in captions + legend] + [0, square]
+    assert bounds["x_range"][0] < min(xs) and max(xs) < bounds["x_range"][1]
+    assert bounds["y_range"][0] < min(ys) and max(ys) < bounds["y_range"][1]
+
+
+def test_the_posture_is_a_point_on_the_cell_grid_every_frame(rrd_data, report_dir, tiny_dataset):
+    run = json.loads((report_dir / "run.json").read_text())
+    quantizer = CellTable.load(report_dir / run["datasets"][0]["table"]).quantizer
+    dataset = Dataset.open(tiny_dataset)
+    joints = dataset.joints()[:, quantizer["varying_joints"][:2]]
+    lower, upper, shape = (np.array(quantizer[k][:2], dtype=np.float64) for k in ("lower", "upper", "grid_shape"))
+    cells = np.clip(np.floor((joints - lower) / (upper - lower) * shape), 0, shape - 1)
+    current = rrd_data["/posture/current"]
+    assert sorted(current["frame"]) == list(range(dataset.n_frames))
+    for frame, points in zip(current["frame"], current["Points2D:positions"]):
+        (point,) = points
+        np.testing.assert_array_equal(np.minimum(np.floor(point), shape - 1), cells[frame])
+    (strips,) = rrd_data["/posture/grid"]["static:LineStrips2D:strips"]
+    assert len(strips) == (shape[0] + 1) + (shape[1] + 1)
+    (captions,) = rrd_data["/posture/axes"]["static:Points2D:labels"]
+    assert [c.split()[1] for c in captions] == [dataset.joint_names[j] for j in quantizer["varying_joints"][:2]]
+    # the few postures before, within the episode: none on an episode's first frame
+    starts = np.cumsum([0] + [int(s["rows"]) for s in sorted(dataset.shards, key=lambda s: s["episode"])])[:-1]
+    by_frame = {f: points[0] for f, points in zip(current["frame"], current["Points2D:positions"])}
+    recent = rrd_data["/posture/recent"]
+    for frame, points in zip(recent["frame"], recent["Points2D:positions"]):
+        start = max(s for s in starts if s <= frame)
+        assert points == [by_frame[f] for f in range(max(start, frame - posture.RECENT_FRAMES), frame)], frame
+
+
+def test_mask_classes_are_opaque_distinct_and_in_a_legend(rrd_data, tiny_dataset):
+    ((context,),) = rrd_data["/world"]["static:AnnotationContext:context"]
+    colours = {c["class_id"]: rgba(c["class_description"]["info"]["color"]) for c in context}
+    parts = Dataset.open(tiny_dataset).parts
+    assert set(colours) == {0, *parts}
+    assert all(colour[3] == 255 for colour in colours.values())
+    assert len(set(colours.values())) == len(colours)
+    assert max(colours[0][:3]) < 64  # the world is dark, so even a sliver of a part stands out
+    (swatches,) = rrd_data["/legend/robot_parts/swatches"]["static:Points2D:colors"]
+    assert [rgba(c) for c in swatches] == [colours[k] for k in sorted(colours)]
+    (names,) = rrd_data["/legend/robot_parts/names"]["static:Points2D:labels"]
+    assert names[0] == "world" and all(parts[k]["name"] in names[i + 1] for i, k in enumerate(sorted(parts)))
+    assert rrd_data["/world/left_camera/mask"]["static:SegmentationImage:opacity"] == [[1.0]]
+
+
+def test_joint_series_have_distinct_colours(rrd_data, tiny_dataset):
+    names = Dataset.open(tiny_dataset).joint_names
+    colours = [rrd_data[f"/joints/{name}"]["static:SeriesLines:colors"][0][0] for name in names]
+    assert len(set(colours)) == len(names)
 
 
 def test_subsets_keep_the_global_frame_numbers(tiny_dataset, tmp_path):
@@ -208,12 +382,30 @@ def test_subsets_keep_the_global_frame_numbers(tiny_dataset, tmp_path):
     assert set(data["/world/left_camera/rgb"]["episode"]) == {1}
     assert not any(e.startswith("/evaluation") for e in data)
     assert "evaluation" not in blueprint_origins(out)
+    parts = read_blueprint(out)
+    assert parts[root_container(parts)]["ContainerBlueprint:display_name"] == "dataset"  # no tabs without a report
+    assert len(data["/posture/current"]["Points2D:positions"]) == 7  # the grid is fitted on the dataset itself
 
 
-def test_cli_writes_the_recording_and_says_how_to_open_it(tiny_dataset, tmp_path, capsys):
+@pytest.mark.parametrize("flag", ["--out", "--save"])
+def test_cli_writes_the_recording_and_says_how_to_open_it(tiny_dataset, tmp_path, capsys, flag):
     out = tmp_path / "cli.rrd"
-    assert main(["view", str(tiny_dataset), "--out", str(out), "--max-frames", "5"]) == 0
+    assert main(["view", str(tiny_dataset), flag, str(out), "--max-frames", "5"]) == 0
     assert out.is_file() and f"rerun {out}" in capsys.readouterr().err
+    assert len(read_rrd(out)["/world/left_camera/rgb"]["frame"]) == 5
+
+
+@pytest.mark.filterwarnings("ignore:RRD file has no footer")
+def test_cli_streams_with_rerun_script_options(tiny_dataset, tmp_path):
+    """rerun's `--stdout`, like --connect/--serve/--spawn, goes through rr.script_setup;
+    piped to a file, it is a recording (no viewer or network involved)."""
+    out = tmp_path / "piped.rrd"
+    cli = Path(sys.executable).with_name("bodyx-eval")
+    with out.open("wb") as stdout:
+        done = subprocess.run([str(cli), "view", str(tiny_dataset), "--stdout", "--max-frames", "3"],
+                              stdout=stdout, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert sorted(read_rrd(out)["/world/left_camera/rgb"]["frame"]) == [0, 1, 2]
 
 
 # ------------------------------------------------------------------------- bad input
@@ -286,6 +478,20 @@ def test_a_truncated_recording_is_reported(recording, tmp_path):
 def test_bad_options_are_one_line(tiny_dataset, tmp_path, capsys, args, message):
     line = _fails([str(tiny_dataset), "--out", str(tmp_path / "x.rrd"), *args], capsys)
     assert message in line and not (tmp_path / "x.rrd").exists()
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--out", "x.rrd", "--save", "y.rrd"], "--out and --save: choose one destination"),
+    (["--out", "x.rrd", "--connect"], "--out and --connect: choose one destination"),
+    (["--serve", "--spawn"], "--serve and --spawn: choose one destination"),
+    (["--url", "rerun+http://127.0.0.1:9/proxy"], "needs --connect"),
+    (["--headless"], "--headless: no viewer would show the recording"),
+    (["--headless", "--spawn"], "--headless: no viewer would show the recording"),
+])  # fmt: skip
+def test_impossible_destinations_are_one_line(tiny_dataset, tmp_path, capsys, monkeypatch, args, message):
+    monkeypatch.chdir(tmp_path)
+    line = _fails([str(tiny_dataset), *args], capsys)
+    assert message in line and list(tmp_path.iterdir()) == []
 
 
 def test_an_output_that_is_not_rrd_is_refused(tiny_dataset, tmp_path, capsys):
