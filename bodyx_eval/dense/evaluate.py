@@ -172,6 +172,14 @@ def _scores(name: str, z: np.ndarray, table: CellTable, groups: np.ndarray | Non
     return scores, notes
 
 
+def shown_decisions(table: DenseTable, settings: DenseSettings, classifier: str = "paper") -> np.ndarray:
+    """(q,) the decisions the report's figures and the viewer show: `classifier` on the
+    last attribute subset (the paper's all four), the first failure policy, pooled."""
+    subset = list(settings.subsets[-1])
+    z = table.subset(subset, settings.failure_policies[0], settings.normalization, settings.seed, settings.min_valid)
+    return _scores(classifier, z, table, None, settings.seed, settings.max_fit)[0].predicted
+
+
 GROUP = ("scene", "method", "attributes", "classifier", "failure_policy")
 
 

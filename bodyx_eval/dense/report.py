@@ -9,6 +9,9 @@ agreement.
 """
 from __future__ import annotations
 
+import json
+import os
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -20,7 +23,7 @@ from matplotlib.patches import Patch
 from bodyx_eval.ablation import subset_label
 from bodyx_eval.cells import PostureCells
 from bodyx_eval.dataset import Dataset
-from bodyx_eval.dense.evaluate import METHODS, DenseSettings, _scores
+from bodyx_eval.dense.evaluate import METHODS, DenseSettings, shown_decisions
 from bodyx_eval.dense.masks import body_images, cell_masks
 from bodyx_eval.dense.run import DenseResult
 from bodyx_eval.dense.table import DenseTable
@@ -35,23 +38,25 @@ EXAMPLE_FRAMES = 4
 def write_dense_report(result: DenseResult, out: Path, figures: bool = True) -> list[Path]:
     out = Path(out)
     rows = pd.DataFrame(result.rows + result.aggregates)
-    written = [write_csv(out / "dense.csv", rows), write_text(out / "dense.md", dense_markdown(result))]
+    record = {"settings": asdict(result.settings),
+              "datasets": [{"name": n, "table": os.path.relpath(p, out)}
+                           for n, p in zip(result.datasets, result.dense_paths)]}
+    written = [write_csv(out / "dense.csv", rows), write_text(out / "dense.md", dense_markdown(result)),
+               write_text(out / "dense.json", json.dumps(record, indent=2) + "\n")]
     if figures and result.aggregates:
         agg = pd.DataFrame(result.aggregates)
         policy = result.settings.failure_policies[0]
         written.append(save_figure(_iou_figure(agg, result.settings, policy), out / "figures" / "iou-per-subset.png"))
         written.append(save_figure(_part_figure(agg, result.settings, policy), out / "figures" / "iou-per-part.png"))
         table = DenseTable.load(result.dense_paths[0])
-        subset = result.settings.subsets[-1]
-        z = table.subset(list(subset), policy, result.settings.normalization, result.settings.seed,
-                         result.settings.min_valid)
-        scores, _ = _scores(UNSUPERVISED, z, table, None, result.settings.seed, result.settings.max_fit)
+        decisions = shown_decisions(table, result.settings, UNSUPERVISED)
         name = result.datasets[0]
-        caption = f"{name}: `{UNSUPERVISED}` on {subset_label(subset)}, failures `{policy}`, dense (pooled)"
-        mosaic = _mosaic_figure(table, scores.predicted, caption)
+        caption = (f"{name}: `{UNSUPERVISED}` on {subset_label(result.settings.subsets[-1])}, failures `{policy}`, "
+                   f"dense (pooled)")
+        mosaic = _mosaic_figure(table, decisions, caption)
         if mosaic is not None:
             written.append(save_figure(mosaic, out / "figures" / f"body-image-{name}.png"))
-        written.append(save_figure(_frames_figure(table, scores.predicted, caption), out / "figures" / f"frames-{name}.png"))
+        written.append(save_figure(_frames_figure(table, decisions, caption), out / "figures" / f"frames-{name}.png"))
     return written
 
 
