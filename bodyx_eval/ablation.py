@@ -468,7 +468,8 @@ def _drain(queue: Queue, bar: tqdm) -> None:
             return
 
 
-SCORING_CODE = ("ablation.py", "classifiers", "metrics.py", "groundtruth.py", "dense")
+# dense/: the modules rows depend on (the report, the runner and the 3-D fusion do not change a row)
+SCORING_CODE = ("ablation.py", "classifiers", "metrics.py", "groundtruth.py", "dense/evaluate.py", "dense/masks.py")
 
 
 def scoring_code_version() -> str:

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
@@ -81,6 +81,18 @@ class DenseSettings:
         for what, value in (("--patch", self.patch), ("--stride", self.stride), ("--centre", self.centre)):
             if value < 1:
                 raise BodyxError(f"{what}: expected a positive number of pixels, got {value}")
+
+    @classmethod
+    def from_record(cls, record: dict[str, Any]) -> "DenseSettings":
+        """The settings a report recorded (`asdict` in dense.json: tuples became lists)."""
+        known = {f.name for f in fields(cls)}
+        values = {k: v for k, v in record.items() if k in known}
+        for name in ("attributes", "classifiers", "failure_policies"):
+            if name in values:
+                values[name] = tuple(values[name])
+        if "subsets" in values:
+            values["subsets"] = tuple(tuple(s) for s in values["subsets"])
+        return cls(**values)
 
     def table_build(self) -> dict[str, Any]:
         return {"dense": {"patch": self.patch, "stride": self.stride}, "attributes": list(self.attributes),

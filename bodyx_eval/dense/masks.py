@@ -66,6 +66,24 @@ def body_images(table: DenseTable, decisions: np.ndarray) -> np.ndarray:
     return np.where(masks[..., None], images, np.uint8(GREY))
 
 
+def mosaic(table: DenseTable, decisions: np.ndarray, scale: int = 4,
+           gap: int = 2) -> tuple[np.ndarray, np.ndarray] | None:
+    """(canvas (rows, cols, 3) uint8, origins (cells, 2) int: each cell's top-left (x, y)
+    on it): every posture cell's body image at 1/`scale` size at its place on a 2-D
+    posture grid, `gap` white pixels apart (white: no cell). None unless the grid is 2-D."""
+    shape = table.grid_shape
+    if shape is None or len(shape) != 2:
+        return None
+    images = body_images(table, decisions)[:, ::scale, ::scale]
+    h, w = images.shape[1:3]
+    coords = np.asarray(table.cell_coords[::table.patch_grid.n], dtype=np.int64)
+    origins = np.column_stack([coords[:, 0] * (w + gap), coords[:, 1] * (h + gap)])
+    canvas = np.full((shape[1] * (h + gap), shape[0] * (w + gap), 3), 255, dtype=np.uint8)
+    for (x, y), image in zip(origins, images):
+        canvas[y:y + h, x:x + w] = image
+    return canvas, origins
+
+
 class PixelTruth:
     """The pixel truth of a DenseTable's frames, summed per posture cell, once: robot and
     world visit counts per pixel, the boundary band, and each part group's counts."""

@@ -4,8 +4,9 @@ dense.md puts the three methods side by side for the paper's attribute sets (IoU
 interior and on the boundary band, the mean over datasets with a 95 % t interval, n
 stated), per part group, and the ceilings with a check that no unsupervised row beats the
 best supervised one; figures: IoU per subset and per part, a body-image mosaic over the
-posture grid, and example frames with the predicted mask, the true mask and their
-agreement.
+posture grid, example frames with the predicted mask, the true mask and their
+agreement, and the fused 3-D body beside the true robot (body3d.csv and a table: its
+accuracy, completeness and Chamfer distance against the reference fusions).
 """
 from __future__ import annotations
 
@@ -23,10 +24,12 @@ from matplotlib.patches import Patch
 from bodyx_eval.ablation import subset_label
 from bodyx_eval.cells import PostureCells
 from bodyx_eval.dataset import Dataset
+from bodyx_eval.dense.body3d import SOURCES, TAU_M, Body3D
 from bodyx_eval.dense.evaluate import METHODS, DenseSettings, shown_decisions
-from bodyx_eval.dense.masks import body_images, cell_masks
+from bodyx_eval.dense.masks import cell_masks, mosaic
 from bodyx_eval.dense.run import DenseResult
 from bodyx_eval.dense.table import DenseTable
+from bodyx_eval.metrics import mean_and_ci
 from bodyx_eval.report.io import save_figure, write_csv, write_text
 
 UNSUPERVISED = "paper"
@@ -39,10 +42,13 @@ def write_dense_report(result: DenseResult, out: Path, figures: bool = True) -> 
     out = Path(out)
     rows = pd.DataFrame(result.rows + result.aggregates)
     record = {"settings": asdict(result.settings),
-              "datasets": [{"name": n, "table": os.path.relpath(p, out)}
-                           for n, p in zip(result.datasets, result.dense_paths)]}
+              "datasets": [{"name": n, "table": os.path.relpath(p, out),
+                            "body3d": None if b is None else os.path.relpath(b, out)}
+                           for n, p, b in zip(result.datasets, result.dense_paths, result.body_paths)]}
     written = [write_csv(out / "dense.csv", rows), write_text(out / "dense.md", dense_markdown(result)),
                write_text(out / "dense.json", json.dumps(record, indent=2) + "\n")]
+    if result.bodies:
+        written.append(write_csv(out / "body3d.csv", pd.DataFrame(result.bodies)))
     if figures and result.aggregates:
         agg = pd.DataFrame(result.aggregates)
         policy = result.settings.failure_policies[0]
@@ -57,6 +63,10 @@ def write_dense_report(result: DenseResult, out: Path, figures: bool = True) -> 
         if mosaic is not None:
             written.append(save_figure(mosaic, out / "figures" / f"body-image-{name}.png"))
         written.append(save_figure(_frames_figure(table, decisions, caption), out / "figures" / f"frames-{name}.png"))
+        if result.body_paths and result.body_paths[0] is not None:
+            body = Body3D.load(result.body_paths[0])
+            written.append(save_figure(_body_figure(body, f"{name}: {caption.split(': ', 1)[1]}"),
+                                       out / "figures" / f"body3d-{name}.png"))
     return written
 
 
@@ -128,10 +138,39 @@ def dense_markdown(result: DenseResult) -> str:
                      f"| {_fmt(row, 'iou')} | {_fmt(row, 'iou_interior')} | {_fmt(row, 'iou_band')} "
                      f"| {_fmt(row, 'key_balanced_accuracy')} |")
     lines += ["", "† uses the labels (spatially grouped out-of-fold). " + ceiling_check(agg), ""]
+    lines += body_markdown(result)
     notes = sorted({str(x) for x in agg["note"] if isinstance(x, str) and x})
     if notes:
         lines += ["Notes from the fits:", ""] + [f"- {x}" for x in notes] + [""]
     return "\n".join(lines)
+
+
+def body_markdown(result: DenseResult) -> list[str]:
+    """The 3-D body table: per fused cloud, the mean over datasets with a 95 % t interval."""
+    if not result.bodies:
+        return ["## 3-D body", "", "No dataset's body is rigid in the base frame (the arm moves): no fusion.", ""]
+    bodies = pd.DataFrame(result.bodies)
+    n, frames = bodies["dataset"].nunique(), int(bodies["frames"].median())
+    lines = ["## 3-D body (fused in the base frame, scored against the URDF's surface)", "",
+             f"{frames} frames per dataset fused; n = {n} dataset(s). Distances in cm (accuracy: fused point → true "
+             f"surface; completeness: seen true point → fused cloud; Chamfer = their sum); shares within "
+             f"{TAU_M * 100:.0f} cm. `predicted` = the shown decisions (`{UNSUPERVISED}`, all four, "
+             f"`{result.settings.failure_policies[0]}`, dense pooled) with stereo depth; `truth-mask` = `left_mask` "
+             "with the same stereo depth (the reference: what stereo and visibility allow); "
+             "`truth-mask-simulator-depth` = `left_mask` with the simulator's depth (the placement check).", "",
+             "| cloud | points | accuracy (cm) | completeness (cm) | Chamfer (cm) | precision@τ | recall@τ |",
+             "|---|---|---|---|---|---|---|"]
+    for source in SOURCES:
+        sel = bodies[bodies["source"] == source]
+        if sel.empty:
+            continue
+        cells = [f"{sel['points'].mean():.0f}"]
+        for metric, scale in (("accuracy", 100), ("completeness", 100), ("chamfer", 100), ("precision_tau", 1),
+                              ("recall_tau", 1)):
+            mean, low, high, _ = mean_and_ci(sel[metric] * scale)
+            cells.append(f"{mean:.2f}" if np.isnan(low) else f"{mean:.2f} [{low:.2f}, {high:.2f}]")
+        lines.append(f"| {source} | " + " | ".join(cells) + " |")
+    return lines + [""]
 
 
 def ceiling_check(agg: pd.DataFrame, metric: str = "iou") -> str:
@@ -195,18 +234,12 @@ def _part_figure(agg: pd.DataFrame, s: DenseSettings, policy: str) -> Figure:
     return fig
 
 
-def _mosaic_figure(table: DenseTable, decisions: np.ndarray, caption: str, scale: int = 4) -> Figure | None:
-    """Every posture cell's body image (1/scale size) at its place on the posture grid."""
-    shape = table.grid_shape
-    if shape is None or len(shape) != 2:
+def _mosaic_figure(table: DenseTable, decisions: np.ndarray, caption: str) -> Figure | None:
+    """Every posture cell's body image at its place on the posture grid."""
+    made = mosaic(table, decisions)
+    if made is None:
         return None
-    images = body_images(table, decisions)[:, ::scale, ::scale]
-    h, w = images.shape[1:3]
-    gap = 2   # white lines between cells
-    coords = table.cell_coords[::table.patch_grid.n]
-    canvas = np.full((shape[1] * (h + gap), shape[0] * (w + gap), 3), 255, dtype=np.uint8)
-    for (col, row), image in zip(coords, images):
-        canvas[row * (h + gap):row * (h + gap) + h, col * (w + gap):col * (w + gap) + w] = image
+    canvas = made[0]
     fig = Figure(figsize=(12, 12 * canvas.shape[0] / canvas.shape[1] + 0.4))
     ax = fig.subplots()
     ax.imshow(canvas)
@@ -253,4 +286,29 @@ def _frames_figure(table: DenseTable, decisions: np.ndarray, caption: str) -> Fi
     fig.legend(handles=[Patch(color=np.array(c) / 255, label=n) for n, c in AGREEMENT.items()], loc="lower center",
                ncol=3, fontsize=8)
     fig.suptitle(caption, fontsize=9)
+    return fig
+
+
+def _body_figure(body: Body3D, caption: str, limit: int = 20000) -> Figure:
+    """The fused body beside the true robot, from the side (x-z) and from above (x-y)."""
+    fig = Figure(figsize=(12, 5))
+    rng = np.random.default_rng(0)
+
+    def thin(points: np.ndarray) -> np.ndarray:
+        return points if len(points) <= limit else points[rng.choice(len(points), limit, replace=False)]
+
+    surface = thin(body.surface)
+    for ax, (i, j, title) in zip(fig.subplots(1, 2), ((0, 2, "side (x, z)"), (0, 1, "top (x, y)"))):
+        ax.scatter(surface[:, i], surface[:, j], s=0.3, c="0.8", label="true robot (URDF)")
+        for source, colour in (("truth-mask", "#ff7f0e"), ("predicted", "#1f77b4")):
+            cloud = thin(body.clouds.get(source, np.zeros((0, 3))))
+            score = body.scores.get(source, {}).get("chamfer", np.nan)
+            ax.scatter(cloud[:, i], cloud[:, j], s=0.8, c=colour,
+                       label=f"fused, {source} (Chamfer {score * 100:.1f} cm)")
+        ax.set_aspect("equal")
+        ax.set_title(title, fontsize=9)
+        ax.set_xlabel("base x (m)")
+        ax.set_ylabel(f"base {'xyz'[j]} (m)")
+    fig.axes[0].legend(loc="upper left", fontsize=7, markerscale=8)
+    fig.suptitle(f"Fused 3-D body in the base frame, {body.frames} frames: {caption}", fontsize=9)
     return fig

@@ -1,6 +1,7 @@
 """A dense run over datasets: per dataset the centre table and the dense table (each
-cached under its key, like the ablation's), then every row of bodyx_eval.dense.evaluate.
-Datasets run in parallel, one per core, with one bar of frames read."""
+cached under its key, like the ablation's), then every row of bodyx_eval.dense.evaluate
+and the fused 3-D body of bodyx_eval.dense.body3d (each cached too). Datasets run in
+parallel, one per core, with one bar of frames read."""
 from __future__ import annotations
 
 import hashlib
@@ -26,9 +27,10 @@ from bodyx_eval.ablation import (
     plan_table,
     scoring_code_version,
 )
-from bodyx_eval.cells import cell_table_key
+from bodyx_eval.cells import cell_table_key, code_version
 from bodyx_eval.dataset import Dataset
-from bodyx_eval.dense.evaluate import DenseSettings, aggregate_dense, dense_rows
+from bodyx_eval.dense.body3d import FUSED_FRAMES, Body3D, RigidBodyError, body_rows, fuse_body
+from bodyx_eval.dense.evaluate import DenseSettings, aggregate_dense, dense_rows, shown_decisions
 from bodyx_eval.dense.table import DenseTable, build_dense_table
 from bodyx_eval.errors import BodyxError
 
@@ -41,13 +43,15 @@ class DensePlan:
     dense_path: Path
     dense_key: str
     rows_path: Path   # the dataset's scored rows, cached under the tables' keys, settings and scoring code
+    body_path: Path   # its fused 3-D body, cached under the same and the fusion's code
 
     @property
     def frames_to_read(self) -> int:
+        body = 0 if self.body_path.is_file() else min(FUSED_FRAMES, self.centre.frames)
         if self.rows_path.is_file():
-            return 0
+            return body + (0 if body == 0 or self.dense_path.is_file() else self.centre.frames)
         cached = (self.centre.table_path.is_file(), self.dense_path.is_file())
-        return self.centre.frames * sum(not c for c in cached)
+        return body + self.centre.frames * sum(not c for c in cached)
 
 
 @dataclass
@@ -57,6 +61,8 @@ class DenseResult:
     dense_paths: list[Path]
     rows: list[dict[str, Any]]
     aggregates: list[dict[str, Any]] = field(default_factory=list)
+    body_paths: list[Path | None] = field(default_factory=list)   # None: no 3-D body (the arm moves)
+    bodies: list[dict[str, Any]] = field(default_factory=list)    # bodyx_eval.dense.body3d.body_rows
 
 
 def centre_settings(settings: DenseSettings) -> AblationSettings:
@@ -72,9 +78,10 @@ def plan_dense(dataset_dir: Path, out: Path, settings: DenseSettings) -> DensePl
     key = cell_table_key(ds.manifest, centre.shard_formats, settings.table_build())
     ident = {"dense": key, "centre": centre.key, "settings": asdict(settings), "code": scoring_code_version()}
     rows = hashlib.sha256(json.dumps(ident, sort_keys=True, default=str).encode()).hexdigest()[:16]
+    body = hashlib.sha256((rows + code_version(["dense/body3d.py"])).encode()).hexdigest()[:16]
     label = dataset_label(dataset_dir)
     return DensePlan(centre, out / CACHE_DIR / f"{label}-{key}.dense.npz", key,
-                     out / CACHE_DIR / f"{label}-{rows}.rows.parquet")
+                     out / CACHE_DIR / f"{label}-{rows}.rows.parquet", out / CACHE_DIR / f"{label}-{body}.body3d.npz")
 
 
 def load_or_build_dense(plan: DensePlan, settings: DenseSettings,
@@ -94,21 +101,37 @@ def load_or_build_dense(plan: DensePlan, settings: DenseSettings,
 
 
 def _dense_task(plan: DensePlan, settings: DenseSettings,
-                on_frames: Callable[[int], None] | None = None) -> list[dict[str, Any]]:
-    """The dataset's rows: cached ones if scored under the same keys, settings and code
-    (scoring dense keys costs minutes per dataset), else built, scored and cached."""
-    if plan.rows_path.is_file():
+                on_frames: Callable[[int], None] | None = None) -> tuple[list[dict[str, Any]], Body3D | None]:
+    """The dataset's rows and 3-D body: cached ones if made under the same keys, settings
+    and code (scoring dense keys costs minutes per dataset), else built and cached. No
+    3-D body where the body is not rigid (bodyx_eval.dense.body3d)."""
+    rows = _cached_rows(plan.rows_path)
+    body = Body3D.load(plan.body_path) if plan.body_path.is_file() else None
+    if rows is not None and body is not None:
+        return rows, body
+    dense = load_or_build_dense(plan, settings, on_frames)
+    if rows is None:
+        centre = load_or_build_table(plan.centre, centre_settings(settings), on_frames)
+        rows = dense_rows(dense, centre, settings, scene=plan.centre.scene)
+        tmp = plan.rows_path.with_name(plan.rows_path.name + f".tmp-{os.getpid()}")
+        pd.DataFrame(rows).to_parquet(tmp)
+        os.replace(tmp, plan.rows_path)
+    if body is None:
         try:
-            return pd.read_parquet(plan.rows_path).to_dict("records")
+            body = fuse_body(dense, shown_decisions(dense, settings), on_frames=on_frames)
+        except RigidBodyError:
+            return rows, None
+        body.save(plan.body_path)
+    return rows, body
+
+
+def _cached_rows(path: Path) -> list[dict[str, Any]] | None:
+    if path.is_file():
+        try:
+            return pd.read_parquet(path).to_dict("records")
         except (OSError, ValueError):
             pass   # unreadable: scored again
-    centre = load_or_build_table(plan.centre, centre_settings(settings), on_frames)
-    dense = load_or_build_dense(plan, settings, on_frames)
-    rows = dense_rows(dense, centre, settings, scene=plan.centre.scene)
-    tmp = plan.rows_path.with_name(plan.rows_path.name + f".tmp-{os.getpid()}")
-    pd.DataFrame(rows).to_parquet(tmp)
-    os.replace(tmp, plan.rows_path)
-    return rows
+    return None
 
 
 def run_dense(dataset_dirs: Sequence[str | Path], out: str | Path, settings: DenseSettings,
@@ -122,8 +145,12 @@ def run_dense(dataset_dirs: Sequence[str | Path], out: str | Path, settings: Den
             plan.centre.table_path.unlink(missing_ok=True)
             plan.dense_path.unlink(missing_ok=True)
             plan.rows_path.unlink(missing_ok=True)
+            plan.body_path.unlink(missing_ok=True)
     total = sum(p.frames_to_read for p in plans)
     results = map_datasets(partial(_dense_task, settings=settings), plans, labels, total, workers, progress,
                            desc="dense")
-    rows = [row for rows in results for row in rows]
-    return DenseResult(settings, labels, [p.dense_path for p in plans], rows, aggregate_dense(rows))
+    rows = [row for rows, _ in results for row in rows]
+    bodies = [row for (_, body), label, plan in zip(results, labels, plans) if body is not None
+              for row in body_rows(body, label, plan.centre.scene)]
+    return DenseResult(settings, labels, [p.dense_path for p in plans], rows, aggregate_dense(rows),
+                       [p.body_path if body is not None else None for (_, body), p in zip(results, plans)], bodies)

@@ -10,24 +10,32 @@ Each top-level tab then gets the whole window:
   series sit in a tab behind it: of random postures they are a solid band);
 - "evaluation" (with a report): one tab per kind of evaluation map (observing variance
   per attribute, the correction mosaic, predicted vs true body cells per attribute set,
-  the mixture scatters) and the summary.
+  the mixture scatters) and the summary;
+- "dense body" (with a dense report): the predicted body over the left image beside the
+  true mask, their agreement with its legend, the body-image mosaic with the current
+  posture's cell framed, and the fused 3-D body beside the true robot.
 """
 from __future__ import annotations
 
+import rerun as rr
 import rerun.blueprint as rrb
 
-from bodyx_eval.view import evaluation, frames, posture
+from bodyx_eval.view import dense, evaluation, frames, posture
+from bodyx_eval.view.dense import DenseView
 from bodyx_eval.view.evaluation import Report
 from bodyx_eval.view.posture import PostureGrid
 
 LEFT, RIGHT = frames.CAMERAS["left"], frames.CAMERAS["right"]
-DATASET_TAB, EVALUATION_TAB = "dataset", "evaluation"
+DATASET_TAB, EVALUATION_TAB, DENSE_TAB = "dataset", "evaluation", "dense body"
 
 
-def layout(report: Report | None, grid: PostureGrid | None, n_mask_classes: int) -> rrb.Blueprint:
+def layout(report: Report | None, grid: PostureGrid | None, n_mask_classes: int,
+           dense_view: DenseView | None = None) -> rrb.Blueprint:
     """The default blueprint; `grid` None means the dataset has no posture to show."""
     dataset = _dataset_tab(report, grid, n_mask_classes)
-    root = rrb.Tabs(dataset, _evaluation_tab(report), active_tab=0) if report is not None else dataset
+    tabs = [dataset] + ([_evaluation_tab(report)] if report is not None else []) \
+        + ([_dense_tab(dense_view)] if dense_view is not None else [])
+    root = rrb.Tabs(*tabs, active_tab=0) if len(tabs) > 1 else dataset
     return rrb.Blueprint(
         root,
         rrb.BlueprintPanel(state="collapsed"),
@@ -42,7 +50,8 @@ def _dataset_tab(report: Report | None, grid: PostureGrid | None, n_mask_classes
     world = rrb.Spatial3DView(
         name="3D world",
         origin=frames.WORLD,
-        contents=["+ $origin/**", f"- {LEFT}/depth", f"- {LEFT}/mask", f"- {RIGHT}/mask"],
+        contents=["+ $origin/**", f"- {LEFT}/depth", f"- {LEFT}/mask", f"- {RIGHT}/mask", f"- {dense.PREDICTED}",
+                  f"- {dense.AGREEMENT}"],
     )
     x_range, y_range = frames.legend_bounds(n_mask_classes)
     legend = rrb.Spatial2DView(name="robot parts", origin=frames.LEGEND,
@@ -98,3 +107,28 @@ def _evaluation_view(entity: str, name: str) -> rrb.Spatial2DView:
         bounds = rrb.VisualBounds2D(x_range=x_range, y_range=y_range)
         return rrb.Spatial2DView(name=name, origin=entity, visual_bounds=bounds)
     return rrb.Spatial2DView(name=name, origin=entity)
+
+
+def _dense_tab(view: DenseView) -> rrb.Container:
+    x_range, y_range = dense.legend_bounds()
+    images = rrb.Vertical(
+        rrb.Horizontal(
+            rrb.Spatial2DView(name="predicted body", origin=LEFT, contents=[f"{LEFT}/rgb", dense.PREDICTED]),
+            rrb.Spatial2DView(name="true body", origin=LEFT, contents=[f"{LEFT}/rgb", f"{LEFT}/mask"],
+                              overrides={f"{LEFT}/mask": rr.SegmentationImage.from_fields(opacity=0.5)}),
+        ),
+        rrb.Horizontal(
+            rrb.Spatial2DView(name="agreement", origin=LEFT, contents=[dense.AGREEMENT]),
+            rrb.Spatial2DView(name="agreement colours", origin=dense.LEGEND,
+                              visual_bounds=rrb.VisualBounds2D(x_range=x_range, y_range=y_range)),
+            column_shares=[3, 2],
+        ),
+    )
+    right: list[rrb.View] = []
+    if view.canvas is not None:
+        right.append(rrb.Spatial2DView(name="body image per posture cell", origin=dense.MOSAIC))
+    if view.body is not None:
+        right.append(rrb.Spatial3DView(name="fused 3-D body (blue) and true robot (grey)", origin=dense.BODY))
+    if not right:
+        return rrb.Horizontal(images, name=DENSE_TAB)
+    return rrb.Horizontal(images, rrb.Vertical(*right), column_shares=[3, 2], name=DENSE_TAB)

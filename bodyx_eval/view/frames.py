@@ -41,6 +41,7 @@ from tqdm import tqdm
 from bodyx_eval.dataset import Dataset, decode_image
 from bodyx_eval.view import legend
 from bodyx_eval.view.pointcloud import depth_cloud
+from bodyx_eval.view.dense import DenseTrack
 from bodyx_eval.view.posture import PostureTrack
 
 WORLD = "world"
@@ -136,9 +137,10 @@ def log_frames(
     voxel_m: float = 0.05,
     progress: bool = True,
     posture: PostureTrack | None = None,
+    dense: DenseTrack | None = None,
 ) -> int:
-    """Send every selected frame (and, with `posture`, the posture on the cell grid);
-    returns the number of frames sent."""
+    """Send every selected frame (and, with `posture`, the posture on the cell grid; with
+    `dense`, its predicted body mask and agreement); returns the number of frames sent."""
     offsets = _global_offsets(dataset)
     episodes = None if episodes is None else list(episodes)
     total = sum(int(s["rows"]) for s in dataset.shards if episodes is None or int(s["episode"]) in episodes)
@@ -157,11 +159,11 @@ def log_frames(
         for batch in _batches(frames, BATCH_FRAMES):
             work = [pool.submit(prepare, frame) for frame in batch]
             if pending is not None:
-                sent += _send_batch(rec, *pending, offsets, left_to_right, dataset, posture)
+                sent += _send_batch(rec, *pending, offsets, left_to_right, dataset, posture, dense)
                 bar.update(len(pending[0]))
             pending = (batch, work)
         if pending is not None:
-            sent += _send_batch(rec, *pending, offsets, left_to_right, dataset, posture)
+            sent += _send_batch(rec, *pending, offsets, left_to_right, dataset, posture, dense)
             bar.update(len(pending[0]))
     return sent
 
@@ -182,6 +184,7 @@ def _send_batch(
     left_to_right: np.ndarray,
     dataset: Dataset,
     posture: PostureTrack | None,
+    dense: DenseTrack | None,
 ) -> int:
     """One `send_columns` per entity for the whole batch; returns the batch size."""
     prepared = [w.result() for w in work]
@@ -224,6 +227,8 @@ def _send_batch(
         rec.send_columns(joint_entity(name), times, rr.Scalars.columns(scalars=joints[:, j]))
     if posture is not None:
         posture.send(rec, times, joints, episode)
+    if dense is not None:
+        dense.send(rec, times, index, np.stack([f["left_mask"] for f in batch]) > 0)
     return len(batch)
 
 

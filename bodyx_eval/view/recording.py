@@ -20,7 +20,8 @@ import rerun.blueprint as rrb
 
 from bodyx_eval.dataset import Dataset
 from bodyx_eval.errors import BodyxError
-from bodyx_eval.view import blueprint, evaluation, frames, posture
+from bodyx_eval.view import blueprint, dense, evaluation, frames, posture
+from bodyx_eval.view.dense import DenseTrack, DenseView
 from bodyx_eval.view.evaluation import Report
 from bodyx_eval.view.posture import PostureGrid, PostureTrack
 
@@ -36,9 +37,10 @@ class Source:
     episodes: list[int] | None
     max_frames: int | None
     grid: PostureGrid | None
+    dense: DenseView | None = None
 
     def blueprint(self) -> rrb.Blueprint:
-        return blueprint.layout(self.report, self.grid, len(frames.mask_classes(self.dataset.parts)))
+        return blueprint.layout(self.report, self.grid, len(frames.mask_classes(self.dataset.parts)), self.dense)
 
 
 def open_source(
@@ -56,8 +58,18 @@ def open_source(
         unknown = sorted(set(episodes) - set(dataset.episodes))
         if unknown:
             raise BodyxError(f"{dataset.root}: no episode(s) {unknown}; the dataset has {dataset.episodes}")
-    report = evaluation.load_report(Path(results), dataset) if results is not None else None
-    return Source(dataset, report, episodes, max_frames, posture.posture_grid(dataset, report))
+    report, dense_view = _results(Path(results), dataset) if results is not None else (None, None)
+    return Source(dataset, report, episodes, max_frames, posture.posture_grid(dataset, report), dense_view)
+
+
+def _results(results: Path, dataset: Dataset) -> tuple[Report | None, DenseView | None]:
+    """An ablation report (run.json) and/or a dense report (dense.json, here or in
+    dense/): a report directory holds either or both; one is needed."""
+    record = dense.find_record(results) if results.is_dir() else None
+    if record is not None and not (results / "run.json").is_file():
+        return None, dense.load_dense_view(record, dataset)
+    report = evaluation.load_report(results, dataset)
+    return report, None if record is None else dense.load_dense_view(record, dataset)
 
 
 def log_source(rec: rr.RecordingStream, source: Source, voxel_m: float = 0.05, progress: bool = True) -> dict[str, int]:
@@ -69,9 +81,11 @@ def log_source(rec: rr.RecordingStream, source: Source, voxel_m: float = 0.05, p
     if source.grid is not None:
         posture.log_static(rec, source.grid)
         track = PostureTrack(source.grid)
+    logged = dense.log_static(rec, source.dense) if source.dense is not None else 0
     sent = frames.log_frames(rec, source.dataset, episodes=source.episodes, max_frames=source.max_frames,
-                             voxel_m=voxel_m, progress=progress, posture=track)  # fmt: skip
-    logged = evaluation.log_report(rec, source.report) if source.report is not None else 0
+                             voxel_m=voxel_m, progress=progress, posture=track,
+                             dense=None if source.dense is None else DenseTrack(source.dense))  # fmt: skip
+    logged += evaluation.log_report(rec, source.report) if source.report is not None else 0
     return {"frames": sent, "evaluation_entities": logged}
 
 
