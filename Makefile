@@ -76,6 +76,7 @@ bench: setup
 	$(PY) benchmarks/eval_throughput.py
 	$(PY) benchmarks/mixture_restarts.py
 	$(PY) benchmarks/sweep_overhead.py
+	$(PY) benchmarks/dense_throughput.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -29,6 +29,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from bodyx_eval.attributes import CentreRegion, get_attribute  # noqa: E402
 from bodyx_eval.cells import build_cell_table  # noqa: E402
 from bodyx_eval.dataset import Dataset  # noqa: E402
 from bodyx_eval.dense.table import build_dense_table  # noqa: E402
@@ -40,6 +41,19 @@ def timed(build, ds: Dataset, frames: int) -> float:
     start = time.perf_counter()
     build(ds, PAPER, max_frames=frames, min_visits=1, progress=False)
     return time.perf_counter() - start
+
+
+def stereo_alone(ds: Dataset, frames: int) -> float:
+    """Seconds per frame of the whole-image SGBM match alone (images decoded beforehand):
+    the part of the dense pass the centre pass, matching a small region, does not pay."""
+    matcher = get_attribute("disparity")
+    width, height = int(ds.cameras["width"]), int(ds.cameras["height"])
+    matcher.prepare(ds.cameras, CentreRegion.centred(width, height, 8))
+    decoded = list(ds.iter_frames(["left_rgb", "right_rgb"], max_frames=min(frames, 200)))
+    start = time.perf_counter()
+    for frame in decoded:
+        matcher.disparity_image(frame)
+    return (time.perf_counter() - start) / len(decoded)
 
 
 def memory_child(path: str, frames: int, trace: bool) -> None:
@@ -106,6 +120,9 @@ def main() -> None:
     print(f"  centre-only pass: {frames / min(centre):7.1f} frames/s (runs: {', '.join(f'{x:.1f} s' for x in centre)})")
     print(f"  dense pass:       {frames / min(dense):7.1f} frames/s (runs: {', '.join(f'{x:.1f} s' for x in dense)})")
     print(f"  ratio dense / centre: {ratio:.2f} (target <= 3)")
+    sgbm = min(stereo_alone(ds, frames) for _ in range(2))
+    print(f"  of which the whole-image SGBM match alone: {1000 * sgbm:.1f} ms/frame = "
+          f"{sgbm * frames / min(centre):.2f} x the whole centre pass")
     mib = 2.0**20
     memory = {}
     for label, n in (("N", frames), ("2N", 2 * frames)):
@@ -119,6 +136,7 @@ def main() -> None:
     print(f"  frames x2 -> peak RSS x{growth:.3f}, Python/numpy peak x{live:.3f} (target < 1.2)")
     summary = {"dataset": str(args.dataset.relative_to(ROOT) if args.dataset.is_relative_to(ROOT) else args.dataset),
                "frames": frames, "centre_s": centre, "dense_s": dense, "ratio_dense_centre": ratio,
+               "sgbm_ms_per_frame": 1000 * sgbm, "sgbm_over_centre_pass": sgbm * frames / min(centre),
                "memory": memory, "peak_rss_growth_2x": growth, "python_peak_growth_2x": live, "cpus": os.cpu_count()}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     tmp = args.out.with_name(args.out.name + ".tmp")

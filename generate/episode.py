@@ -17,6 +17,7 @@ from generate.postures import head_posture
 from generate.robot import ARM_JOINTS, arm_limits, link_parents
 from generate.scene import Scene
 from generate.world import sample_world
+from generate.lifecycle import die_with_parent
 from generate.writers import writers
 from generate.writers.base import ShardContext, ShardInfo
 
@@ -27,7 +28,7 @@ PIPELINE = 4  # frames rendered ahead of the encoder
 def encoder() -> ProcessPoolExecutor:
     """An encoder process for one episode, forked (and warmed up) before this episode's
     PyBullet client exists, so the child inherits no live renderer."""
-    pool = ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("fork"))
+    pool = ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("fork"), initializer=die_with_parent)
     pool.submit(int).result()
     return pool
 

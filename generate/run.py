@@ -1,11 +1,13 @@
-"""A generation run: check the output directory, write assets, render episodes in a
-process pool (one PyBullet client per episode), keep a resume record, write the manifest.
+"""A generation run: check and lock the output directory, write assets, render episodes
+in a process pool (one PyBullet client per episode), keep a resume record, write the
+manifest. The pool's workers die with the run, however it ends (generate.lifecycle).
 """
 from __future__ import annotations
 
 import json
 import multiprocessing as mp
 import os
+import signal
 import sys
 import time
 from collections.abc import Callable
@@ -13,12 +15,14 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import asdict
 from pathlib import Path
 
+import psutil
 from tqdm import tqdm
 
 from generate import seeds
 from generate.assets import write_assets
 from generate.config import ConfigError, GeneratorConfig
 from generate.episode import EpisodeResult, generate_episode
+from generate.lifecycle import LOCK, DatasetLock, die_with_parent, ignore_interrupts
 from generate.manifest import MANIFEST, PROGRESS, config_hash, header, write_json_atomic
 from generate.robot import JOINT_ORDER
 from generate.scene import probe_egl
@@ -33,7 +37,7 @@ def check_output(out: Path, resume: bool) -> dict | None:
     """Refuse directories that hold something else; return the resume record if resuming."""
     if out.exists() and not out.is_dir():
         raise OutputError(f"--out '{out}' exists and is not a directory")
-    entries = set(os.listdir(out)) if out.exists() else set()
+    entries = set(os.listdir(out)) - {LOCK} if out.exists() else set()
     record = None
     for name in (PROGRESS, MANIFEST):
         if name in entries:
@@ -91,13 +95,22 @@ def _kept_shards(out: Path, record: dict | None, cfg: GeneratorConfig) -> dict[i
     return kept
 
 
-def _worker_init() -> None:
-    # Workers print nothing on stdout (the EGL plugin writes there from C).
-    os.dup2(2, 1)
+_frames_queue = None   # a worker's end of the parent's queue (set by _worker_init)
 
 
-def _run_episode(cfg, root, episode, renderer, head, queue) -> EpisodeResult:
-    return generate_episode(cfg, root, episode, renderer, head, on_frame=lambda: queue.put(1))
+def _worker_init(queue) -> None:
+    """A worker's start: it dies with the parent, leaves Ctrl-C to it, and tells it its
+    pid (so the parent can stop it at once: the pool itself would first drain its work)."""
+    global _frames_queue
+    die_with_parent()
+    ignore_interrupts()
+    os.dup2(2, 1)   # workers print nothing on stdout (the EGL plugin writes there from C)
+    _frames_queue = queue
+    queue.put(("pid", os.getpid()))
+
+
+def _run_episode(cfg, root, episode, renderer, head) -> EpisodeResult:
+    return generate_episode(cfg, root, episode, renderer, head, on_frame=lambda: _frames_queue.put(1))
 
 
 def generate(cfg: GeneratorConfig, out: Path, workers: int = 1, resume: bool = False,
@@ -107,12 +120,25 @@ def generate(cfg: GeneratorConfig, out: Path, workers: int = 1, resume: bool = F
     display (a sweep's bar fed from many datasets)."""
     t0 = time.perf_counter()
     record = check_output(out, resume)
+    with DatasetLock(out, OutputError):
+        head, episodes = _render(cfg, out, record, workers, progress, on_frames)
+        manifest = _manifest(head, episodes, time.perf_counter() - t0)
+        write_json_atomic(out / MANIFEST, manifest)
+        (out / PROGRESS).unlink(missing_ok=True)
+        (out / LOCK).unlink(missing_ok=True)   # a finished dataset keeps no lock file
+    return manifest
+
+
+def _render(cfg: GeneratorConfig, out: Path, record: dict | None, workers: int, progress: bool,
+            on_frames: Callable[[int], None] | None) -> tuple[dict, dict[int, dict]]:
+    """The manifest's header and every episode's shards and statistics: kept ones, and the rest rendered in a pool
+    that is terminated (not drained) if anything, Ctrl-C included, interrupts it."""
     kept = _kept_shards(out, record, cfg)
     renderer = resolve_renderer(cfg.renderer)
     if record and record.get("pybullet", {}).get("renderer") not in (None, renderer):
         raise OutputError(f"--out '{out}' was rendered with '{record['pybullet']['renderer']}', "
                           f"this machine gives '{renderer}'; images would differ")
-    for stale in list(out.rglob("*.tmp")):
+    for stale in list(out.rglob("*.tmp")):   # a dead run's: the lock says no live run owns them
         stale.unlink()
     robot, textures = write_assets(cfg, out, seeds.robot_seed(cfg.seed))
     head = header(cfg, robot, list(JOINT_ORDER), renderer, textures)
@@ -122,6 +148,18 @@ def generate(cfg: GeneratorConfig, out: Path, workers: int = 1, resume: bool = F
     def save_progress() -> None:
         write_json_atomic(out / PROGRESS, {**head, "episodes": {str(k): v for k, v in sorted(episodes.items())}})
 
+    workers_pids: set[int] = set()
+
+    def count(queue) -> None:
+        while not queue.empty():
+            n = queue.get()
+            if isinstance(n, tuple):
+                workers_pids.add(n[1])
+                continue
+            bar.update(n)
+            if on_frames is not None:
+                on_frames(n)
+
     save_progress()
     total = cfg.episodes * cfg.frames_per_episode
     bar = tqdm(total=total, initial=len(kept) * cfg.frames_per_episode, unit="frame", desc="generate",
@@ -129,28 +167,55 @@ def generate(cfg: GeneratorConfig, out: Path, workers: int = 1, resume: bool = F
     ctx = mp.get_context("spawn")
     try:
         if todo:
-            with ctx.Manager() as manager, ProcessPoolExecutor(
-                    max_workers=max(1, min(workers, len(todo))), mp_context=ctx, initializer=_worker_init) as pool:
-                queue = manager.Queue()  # one item per written frame, for the progress bar
-                futures = {pool.submit(_run_episode, cfg, out, e, renderer, head, queue) for e in todo}
+            queue = ctx.Queue()   # one item per written frame (the progress bar), and the workers' pids
+            pool = ProcessPoolExecutor(max_workers=max(1, min(workers, len(todo))), mp_context=ctx,
+                                       initializer=_worker_init, initargs=(queue,))
+            try:
+                futures = {pool.submit(_run_episode, cfg, out, e, renderer, head) for e in todo}
                 while futures:
                     done, futures = wait(futures, timeout=0.2, return_when=FIRST_COMPLETED)
-                    while not queue.empty():
-                        n = queue.get()
-                        bar.update(n)
-                        if on_frames is not None:
-                            on_frames(n)
+                    count(queue)
                     for fut in done:
                         res = fut.result()
                         episodes[res.episode] = {"shards": [asdict(s) for s in res.shards], "frames": res.frames,
                                                  "body_at_centre": res.body_at_centre}
                         save_progress()
+            except BaseException:
+                count(queue)
+                _stop(workers_pids)   # now, not after the queued episodes: their shards stay .tmp
+                pool.shutdown(wait=True, cancel_futures=True)
+                raise
+            pool.shutdown(wait=True)
+            count(queue)
     finally:
         bar.close()
+    return head, episodes
+
+
+def _stop(pids: set[int]) -> None:
+    """SIGKILL the workers (their encoders follow: generate.lifecycle.die_with_parent):
+    those that reported their pid, and any spawned child that had not yet (an interrupt in
+    the pool's first second). The spawn context's resource tracker is left alone."""
+    spawned = {c.pid for c in psutil.Process().children() if "spawn_main" in " ".join(_cmdline(c))}
+    for pid in pids | spawned:
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+
+
+def _cmdline(process: psutil.Process) -> list[str]:
+    try:
+        return process.cmdline()
+    except psutil.Error:
+        return []
+
+
+def _manifest(head: dict, episodes: dict[int, dict], seconds: float) -> dict:
     shards = [s for e in sorted(episodes) for s in episodes[e]["shards"]]
     frames = sum(episodes[e]["frames"] for e in episodes)
     hits = sum(episodes[e]["body_at_centre"] for e in episodes)
-    manifest = {
+    return {
         **head,
         "shards": shards,
         "totals": {
@@ -159,10 +224,6 @@ def generate(cfg: GeneratorConfig, out: Path, workers: int = 1, resume: bool = F
             "bytes": sum(s["bytes"] for s in shards),
             "body_at_centre_share": hits / frames if frames else 0.0,
             "per_episode_body_at_centre": {str(e): episodes[e]["body_at_centre"] for e in sorted(episodes)},
-            "seconds": round(time.perf_counter() - t0, 3),
+            "seconds": round(seconds, 3),
         },
     }
-    write_json_atomic(out / MANIFEST, manifest)
-    (out / PROGRESS).unlink(missing_ok=True)
-    return manifest
-

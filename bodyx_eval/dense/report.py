@@ -290,7 +290,8 @@ def _frames_figure(table: DenseTable, decisions: np.ndarray, caption: str) -> Fi
 
 
 def _body_figure(body: Body3D, caption: str, limit: int = 20000) -> Figure:
-    """The fused body beside the true robot, from the side (x-z) and from above (x-y)."""
+    """The fused body beside the true robot, from the side (x-z) and from above (x-y),
+    the axes fitted to the robot (points outside are off the plot, not off the score)."""
     fig = Figure(figsize=(12, 5))
     rng = np.random.default_rng(0)
 
@@ -305,6 +306,9 @@ def _body_figure(body: Body3D, caption: str, limit: int = 20000) -> Figure:
             score = body.scores.get(source, {}).get("chamfer", np.nan)
             ax.scatter(cloud[:, i], cloud[:, j], s=0.8, c=colour,
                        label=f"fused, {source} (Chamfer {score * 100:.1f} cm)")
+        margin = 0.3   # axes fitted to the robot: a far stray voxel would shrink it to a dot
+        ax.set_xlim(body.surface[:, i].min() - margin, body.surface[:, i].max() + margin)
+        ax.set_ylim(body.surface[:, j].min() - margin, body.surface[:, j].max() + margin)
         ax.set_aspect("equal")
         ax.set_title(title, fontsize=9)
         ax.set_xlabel("base x (m)")
