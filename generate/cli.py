@@ -42,7 +42,7 @@ def config_from_args(args: argparse.Namespace):
         overrides[key.strip()] = value.strip()
     flags = {"seed": args.seed, "episodes": args.episodes, "frames_per_episode": args.frames_per_episode,
              "camera.width": args.width, "camera.height": args.height, "renderer": args.renderer,
-             "formats": args.format.split(",") if args.format else None}
+             "formats": None if args.format is None else [f.strip() for f in args.format.split(",")]}
     overrides.update({k: v for k, v in flags.items() if v is not None})
     file_values = load_toml(args.config) if args.config else None
     return build_config(args.preset, file_values, overrides)

@@ -7,6 +7,7 @@ change fields, never add behaviour.
 from __future__ import annotations
 
 import dataclasses
+import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -152,8 +153,8 @@ def _coerce(key: str, value: Any, typ: Any) -> Any:
                 raise TypeError
             return int(value)
         if typ is float:
-            if isinstance(value, bool):
-                raise TypeError
+            if isinstance(value, bool) or not math.isfinite(float(value)):
+                raise TypeError   # inf/nan would reach the manifest as Infinity/NaN: not JSON
             return float(value)
         if typ is str:
             return str(value)
@@ -178,7 +179,7 @@ def _type_name(typ: Any) -> str:
         if len(args) == 2 and args[1] is Ellipsis:
             return f"a list of {args[0].__name__}"
         return f"a list of {len(args)} numbers"
-    return {bool: "true/false", int: "an integer", float: "a number", str: "a string"}[typ]
+    return {bool: "true/false", int: "an integer", float: "a finite number", str: "a string"}[typ]
 
 
 def _parse_scalar_or_list(text: str) -> Any:
@@ -230,6 +231,12 @@ def load_toml(path: Path) -> dict[str, Any]:
             return flatten(tomllib.load(f))
     except FileNotFoundError:
         raise ConfigError(f"config file '{path}' does not exist") from None
+    except IsADirectoryError:
+        raise ConfigError(f"config file '{path}' is a directory; expected a TOML file") from None
+    except OSError as exc:
+        raise ConfigError(f"config file '{path}' cannot be read ({exc.strerror})") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"config file '{path}': not UTF-8 text; expected a TOML file") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"config file '{path}': not valid TOML ({exc})") from None
 
@@ -269,6 +276,7 @@ def validate(cfg: GeneratorConfig) -> None:
     need(cfg.renderer in RENDERERS, "renderer", "one of " + ", ".join(RENDERERS))
     need(len(cfg.formats) > 0 and all(f in FORMATS for f in cfg.formats), "formats",
          "a list of " + ", ".join(FORMATS))
+    need(len(set(cfg.formats)) == len(cfg.formats), "formats", "each format at most once")
     t = cfg.texture
     need(0.5 <= t.fine_element_px <= 64, "texture.fine_element_px", "pixels in 0.5..64")
     need(2 <= t.coarse_block_px <= 2048, "texture.coarse_block_px", "pixels in 2..2048")

@@ -20,10 +20,12 @@ PROGRESS = ".progress.json"
 
 
 def write_json_atomic(path: Path, data: Any) -> None:
-    """Write JSON to a temporary file, fsync, then rename over `path`."""
+    """Write JSON to a temporary file, fsync, then rename over `path`. Strict JSON: a
+    non-finite number (Infinity/NaN, which other readers reject) raises instead."""
     tmp = path.with_name(path.name + ".tmp")
+    text = json.dumps(data, indent=2, allow_nan=False)
     with open(tmp, "w") as f:
-        json.dump(data, f, indent=2)
+        f.write(text)
         f.write("\n")
         f.flush()
         os.fsync(f.fileno())

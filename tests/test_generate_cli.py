@@ -102,11 +102,29 @@ def _fails(args, tmp_path) -> str:
     (["--format", "csv"], "formats"),
     (["--workers", "0"], "--workers"),
     (["--set", "world.n_objects=many"], "expected an integer"),
+    (["--format", "parquet,parquet"], "each format at most once"),
+    (["--format", ""], "formats"),
+    (["--set", "noise.sensor_sigma=inf"], "expected a finite number, got inf"),
+    (["--set", "camera.baseline=nan"], "expected a finite number, got nan"),
 ])
 def test_bad_input_is_one_line_exit_2(args, expect, tmp_path):
     out = tmp_path / "never"
     line = _fails(["--out", str(out), *args], tmp_path)
     assert expect in line
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("kind, expect", [("directory", "is a directory"), ("latin-1", "not UTF-8"),
+                                          ("missing", "does not exist")])
+def test_a_config_file_that_is_not_toml_text_is_one_line(kind, expect, tmp_path):
+    config = tmp_path / "config.toml"
+    if kind == "directory":
+        config.mkdir()
+    elif kind == "latin-1":
+        config.write_bytes("[world]\n# größe\n".encode("latin-1"))
+    out = tmp_path / "never"
+    line = _fails(["--config", str(config), "--out", str(out)], tmp_path)
+    assert expect in line and str(config) in line
     assert not out.exists()
 
 
