@@ -474,6 +474,8 @@ def test_a_truncated_recording_is_reported(recording, tmp_path):
     (["--max-frames", "0"], "--max-frames 0"),
     (["--episodes", "7"], "no episode(s) [7]"),
     (["--episodes", "a,b"], "--episodes 'a,b'"),
+    (["--voxel", "-1"], "--voxel -1.0: expected a voxel size"),
+    (["--voxel", "nan"], "--voxel nan: expected a voxel size"),
 ])  # fmt: skip
 def test_bad_options_are_one_line(tiny_dataset, tmp_path, capsys, args, message):
     line = _fails([str(tiny_dataset), "--out", str(tmp_path / "x.rrd"), *args], capsys)

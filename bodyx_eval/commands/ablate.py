@@ -12,6 +12,7 @@ from bodyx_eval.attributes import ATTRIBUTES
 from bodyx_eval.classifiers import classifier_names
 from bodyx_eval.errors import BodyxError
 from bodyx_eval.report import write_report
+from bodyx_eval.report.io import check_report_dir
 from bodyx_eval.variance import DEFAULT_MIN_VALID, FAILURE_POLICIES, NORMALIZATIONS
 
 
@@ -81,6 +82,7 @@ def run(args: argparse.Namespace) -> int:
         normalizations=tuple(args.normalizations), min_valid=args.min_valid,
         build=build_options(centre=args.centre, first_episodes=args.first_episodes),
     )
+    check_report_dir(args.out)
     n_subsets = len(attribute_subsets(settings.attributes))
     print(f"ablate: {len(args.datasets)} dataset(s) x {n_subsets} attribute subsets x "
           f"{len(settings.classifiers)} classifiers x {len(settings.failure_policies)} failure policies x "

@@ -10,6 +10,7 @@ from bodyx_eval.attributes import PAPER_ATTRIBUTES
 from bodyx_eval.commands.ablate import _quantizer
 from bodyx_eval.dense.evaluate import DENSE_CLASSIFIERS, DenseSettings
 from bodyx_eval.errors import BodyxError
+from bodyx_eval.report.io import check_report_dir
 from bodyx_eval.variance import FAILURE_POLICIES, NORMALIZATIONS
 
 
@@ -54,6 +55,7 @@ def run(args: argparse.Namespace) -> int:
         stride=args.stride, quantizer=_quantizer(args.quantizer), seed=args.seed, max_frames=args.max_frames,
         max_fit=args.max_fit,
     )
+    check_report_dir(args.out)
     print(f"dense: {len(args.datasets)} dataset(s), {args.patch}px patches every {args.stride}px, "
           f"{len(settings.classifiers)} classifiers x {len(settings.failure_policies)} failure policies -> {args.out}",
           file=sys.stderr)

@@ -9,6 +9,7 @@ Exactly one destination: a combination is refused in one line, before anything i
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 
 import rerun as rr  # for its script options only: the recording's heavy modules load in `run`
@@ -43,6 +44,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from bodyx_eval.view import recording  # open3d and the evaluation code load only for this command
 
+    if not math.isfinite(args.voxel) or args.voxel < 0:
+        raise BodyxError(f"--voxel {args.voxel}: expected a voxel size in metres >= 0 (0: no downsampling)")
     out = _file_destination(args)
     episodes = _episodes(args.episodes)
     if out is not None:

@@ -7,6 +7,28 @@ from pathlib import Path
 import pandas as pd
 from matplotlib.figure import Figure
 
+from bodyx_eval.errors import BodyxError
+
+
+def check_report_dir(out: Path, option: str = "--out") -> Path:
+    """Refuse, before any frame is read, a report directory that cannot be one: a file, a
+    dataset directory (its manifest.json beside a report's files), or a place this
+    process cannot write. Creates the directory; one BodyxError line otherwise."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise BodyxError(f"{option} {out}: exists and is not a directory; expected a report directory")
+    if (out / "manifest.json").is_file():
+        raise BodyxError(f"{option} {out}: is a dataset directory (it has manifest.json); "
+                         f"write the report elsewhere, e.g. reports/NAME")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / f".write-test-{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise BodyxError(f"{option} {out}: cannot write there ({exc.strerror})") from None
+    return out
+
 
 def _tmp(path: Path) -> Path:
     return path.with_name(f".{path.name}.tmp-{os.getpid()}")
