@@ -2,6 +2,10 @@
 
 `Dataset.open` stops at the first problem because a run cannot continue; `verify_dataset`
 goes on and lists them all, because someone repairing a dataset wants the whole list.
+
+Without `deep`, a shard's images are decoded on its first row only (CHECKED says what is
+checked); `deep` decodes every image cell of every row and checks each one's dtype,
+channels, size and (masks) part values, which reads the whole dataset.
 """
 
 from __future__ import annotations
@@ -29,6 +33,11 @@ from bodyx_eval.dataset import (
 from bodyx_eval.errors import BodyxError
 
 SCHEMA_METADATA_KEY = b"bodyx.schema_version"
+CHECKED = ("the manifest's keys, schema version, shard list and totals; every shard's size, sha256, "
+           "columns and types, schema metadata, row count, episode/frame order; the images of each "
+           "shard's first row; robot.urdf's sha256")
+DEEP_CHECKED = "and every image of every row (dtype, channels, size, mask part values)"
+MAX_DEEP_PROBLEMS = 10   # per shard: a systematically broken shard does not flood the list
 
 
 def parquet_schema(n_joints: int) -> dict[str, pa.DataType]:
@@ -44,8 +53,9 @@ def parquet_schema(n_joints: int) -> dict[str, pa.DataType]:
     }
 
 
-def verify_dataset(path: str | Path, progress: bool = False) -> list[str]:
-    """Every problem found (one line each, naming the file); an empty list means the dataset is sound."""
+def verify_dataset(path: str | Path, progress: bool = False, deep: bool = False) -> list[str]:
+    """Every problem found (one line each, naming the file); an empty list means the
+    dataset is sound as far as CHECKED (and with `deep`, DEEP_CHECKED) goes."""
     root = Path(path)
     try:
         manifest = read_manifest(root)
@@ -65,7 +75,7 @@ def verify_dataset(path: str | Path, progress: bool = False) -> list[str]:
         shards = [s for s in shards if isinstance(s, dict) and all(k in s for k in ("path", "format", "episode"))]
         problems += _check_shard_list(shards, manifest, manifest_path)
         for shard in tqdm(shards, desc="verify", unit="shard", file=sys.stderr, disable=not progress):
-            problems += _check_shard(root, shard, manifest)
+            problems += _check_shard(root, shard, manifest, deep)
     problems += _check_robot_files(root, manifest, manifest_path)
     return problems
 
@@ -90,7 +100,7 @@ def _check_shard_list(shards: list[dict[str, Any]], manifest: dict[str, Any], wh
     return problems
 
 
-def _check_shard(root: Path, shard: dict[str, Any], manifest: dict[str, Any]) -> list[str]:
+def _check_shard(root: Path, shard: dict[str, Any], manifest: dict[str, Any], deep: bool = False) -> list[str]:
     file = root / shard["path"]
     if not file.is_file():
         return [f"{file}: missing (listed in the manifest's shards)"]
@@ -104,6 +114,35 @@ def _check_shard(root: Path, shard: dict[str, Any], manifest: dict[str, Any]) ->
         problems.append(f"{file}: no reader for shard format '{shard['format']}'")
     else:
         problems += source.check(file, shard, manifest)
+        if deep and not problems:
+            problems += _check_every_image(source(file, shard, len(manifest.get("robot", {}).get("joints", []))),
+                                           file, manifest)
+    return problems
+
+
+def _check_every_image(source: Any, file: Path, manifest: dict[str, Any]) -> list[str]:
+    """Decode every image cell (the reader checks dtype and channels), then each one's
+    size against the cameras and each mask's values against robot.parts."""
+    cameras = manifest.get("cameras", {})
+    size = (cameras.get("height"), cameras.get("width"))
+    parts = max((int(k) for k in manifest.get("robot", {}).get("parts", {})), default=0)
+    problems: list[str] = []
+    row = 0
+    try:
+        for row, frame in enumerate(source.iter_frames(list(IMAGE_COLUMNS))):
+            for name in IMAGE_COLUMNS:
+                image = frame[name]
+                if image.shape[:2] != size:
+                    problems.append(f"{file} row {row}: {name} is {image.shape[1]}x{image.shape[0]}, "
+                                    f"the manifest's cameras say {size[1]}x{size[0]}")
+                elif name.endswith("_mask") and int(image.max()) > parts:
+                    problems.append(f"{file} row {row}: {name} holds part value {int(image.max())}, "
+                                    f"robot.parts lists 1..{parts}")
+            if len(problems) >= MAX_DEEP_PROBLEMS:
+                problems.append(f"{file}: stopped after {len(problems)} image problems (row {row})")
+                break
+    except BodyxError as exc:   # an undecodable image or an unreadable page: the shard ends there
+        problems.append(str(exc))
     return problems
 
 
@@ -178,7 +217,10 @@ def _check_parquet_content(
 
 def _check_first_images(pf: pq.ParquetFile, path: Path, cameras: dict[str, Any]) -> list[str]:
     problems = []
-    first = next(pf.iter_batches(batch_size=1, columns=list(IMAGE_COLUMNS)))
+    try:
+        first = next(pf.iter_batches(batch_size=1, columns=list(IMAGE_COLUMNS)))
+    except (OSError, pa.ArrowException) as exc:   # e.g. a page that fails its checksum
+        return [f"{path}: row 0's images are unreadable ({str(exc).splitlines()[0] if str(exc) else type(exc).__name__})"]
     size = (cameras.get("height"), cameras.get("width"))
     for name in IMAGE_COLUMNS:
         try:

@@ -224,10 +224,10 @@ def test_a_format_without_a_reader_is_refused(copy):
 
 
 # --- verify ----------------------------------------------------------------------------
-def run_verify(path: Path, capsys) -> tuple[int, list[str]]:
+def run_verify(path: Path, capsys, *options: str) -> tuple[int, list[str]]:
     parser = argparse.ArgumentParser()
     verify_command.register(parser.add_subparsers())
-    args = parser.parse_args(["verify", str(path), "--no-progress"])
+    args = parser.parse_args(["verify", str(path), "--no-progress", *options])
     code = args.func(args)
     return code, capsys.readouterr().out.splitlines()
 
@@ -235,7 +235,70 @@ def run_verify(path: Path, capsys) -> tuple[int, list[str]]:
 def test_verify_passes_a_generated_dataset(tiny_dataset, capsys):
     assert verify_dataset(tiny_dataset) == []
     code, out = run_verify(tiny_dataset, capsys)
-    assert code == 0 and "OK" in out[-1]
+    assert code == 0 and "OK" in out[0] and out[-1].startswith("checked: ") and "--deep" in out[-1]
+
+
+def rewrite_shard(root: Path, index: int, change) -> Path:
+    """Rewrite shard `index` with `change(table) -> table`, keeping its schema metadata and
+    page checksums, and record its new sha256 and size: damage the checksums cannot see."""
+    shard = root / "frames" / f"episode-{index:06d}.parquet"
+    table = change(pq.read_table(shard))
+    pq.write_table(table, shard, write_page_checksum=True)
+    edit_manifest(root, lambda m: m["shards"][index].update(sha256=sha256_file(shard), bytes=shard.stat().st_size))
+    return shard
+
+
+def _replace_cell(table: pa.Table, column: str, row: int, value: bytes) -> pa.Table:
+    values = table.column(column).to_pylist()
+    values[row] = value
+    i = table.schema.get_field_index(column)
+    return table.set_column(i, table.schema.field(i), pa.array(values, pa.binary()))
+
+
+def _png(array: np.ndarray) -> bytes:
+    buffer = io.BytesIO()
+    Image.fromarray(array).save(buffer, format="PNG")
+    return buffer.getvalue()
+
+
+def test_deep_verify_finds_damaged_images_past_the_first_row(copy, capsys):
+    cameras = json.loads((copy / "manifest.json").read_text())["cameras"]
+    height, width = cameras["height"], cameras["width"]
+    bad_mask = np.full((height, width), 99, dtype=np.uint16)             # a part robot.parts does not list
+    small_rgb = np.zeros((height // 2, width, 3), dtype=np.uint8)         # the wrong size
+    shard = rewrite_shard(copy, 1, lambda t: _replace_cell(_replace_cell(t, "left_mask", 7, _png(bad_mask)),
+                                                           "right_rgb", 12, _png(small_rgb)))
+    assert verify_dataset(copy) == []                                     # row 0 is fine: plain verify passes
+    problems = verify_dataset(copy, deep=True)
+    assert any(f"{shard} row 7: left_mask holds part value 99" in p for p in problems), problems
+    assert any(f"{shard} row 12: right_rgb is {width}x{height // 2}" in p for p in problems), problems
+    code, out = run_verify(copy, capsys, "--deep")
+    assert code == 1 and out[-1] == f"{copy}: {len(problems)} problem(s)"
+
+
+def test_deep_verify_reports_an_undecodable_image_in_one_line(copy):
+    shard = rewrite_shard(copy, 2, lambda t: _replace_cell(t, "left_depth", 30, b"not a png"))
+    problems = verify_dataset(copy, deep=True)
+    assert len(problems) == 1 and f"{shard} row 30" in problems[0] and "left_depth" in problems[0], problems
+
+
+def test_a_page_failing_its_checksum_is_one_line_naming_the_shard(copy, capsys):
+    """Bytes flipped inside a data page, the sha256 updated to match: only the page
+    checksum can tell. verify names the shard in one line instead of a traceback."""
+    shard = copy / "frames" / "episode-000000.parquet"
+    pf = pq.ParquetFile(shard)
+    column = pf.metadata.row_group(0).column(pf.schema_arrow.get_field_index("left_rgb"))
+    start = column.data_page_offset
+    data = bytearray(shard.read_bytes())
+    for k in range(start + 64, start + 64 + 256):   # inside the first page's values
+        data[k] ^= 0xFF
+    shard.write_bytes(bytes(data))
+    edit_manifest(copy, lambda m: m["shards"][0].update(sha256=sha256_file(shard)))
+    for deep in (False, True):
+        problems = verify_dataset(copy, deep=deep)
+        assert len(problems) == 1 and str(shard) in problems[0] and "\n" not in problems[0], problems
+    code, out = run_verify(copy, capsys, "--deep")
+    assert code == 1 and str(shard) in out[0]
 
 
 def test_verify_lists_every_problem(copy, capsys):

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from bodyx_eval.dataset import read_manifest
 from bodyx_eval.errors import BodyxError
-from bodyx_eval.verify import verify_dataset
+from bodyx_eval.verify import CHECKED, DEEP_CHECKED, verify_dataset
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -18,6 +18,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "1 with one line per problem otherwise, 2 when DIR is not a directory.",
     )
     parser.add_argument("dir", type=Path, metavar="DIR", help="dataset directory (holds manifest.json)")
+    parser.add_argument("--deep", action="store_true",
+                        help="also decode every image of every row (reads the whole dataset)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     parser.set_defaults(func=run)
 
@@ -26,7 +28,7 @@ def run(args: argparse.Namespace) -> int:
     root: Path = args.dir
     if not root.is_dir():
         raise BodyxError(f"{root}: not a directory (expected a bodyx dataset directory)")
-    problems = verify_dataset(root, progress=not args.no_progress)
+    problems = verify_dataset(root, progress=not args.no_progress, deep=args.deep)
     if problems:
         for line in problems:
             print(line)
@@ -34,4 +36,5 @@ def run(args: argparse.Namespace) -> int:
         return 1
     totals = read_manifest(root).get("totals", {})
     print(f"{root}: OK ({totals.get('episodes')} episodes, {totals.get('frames')} frames)")
+    print(f"checked: {CHECKED}" + (f", {DEEP_CHECKED}" if args.deep else " (--deep: every image of every row)"))
     return 0
