@@ -3,11 +3,15 @@
 from __future__ import annotations
 
 import inspect
+import json
+import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-import bodyx_eval.quantizer as quantizer_module
+from bodyx_eval.cells import PostureCells
+from bodyx_eval.dataset import Dataset
 from bodyx_eval.errors import BodyxError
 from bodyx_eval.quantizer import (
     QUANTIZERS,
@@ -35,12 +39,25 @@ def test_varying_joints_are_found_from_the_data_wherever_they_are(varying_at):
     assert get_quantizer("grid").fit(joints).varying_joints == varying_at
 
 
-def test_the_quantizer_never_sees_joint_names():
-    # Its whole input is a numeric matrix: no parameter, attribute or code path for names.
-    for cls in QUANTIZERS.values():
+def test_the_quantizer_never_sees_joint_names(tiny_dataset, tmp_path):
+    """Behaviour, not source text: the same dataset with its joints renamed and their
+    names permuted in the manifest (the column order unchanged) gets the same posture cell
+    for every frame, from the dataset all the way to the cells."""
+    copy = Path(shutil.copytree(tiny_dataset, tmp_path / "renamed"))
+    manifest = json.loads((copy / "manifest.json").read_text())
+    joints = manifest["robot"]["joints"]
+    names = [j["name"] for j in joints][::-1]
+    for joint, name in zip(joints, names):
+        joint["name"] = f"j_{name}"
+    (copy / "manifest.json").write_text(json.dumps(manifest))
+    original = PostureCells.learn(Dataset.open(tiny_dataset), "grid", None, None)
+    renamed = PostureCells.learn(Dataset.open(copy), "grid", None, None)
+    assert Dataset.open(copy).joint_names != Dataset.open(tiny_dataset).joint_names
+    np.testing.assert_array_equal(renamed.ids, original.ids)
+    np.testing.assert_array_equal(renamed.frame_cell, original.frame_cell)
+    for cls in QUANTIZERS.values():   # and no quantizer takes names as a parameter
         for method in (cls.__init__, cls.fit, cls.transform):
             assert not any("name" in p for p in inspect.signature(method).parameters)
-    assert "joint_names" not in inspect.getsource(quantizer_module)
 
 
 def test_grid_bins_every_varying_joint_uniformly_over_its_range():

@@ -12,6 +12,7 @@ import math
 
 import matplotlib.image as mpimg
 import numpy as np
+from scipy import stats
 import pandas as pd
 import pytest
 
@@ -224,17 +225,29 @@ def test_claim_needing_a_missing_attribute_is_undetermined(tmp_path):
     assert "not in this run" in claims_markdown(result)
 
 
-def test_an_interval_containing_the_threshold_is_flagged_not_robust(story):
-    result = story
-    per_dataset = [r["recall_fine"] for r in result.rows
-                   if r["attributes"] == "disparity" and r["classifier"] == "paper" and r["scene"] == "synthetic"
-                   and r["failure_policy"] == "zero" and r["normalization"] == "minmax"]
-    threshold = float(np.mean(per_dataset))
-    if np.ptp(per_dataset) == 0:   # identical values: a zero-width interval still contains it
-        threshold = per_dataset[0]
-    j = judge(result, Condition(Term(("disparity",), "recall_fine"), ">=", threshold), "zero")
-    assert j.holds and not j.robust
-    assert verdict([j]) == "holds (not robust)"
+def test_a_threshold_inside_the_interval_is_not_robust_and_outside_it_is(story):
+    """Thresholds placed against the 95 % t interval computed here with scipy, not by
+    judge: just inside either end is "not robust", just outside is robust either way."""
+    candidates = [(tuple(a.split("+")), m) for a in ("disparity", "luminance", "disparity+luminance")
+                  for m in ("balanced_accuracy", "mcc", "recall_fine", "auroc")]
+    for attributes, metric in candidates:   # the first term whose seeds differ: an interval of width > 0
+        per_dataset = [r[metric] for r in story.rows
+                       if r["attributes"] == "+".join(attributes) and r["classifier"] == "paper"
+                       and r["scene"] == "synthetic" and r["failure_policy"] == "zero" and r["normalization"] == "minmax"]
+        if np.ptp(per_dataset) > 1e-6:
+            break
+    else:
+        pytest.fail("no paper row of the synthetic story varies over seeds")
+    mean = float(np.mean(per_dataset))
+    low, high = stats.t.interval(0.95, len(per_dataset) - 1, loc=mean, scale=stats.sem(per_dataset))
+    step = 1e-3 * (high - low)
+    cases = {low + step: (True, False), high - step: (False, False), low - step: (True, True),
+             high + step: (False, True)}
+    for threshold, (holds, robust) in cases.items():
+        j = judge(story, Condition(Term(attributes, metric), ">=", threshold), "zero")
+        assert (j.holds, j.robust) == (holds, robust), (threshold, low, high, j)
+    inside = judge(story, Condition(Term(attributes, metric), ">=", low + step), "zero")
+    assert verdict([inside]) == "holds (not robust)"
 
 
 def test_the_negative_control_shows_no_separation_and_the_story_does(story, tmp_path):

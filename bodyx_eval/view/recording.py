@@ -106,8 +106,16 @@ def build_recording(
     out = Path(out)
     if out.suffix != ".rrd":
         raise BodyxError(f"{out}: expected an output path ending in .rrd")
+    if out.is_dir():
+        raise BodyxError(f"{out}: is a directory; expected a recording file to write")
+    try:   # the destination first: a recording that cannot be written is not worth reading a dataset for
+        out.parent.mkdir(parents=True, exist_ok=True)
+        probe = out.with_name(f".{out.name}.write-test-{os.getpid()}")
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise BodyxError(f"{out}: cannot write there ({exc.strerror})") from None
     source = open_source(dataset_dir, results=results, max_frames=max_frames, episodes=episodes)
-    out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(out.name + ".tmp")
     rec = rr.RecordingStream(APPLICATION_ID)
     try:
