@@ -33,6 +33,10 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("bodyx-eval: interrupted", file=sys.stderr)
         return 130
+    except OSError as exc:   # disk full, an I/O error: the machine's, not the input's (finished caches stay)
+        detail = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        print(f"bodyx-eval {args.command}: error: {detail}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

@@ -76,6 +76,11 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("bodyx-generate: interrupted; run again with --resume to finish", file=sys.stderr)
         return 130
+    except OSError as exc:   # disk full, a file too large, an I/O error: the machine's, not the input's
+        detail = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        print(f"bodyx-generate: error: writing {args.out} failed ({detail}); finished episodes are kept: "
+              f"fix the cause and run again with --resume", file=sys.stderr)
+        return 1
     print(summary(manifest, args.out))
     return 0
 

@@ -104,7 +104,11 @@ def _worker_init(queue) -> None:
     global _frames_queue
     die_with_parent()
     ignore_interrupts()
-    os.dup2(2, 1)   # workers print nothing on stdout (the EGL plugin writes there from C)
+    # Workers print nothing: the EGL plugin chatters on stdout and stderr from C, which would
+    # bury the run's one line; a worker's errors reach the parent as exceptions anyway.
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, 1)
+    os.dup2(devnull, 2)
     _frames_queue = queue
     queue.put(("pid", os.getpid()))
 

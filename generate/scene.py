@@ -27,14 +27,19 @@ SEG_FLAGS = p.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX
 
 @contextlib.contextmanager
 def quiet_stdout():
-    """PyBullet's EGL plugin prints from C to fd 1: keep stdout clean for CLI output."""
-    saved = os.dup(1)
+    """PyBullet's EGL plugin chatters from C on fds 1 and 2: silence both while it loads,
+    so a CLI's stdout is its output and its stderr its one error line."""
+    saved = os.dup(1), os.dup(2)
+    devnull = os.open(os.devnull, os.O_WRONLY)
     try:
-        os.dup2(2, 1)
+        os.dup2(devnull, 1)
+        os.dup2(devnull, 2)
         yield
     finally:
-        os.dup2(saved, 1)
-        os.close(saved)
+        os.dup2(saved[0], 1)
+        os.dup2(saved[1], 2)
+        for fd in (*saved, devnull):
+            os.close(fd)
 
 
 def probe_egl() -> bool:

@@ -3,7 +3,9 @@ no worker behind, Ctrl-C stops it at once with exit 130 and no traceback, and a 
 live run on the same directory is refused while a dead run's directory is resumable."""
 from __future__ import annotations
 
+import json
 import os
+import resource
 import signal
 import subprocess
 import sys
@@ -94,3 +96,27 @@ def test_a_second_live_run_is_refused_in_one_line(tmp_path):
     lines = [ln for ln in second.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and f"another live run (pid {proc.pid})" in lines[0], second.stderr
     assert list(out.glob("frames/*.tmp")), "the refused run must not touch the live run's files"
+
+
+def test_a_write_failure_is_one_line_loses_nothing_and_resumes(tiny_dataset, tmp_path):
+    """A real write failure (RLIMIT_FSIZE: every shard larger than 400 kB fails with EFBIG,
+    as a full disk fails with ENOSPC): exit 1 with one line, no traceback, no shard under
+    its final name that the resume record does not list; then --resume finishes the run
+    to the same bytes as an uninterrupted one."""
+    def limit_file_size() -> None:
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)   # EFBIG from write() instead of a signal
+        resource.setrlimit(resource.RLIMIT_FSIZE, (400_000, 400_000))
+
+    out = tmp_path / "full"
+    cmd = [sys.executable, "-m", "generate.cli", "--quiet", "--preset", "tiny", "--seed", "0", "--out", str(out)]
+    failed = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, preexec_fn=limit_file_size, timeout=300)
+    lines = [ln for ln in failed.stderr.splitlines() if ln.strip()]
+    assert failed.returncode == 1 and len(lines) == 1, failed.stderr
+    assert "File too large" in lines[0] and "--resume" in lines[0]
+    record = json.loads((out / ".progress.json").read_text())
+    listed = {s["path"] for e in record["episodes"].values() for s in e["shards"]}
+    assert {str(p.relative_to(out)) for p in out.glob("frames/*.parquet")} <= listed
+    run_generate("--preset", "tiny", "--seed", "0", "--out", str(out), "--resume")
+    mine = json.loads((out / "manifest.json").read_text())["shards"]
+    reference = json.loads((tiny_dataset / "manifest.json").read_text())["shards"]
+    assert [s["sha256"] for s in mine] == [s["sha256"] for s in reference]
