@@ -45,7 +45,6 @@ from typing import Any
 
 import numpy as np
 import open3d as o3d
-import pybullet as p
 
 from bodyx_eval.attributes import CentreRegion, get_attribute
 from bodyx_eval.cells import PostureCells
@@ -127,6 +126,8 @@ def robot_surface(ds: Dataset, joints: np.ndarray, density: float = SURFACE_DENS
                   seed: int = 0) -> np.ndarray:
     """(m, 3) the URDF's visual geometry posed at `joints` (manifest order) with the base
     at the origin, sampled uniformly by area."""
+    import pybullet as p   # here, not at the top: importing it prints a banner on stderr, which
+                           # every command that imports this module would show before its one line
     cid = p.connect(p.DIRECT)
     try:
         robot = p.loadURDF(str(ds.root / "robot.urdf"), useFixedBase=True, physicsClientId=cid)
@@ -147,7 +148,7 @@ def robot_surface(ds: Dataset, joints: np.ndarray, density: float = SURFACE_DENS
             local = np.eye(4)
             local[:3, :3] = np.asarray(p.getMatrixFromQuaternion(orn)).reshape(3, 3)
             local[:3, 3] = pos
-            mesh.transform(_link_pose(robot, link, cid) @ local)
+            mesh.transform(_link_pose(p, robot, link, cid) @ local)
             n = max(int(round(mesh.get_surface_area() * density)), 1)
             cloud = mesh.sample_points_uniformly(n)
             points.append(np.asarray(cloud.points, dtype=np.float32))
@@ -158,7 +159,7 @@ def robot_surface(ds: Dataset, joints: np.ndarray, density: float = SURFACE_DENS
     return np.concatenate(points)
 
 
-def _link_pose(robot: int, link: int, cid: int) -> np.ndarray:
+def _link_pose(p: Any, robot: int, link: int, cid: int) -> np.ndarray:
     """4×4 pose of a link's frame (the base's for -1). The generator's links have their
     inertial origin at the link frame, so PyBullet's visual frames are relative to it."""
     if link < 0:
