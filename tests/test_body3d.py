@@ -10,15 +10,7 @@ import pybullet as p
 import pytest
 
 from bodyx_eval.dense.body3d import RigidBodyError, fuse_body, lift, vote, world_from_base
-from bodyx_eval.dense.table import DenseTable, build_dense_table
-
-ATTRS = ["disparity", "luminance", "chroma", "edge"]
-QUANT = {"name": "grid", "bins": 3}
-
-
-@pytest.fixture(scope="module")
-def dense(tiny_dataset) -> DenseTable:
-    return build_dense_table(tiny_dataset, ATTRS, quantizer=QUANT, min_visits=3, progress=False)
+from test_dense import dense  # noqa: F401  (the tiny dataset's dense table: one fixture, not two)
 
 
 @pytest.fixture(scope="module")
