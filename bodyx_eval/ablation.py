@@ -190,7 +190,7 @@ def dataset_label(table_or_path: CellTable | str | Path) -> str:
 
 # ------------------------------------------------------------------ one table, all rows
 def judge(name: str, z: np.ndarray, is_body: np.ndarray, cell_coords: np.ndarray, seed: int,
-          max_fit: int | None = None) -> CellScores:
+          max_fit: int | None = None, params: dict | None = None) -> CellScores:
     """Scores of `name` on every row (a posture cell, or a dense key). Rows without a
     value for some attribute of the subset (NaN in z: the `exclude` policy with too few
     valid visits, a patch an attribute cannot measure) are not judged: the classifier is
@@ -200,10 +200,11 @@ def judge(name: str, z: np.ndarray, is_body: np.ndarray, cell_coords: np.ndarray
     q = len(z)
     judged = ~np.isnan(z).any(axis=1)
     if judged.all():
-        return score_cells(name, z, is_body, cell_coords, random_state=seed, max_fit=max_fit)
+        return score_cells(name, z, is_body, cell_coords, random_state=seed, max_fit=max_fit, params=params)
     if judged.sum() < 2:
         return CellScores(np.full(q, np.nan), "fewer than 2 posture cells have a value for every attribute")
-    inner = score_cells(name, z[judged], is_body[judged], cell_coords[judged], random_state=seed, max_fit=max_fit)
+    inner = score_cells(name, z[judged], is_body[judged], cell_coords[judged], random_state=seed, max_fit=max_fit,
+                        params=params)
     score = np.full(q, -np.inf)
     score[judged] = inner.score
     fold = None

@@ -6,6 +6,7 @@ import warnings
 
 import numpy as np
 import pytest
+from sklearn.exceptions import ConvergenceWarning
 from sklearn.metrics import balanced_accuracy_score, roc_auc_score
 from sklearn.mixture import GaussianMixture
 from sklearn.utils.estimator_checks import parametrize_with_checks
@@ -19,6 +20,7 @@ from bodyx_eval.classifiers._mixture import (
     em_restarts,
     sigma_floor,
 )
+from bodyx_eval.classifiers._shared_fit import _FITS
 from bodyx_eval.classifiers.otsu import otsu_threshold
 from bodyx_eval.classifiers.protocol import DIAGNOSTICS, score_cells, spatial_groups
 from bodyx_eval.metrics import cell_metrics
@@ -303,13 +305,16 @@ _IGNORES_Y = {
 
 
 def _expected_failures(estimator):
-    return {} if type(estimator).__name__ in {"LdaOracle", "ForestOracle"} else _IGNORES_Y
+    return {} if get_classifier(_NAME_OF[type(estimator).__name__]).uses_labels else _IGNORES_Y
+
+
+_NAME_OF = {type(make_classifier(n)).__name__: n for n in classifier_names()}
 
 
 def _for_checks(name):
-    """The registered estimator; the forest with fewer trees (same code, ~100 fits)."""
+    """The registered estimator; the forests with fewer trees (same code, ~100 fits)."""
     estimator = make_classifier(name, random_state=0)
-    return estimator.set_params(n_estimators=20) if name == "forest-oracle" else estimator
+    return estimator.set_params(n_estimators=20) if "n_estimators" in estimator.get_params() else estimator
 
 
 @parametrize_with_checks([_for_checks(n) for n in classifier_names()],
@@ -418,6 +423,30 @@ def test_forest_oracle_is_a_ceiling_where_the_truth_is_not_linear():
           for name in ORACLES}
     assert ba["forest-oracle"] >= 0.9
     assert ba["forest-oracle"] > ba["lda-oracle"] + 0.25
+
+
+def test_classifiers_that_share_a_fit_give_what_their_own_fits_give():
+    """paper and gmm-map share one mixture (bodyx_eval.classifiers._shared_fit): the
+    second reuses the first's fitted object, and its decisions equal those of a fit
+    made with nothing to reuse."""
+    z, _ = two_gaussians(n_body=60, n_world=100, seed=22)
+    paper = make_classifier("paper", random_state=3).fit(z)
+    shared = make_classifier("gmm-map", random_state=3).fit(z)
+    assert paper.mixture_ is shared.mixture_
+    _FITS.clear()
+    alone = make_classifier("gmm-map", random_state=3).fit(z)
+    assert alone.mixture_ is not shared.mixture_
+    np.testing.assert_array_equal(alone.decision_function(z), shared.decision_function(z))
+    assert make_classifier("gmm-map", random_state=4).fit(z).mixture_ is not shared.mixture_   # other seed
+    unseeded = [make_classifier("paper", random_state=None).fit(z) for _ in range(2)]
+    assert unseeded[0].mixture_ is not unseeded[1].mixture_      # no seed: never reused
+
+
+def test_a_reused_fit_raises_its_warnings_again():
+    z, _ = two_gaussians(seed=23)
+    for name in ("paper", "gmm-map"):      # the second reuses the first's fit
+        with pytest.warns(ConvergenceWarning):
+            make_classifier(name, random_state=5).set_params(max_iter=1).fit(z)
 
 
 @pytest.mark.parametrize("name", UNSUPERVISED)

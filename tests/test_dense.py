@@ -6,6 +6,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pandas as pd
 import pytest
 from sklearn.metrics import jaccard_score, precision_score, recall_score
 
@@ -14,7 +15,8 @@ from bodyx_eval.cells import PostureCells, build_cell_table
 from bodyx_eval.classifiers.protocol import score_cells
 from bodyx_eval.dataset import Dataset
 from bodyx_eval.dense.evaluate import DenseSettings, dense_rows
-from bodyx_eval.dense.masks import PixelTruth, cell_masks
+from bodyx_eval.dense.masks import PixelTruth, best_key_decisions, cell_masks, key_pixels
+from bodyx_eval.dense.report import seed_ceiling_check
 from bodyx_eval.dense.table import DenseTable, build_dense_table
 from bodyx_eval.errors import BodyxError
 
@@ -167,8 +169,11 @@ def test_dense_rows_put_the_three_methods_side_by_side(dense, tiny_dataset):
     settings = DenseSettings(classifiers=("paper", "lda-oracle", "chance"), subsets=(("luminance",), tuple(ATTRS)))
     rows = dense_rows(dense, centre, settings)
     assert {(r["method"], r["classifier"], r["attributes"]) for r in rows} == {
-        (m, c, a) for m in ("dense", "dense-per-row", "centre") for c in settings.classifiers
+        (m, c, a) for m in ("dense", "dense-per-row", "centre") for c in (*settings.classifiers, "key-bound")
         for a in ("luminance", "+".join(ATTRS))}
+    for r in rows:   # the key bound is above every classifier of its method (on all pixels)
+        bound = next(b for b in rows if b["classifier"] == "key-bound" and b["method"] == r["method"])
+        assert np.isnan(r["iou"]) or r["iou"] <= bound["iou"] + 1e-12, r
     centre_rows = [r for r in rows if r["method"] == "centre"]
     # the centre-only method judges the centre region alone: no body claim outside it
     assert all(r["recall"] <= r["robot_px_centre"] / r["robot_px"] + 1e-12 for r in centre_rows)
@@ -195,3 +200,47 @@ def test_cli_writes_the_report_and_refuses_bad_input_in_one_line(tiny_dataset, t
     bad = subprocess.run(cmd[:-2] + ["--patch", "0"], capture_output=True, text=True)
     assert bad.returncode == 2 and "Traceback" not in bad.stderr
     assert bad.stderr.strip().count("\n") == 0 and "patch" in bad.stderr
+
+
+def test_classifier_params_reach_the_estimators(dense):
+    """DenseSettings.classifier_params are set on every fitted estimator: the forest
+    ceilings of a dense run are fitted with the trees the settings name."""
+    z = dense.subset(["luminance", "edge"])
+    few = score_cells("forest-oracle", z, dense.is_body, dense.cell_coords, params={"n_estimators": 3})
+    many = score_cells("forest-oracle", z, dense.is_body, dense.cell_coords)
+    assert not np.array_equal(few.score, many.score)
+    # a forest of 3 trees votes in steps of 1/3 (x class weights): few distinct scores
+    assert len(np.unique(few.score)) < len(np.unique(many.score))
+    assert DenseSettings().classifier_params == {"forest-oracle": {"n_estimators": 30}}
+
+
+def test_seed_ceiling_check_counts_per_ceiling_every_dataset_where_it_is_beaten():
+    rows = pd.DataFrame([
+        {"dataset": d, "method": "dense", "attributes": "a", "failure_policy": "zero", "classifier": c,
+         "uses_labels": c != "paper", "iou": v, "iou_interior": v}
+        for d, values in (("s0", {"paper": 0.5, "forest-oracle": 0.4, "key-bound": 0.9}),
+                          ("s1", {"paper": 0.3, "forest-oracle": 0.6, "key-bound": 0.8}))
+        for c, v in values.items()])
+    text = seed_ceiling_check(rows)
+    assert "`forest-oracle` beaten in 2 of 4 comparisons (largest: paper iou" in text and "s0, dense, a, zero" in text
+    assert "`key-bound` beaten in 0 of 4 comparisons" in text
+
+
+def test_the_key_bound_is_the_best_iou_of_any_decisions_one_per_key():
+    """Against brute force over every subset of 10 keys with random pixel counts."""
+    rng = np.random.default_rng(3)
+    robot, world = rng.integers(0, 50, 10).astype(float), rng.integers(0, 50, 10).astype(float)
+    total = int(robot.sum()) + 17                      # robot pixels no key covers
+    best = best_key_decisions(robot, world, total)
+    iou = lambda s: robot[s].sum() / (total + world[s].sum())
+    subsets = [np.array([(m >> k) & 1 for k in range(10)], bool) for m in range(1 << 10)]
+    assert iou(best) == pytest.approx(max(iou(s) for s in subsets))
+
+
+def test_key_pixels_sum_the_truth_of_each_patch(dense):
+    truth = PixelTruth(dense)
+    robot, world = key_pixels(dense, truth)
+    masks = cell_masks(dense, np.ones(dense.q, bool))
+    assert robot.sum() == truth.robot[masks].sum() and world.sum() == truth.world[masks].sum()
+    # a key that is body by majority has more robot than world pixels, and vice versa
+    assert ((robot > world) == dense.is_body.astype(bool))[(robot + world) > 0].mean() > 0.95

@@ -25,6 +25,7 @@ from sklearn.mixture import GaussianMixture
 from sklearn.utils import check_random_state
 
 from bodyx_eval.classifiers._base import UnsupervisedBodyClassifier
+from bodyx_eval.classifiers._shared_fit import shared_fit
 
 SEPARATION_BIC = 10.0
 """Least BIC(1 component) − BIC(2 components) for calling the two components real.
@@ -270,10 +271,10 @@ class MixtureBodyClassifier(UnsupervisedBodyClassifier):
         self.random_state = random_state
 
     def _fit_cells(self, X: np.ndarray) -> str | None:
-        fit = fit_body_world_mixture(
-            X, n_init=self.n_init, variance_floor=self.variance_floor, max_iter=self.max_iter,
-            tol=self.tol, agreement=self.agreement, random_state=self.random_state,
-        )
+        params = dict(n_init=self.n_init, variance_floor=self.variance_floor, max_iter=self.max_iter,
+                      tol=self.tol, agreement=self.agreement, random_state=self.random_state)
+        # `paper` and `gmm-map` fit this same mixture: fitted once (bodyx_eval.classifiers._shared_fit)
+        fit = shared_fit(lambda: fit_body_world_mixture(X, **params), "mixture", (X,), params)
         self.mixture_ = fit.mixture
         self.body_component_, self.world_component_ = fit.body, fit.world
         self.sigma_floor_ = fit.sigma_floor

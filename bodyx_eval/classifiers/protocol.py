@@ -67,21 +67,25 @@ def spatial_groups(cell_coords: np.ndarray, blocks_per_axis: int = BLOCKS_PER_AX
 
 
 def score_cells(name: str, z: np.ndarray, is_body: np.ndarray, cell_coords: np.ndarray,
-                random_state: int = 0, max_fit: int | None = None) -> CellScores:
+                random_state: int = 0, max_fit: int | None = None,
+                params: dict | None = None) -> CellScores:
     """Decision scores of classifier `name` on the cells (rows of z).
 
     `max_fit`: fit on at most this many rows, drawn at random (seeded by
     `random_state`), and score every row: the dense table has ~10^5 keys, where 50 EM
     restarts or a forest per fold on all of them would cost minutes per subset while a
     sample of 2 x 10^4 rows pins a 2-component mixture in 4-D just as well. A supervised
-    ceiling samples within each training fold, so held-out rows stay held out."""
+    ceiling samples within each training fold, so held-out rows stay held out.
+    `params`: estimator parameters set on every fresh estimator (scikit-learn's
+    `set_params`), e.g. fewer trees for a forest on 10^4 rows."""
     spec = get_classifier(name)
+    factory = spec.factory if not params else (lambda seed: spec.factory(seed).set_params(**params))
     rng = np.random.default_rng(random_state)
     with threadpool_limits(limits=1):
         if not spec.uses_labels:
-            estimator = spec.factory(random_state).fit(z[_sample(len(z), max_fit, rng)])
+            estimator = factory(random_state).fit(z[_sample(len(z), max_fit, rng)])
             return CellScores(estimator.decision_function(z), diagnostics=diagnostics(estimator))
-        return _out_of_fold(spec.factory, z, np.asarray(is_body, dtype=int),
+        return _out_of_fold(factory, z, np.asarray(is_body, dtype=int),
                             spatial_groups(cell_coords), random_state, lambda rows: rows[_sample(len(rows), max_fit, rng)])
 
 

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Sequence
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 import numpy as np
@@ -31,7 +31,7 @@ from bodyx_eval.cells import CellTable
 from bodyx_eval.classifiers import get_classifier
 from bodyx_eval.classifiers._base import DegenerateInputWarning
 from bodyx_eval.classifiers.protocol import CellScores
-from bodyx_eval.dense.masks import PixelTruth, cell_masks, centre_masks
+from bodyx_eval.dense.masks import PixelTruth, best_key_decisions, cell_masks, centre_masks, centre_pixels, key_pixels
 from bodyx_eval.dense.table import DenseTable
 from bodyx_eval.errors import BodyxError
 from bodyx_eval.metrics import cell_metrics, mean_and_ci, texture_of_cells
@@ -44,6 +44,18 @@ PIXEL_METRICS = ("iou", "iou_interior", "iou_band", "iou_centre", "precision", "
                  "iou_fine", "recall_fine", "precision_fine", "iou_coarse", "recall_coarse", "precision_coarse",
                  "iou_rest", "recall_rest", "precision_rest", "band_share")
 KEY_METRICS = ("key_balanced_accuracy", "key_auroc")
+KEY_BOUND = "key-bound"
+"""Not a classifier: the best decisions one per key can take (bodyx_eval.dense.masks.
+best_key_decisions), read off the truth. A row of every table, marked as using labels:
+the IoU bound of the keyed method itself. The fitted ceilings (`lda-oracle`,
+`forest-oracle`) bound rules on the attributes learnt out of fold, on posture blocks
+they were not fitted on, while the unsupervised classifiers fit the keys they judge:
+they can beat a fitted ceiling, never this bound."""
+DENSE_CLASSIFIER_PARAMS = {"forest-oracle": {"n_estimators": 30}}
+"""30 trees, not the forest's 100 (set for ~150 centre cells): on thousands of dense keys a
+forest of 30 gives the same masks to rounding (paper seed 0, per patch row, all four
+attributes: IoU 0.5647 with 30 trees, 0.5655 with 100) at a third of the cost, and the
+per-row forests were most of a dense run's time (150 fits per subset)."""
 
 
 @dataclass(frozen=True)
@@ -63,6 +75,7 @@ class DenseSettings:
     min_valid: int = DEFAULT_MIN_VALID
     max_frames: int | None = None
     max_fit: int | None = 20_000   # rows a classifier is fitted on (classifiers.protocol.score_cells)
+    classifier_params: dict[str, dict[str, Any]] = field(default_factory=lambda: dict(DENSE_CLASSIFIER_PARAMS))
 
     def __post_init__(self) -> None:
         for subset in self.subsets:
@@ -112,6 +125,7 @@ def dense_rows(dense: DenseTable, centre: CellTable, settings: DenseSettings, sc
               "n_body_keys": int(dense.is_body.sum()), "normalization": settings.normalization,
               "patch": settings.patch, "stride": settings.stride}
     rows: list[dict[str, Any]] = []
+    bounds = _key_bounds(dense, centre, truth, settings.centre)
     memo: dict[tuple, tuple[CellScores, list[str]]] = {}
     floor = float(dense.params.get("floor_ratio", 1e-3))
     for policy in settings.failure_policies:
@@ -134,7 +148,7 @@ def dense_rows(dense: DenseTable, centre: CellTable, settings: DenseSettings, sc
                     key = (method, name, subset, policy if fails else "")
                     if key not in memo:
                         groups = rows_of_patch if method == "dense-per-row" else None
-                        memo[key] = _scores(name, z, table, groups, settings.seed, settings.max_fit)
+                        memo[key] = _scores(name, z, table, groups, settings)
                     scores, notes = memo[key]
                     masks = (centre_masks(dense, scores.predicted, settings.centre) if method == "centre"
                              else cell_masks(dense, scores.predicted))
@@ -145,7 +159,28 @@ def dense_rows(dense: DenseTable, centre: CellTable, settings: DenseSettings, sc
                                  **truth.score(masks), "key_balanced_accuracy": keys["balanced_accuracy"],
                                  "key_auroc": keys["auroc"], "predicted_body_rows": int(scores.predicted.sum()),
                                  "note": "; ".join(notes)})
+                rows.append({**common, "method": method, "attributes": subset_label(subset),
+                             "classifier": KEY_BOUND, "uses_labels": True, "failure_policy": policy,
+                             **bounds[method], "note": ""})
     return rows
+
+
+def _key_bounds(dense: DenseTable, centre: CellTable, truth: PixelTruth, centre_px: int) -> dict[str, dict[str, Any]]:
+    """Per method, the scores of the best decisions one per key can reach (KEY_BOUND):
+    the same for both dense methods (the same keys), and for the centre-only one its
+    cells' decisions over the centre region."""
+    total = int(truth.robot.sum(dtype=np.int64))
+    out = {}
+    for method, table, (robot, world) in (("dense", dense, key_pixels(dense, truth)),
+                                          ("centre", centre, centre_pixels(truth))):
+        best = best_key_decisions(robot, world, total)
+        masks = centre_masks(dense, best, centre_px) if method == "centre" else cell_masks(dense, best)
+        keys = cell_metrics(table.is_body, best, best.astype(float) - 0.5,
+                            texture_of_cells(table.dominant_part, table.parts))
+        out[method] = {**truth.score(masks), "key_balanced_accuracy": keys["balanced_accuracy"],
+                       "key_auroc": keys["auroc"], "predicted_body_rows": int(best.sum())}
+    out["dense-per-row"] = out["dense"]
+    return out
 
 
 def _per_row(variance: np.ndarray, rows: np.ndarray, normalization: str, floor: float) -> np.ndarray:
@@ -157,14 +192,15 @@ def _per_row(variance: np.ndarray, rows: np.ndarray, normalization: str, floor: 
 
 
 def _scores(name: str, z: np.ndarray, table: CellTable, groups: np.ndarray | None,
-            seed: int, max_fit: int | None) -> tuple[CellScores, list[str]]:
+            settings: "DenseSettings") -> tuple[CellScores, list[str]]:
     """`judge` on all rows, or separately within each group (patch row): per-group scores
     and folds, concatenated (fold ids made distinct per group), notes collected."""
+    fit = (settings.seed, settings.max_fit, settings.classifier_params.get(name))
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", DegenerateInputWarning)
         warnings.simplefilter("always", ConvergenceWarning)
         if groups is None:
-            scores = judge(name, z, table.is_body, table.cell_coords, seed, max_fit)
+            scores = judge(name, z, table.is_body, table.cell_coords, *fit)
             parts = [scores]
         else:
             score = np.full(len(z), np.nan)
@@ -172,7 +208,7 @@ def _scores(name: str, z: np.ndarray, table: CellTable, groups: np.ndarray | Non
             parts = []
             for g in np.unique(groups):
                 at = groups == g
-                inner = judge(name, z[at], table.is_body[at], table.cell_coords[at], seed, max_fit)
+                inner = judge(name, z[at], table.is_body[at], table.cell_coords[at], *fit)
                 score[at] = inner.score
                 if inner.fold is not None:
                     fold = np.full(len(z), -1) if fold is None else fold
@@ -189,7 +225,7 @@ def shown_decisions(table: DenseTable, settings: DenseSettings, classifier: str 
     last attribute subset (the paper's all four), the first failure policy, pooled."""
     subset = list(settings.subsets[-1])
     z = table.subset(subset, settings.failure_policies[0], settings.normalization, settings.seed, settings.min_valid)
-    return _scores(classifier, z, table, None, settings.seed, settings.max_fit)[0].predicted
+    return _scores(classifier, z, table, None, settings)[0].predicted
 
 
 GROUP = ("scene", "method", "attributes", "classifier", "failure_policy")

@@ -131,6 +131,44 @@ class PixelTruth:
         return out
 
 
+def key_pixels(table: DenseTable, truth: PixelTruth) -> tuple[np.ndarray, np.ndarray]:
+    """(robot, world) pixel counts (q,) each dense key decides: over its cell's visits,
+    the pixels of its patch that were robot and world."""
+    grid = table.patch_grid
+    where = grid.pixel_patch.reshape(-1) >= 0
+    patch = grid.pixel_patch.reshape(-1)[where]
+    offsets = (np.arange(table.n_cells)[:, None] * grid.n + patch[None, :]).reshape(-1)
+    size = table.n_cells * grid.n
+    robot = np.bincount(offsets, weights=truth.robot.reshape(table.n_cells, -1)[:, where].reshape(-1), minlength=size)
+    world = np.bincount(offsets, weights=truth.world.reshape(table.n_cells, -1)[:, where].reshape(-1), minlength=size)
+    return robot, world
+
+
+def centre_pixels(truth: PixelTruth) -> tuple[np.ndarray, np.ndarray]:
+    """(robot, world) pixel counts (cells,) each centre-only decision decides."""
+    return (truth.robot.sum(axis=(1, 2), where=truth.centre, dtype=np.int64).astype(float),
+            truth.world.sum(axis=(1, 2), where=truth.centre, dtype=np.int64).astype(float))
+
+
+def best_key_decisions(robot: np.ndarray, world: np.ndarray, total_robot: int) -> np.ndarray:
+    """(q,) bool: the decisions, one per key, with the highest IoU over all pixels, given
+    the robot and world pixels each key decides and the image's robot pixels in all.
+
+    IoU(S) = R_S / (total_robot + W_S) for the keys S called body; a key raises it at the
+    optimum λ exactly when robot_k − λ·world_k > 0 (Dinkelbach), so the best S is the
+    keys above some share robot_k / (robot_k + world_k): the best prefix of the keys
+    sorted by that share, found by one scan (ties decided together). No rule on the
+    attributes can do better with one decision per key: this bounds every classifier."""
+    n = robot + world
+    share = np.divide(robot, n, out=np.zeros_like(robot, dtype=float), where=n > 0)
+    levels, inverse = np.unique(-share, return_inverse=True)          # highest share first
+    tp = np.cumsum(np.bincount(inverse, weights=robot, minlength=len(levels)))
+    fp = np.cumsum(np.bincount(inverse, weights=world, minlength=len(levels)))
+    iou = np.divide(tp, total_robot + fp, out=np.zeros_like(tp), where=(total_robot + fp) > 0)
+    best = int(np.argmax(iou))
+    return (inverse <= best) & (robot > 0)
+
+
 def _count(counts: np.ndarray, where: np.ndarray | None) -> int:
     return int(counts.sum(dtype=np.int64)) if where is None else int(counts.sum(where=where, dtype=np.int64))
 

@@ -25,7 +25,7 @@ from bodyx_eval.ablation import subset_label
 from bodyx_eval.cells import PostureCells
 from bodyx_eval.dataset import Dataset
 from bodyx_eval.dense.body3d import SOURCES, TAU_M, Body3D
-from bodyx_eval.dense.evaluate import METHODS, DenseSettings, shown_decisions
+from bodyx_eval.dense.evaluate import KEY_BOUND, METHODS, DenseSettings, shown_decisions
 from bodyx_eval.dense.masks import cell_masks, mosaic
 from bodyx_eval.dense.run import DenseResult
 from bodyx_eval.dense.table import DenseTable
@@ -96,7 +96,9 @@ def dense_markdown(result: DenseResult) -> str:
         "",
         f"{n} dataset(s) ({', '.join(result.datasets)}), scene `{scene}`; patches {s.patch}×{s.patch} px every "
         f"{s.stride} px, keyed by (posture cell, patch); normalization `{s.normalization}`; classifiers fitted on at "
-        f"most {s.max_fit} rows each; the centre-only baseline judges one {s.centre}×{s.centre} region per cell.",
+        f"most {s.max_fit} rows each (estimator parameters set: "
+        f"{', '.join(f'{k} {v}' for k, v in s.classifier_params.items()) or 'none'}); the centre-only baseline judges "
+        f"one {s.centre}×{s.centre} region per cell.",
         "Mean over datasets with a 95 % t interval over seeds (n = " + str(n) + "). IoU over every pixel of every "
         "frame of the kept posture cells; **interior** = pixels on which all visits to the cell agree about robot "
         "vs world, **band** = pixels where they disagree (the outline's sweep under within-cell gaze jitter); "
@@ -137,7 +139,8 @@ def dense_markdown(result: DenseResult) -> str:
         lines.append(f"| {row['attributes']} | {row['failure_policy']} | {row['classifier']}{mark} | {row['method']} "
                      f"| {_fmt(row, 'iou')} | {_fmt(row, 'iou_interior')} | {_fmt(row, 'iou_band')} "
                      f"| {_fmt(row, 'key_balanced_accuracy')} |")
-    lines += ["", "† uses the labels (spatially grouped out-of-fold). " + ceiling_check(agg), ""]
+    lines += ["", "† uses the labels (spatially grouped out-of-fold). Means: " + ceiling_check(agg),
+              "", "Per dataset: " + seed_ceiling_check(pd.DataFrame(result.rows)), ""]
     lines += body_markdown(result)
     notes = sorted({str(x) for x in agg["note"] if isinstance(x, str) and x})
     if notes:
@@ -174,11 +177,11 @@ def body_markdown(result: DenseResult) -> list[str]:
 
 
 def ceiling_check(agg: pd.DataFrame, metric: str = "iou") -> str:
-    """Whether an unsupervised row's mean IoU lies beyond the best ceiling's interval on
-    the same method, subset and policy (then that ceiling is not one: said, not hidden)."""
+    """Whether an unsupervised row's mean IoU lies beyond the best fitted ceiling's interval
+    on the same method, subset and policy (then that ceiling is not one: said, not hidden)."""
     beaten = []
     for (method, subset, policy), group in agg.groupby(["method", "attributes", "failure_policy"]):
-        ceilings = group[group["uses_labels"]]
+        ceilings = group[group["uses_labels"] & (group["classifier"] != KEY_BOUND)]   # the fitted ones
         if ceilings.empty or ceilings[metric].isna().all():
             continue
         best = ceilings.loc[ceilings[metric].idxmax()]
@@ -188,6 +191,34 @@ def ceiling_check(agg: pd.DataFrame, metric: str = "iou") -> str:
     if beaten:
         return "**Ceiling beaten** (so it is no ceiling there): " + "; ".join(beaten) + "."
     return "No unsupervised row's mean IoU lies above the best ceiling's interval."
+
+
+def seed_ceiling_check(rows: pd.DataFrame, metrics: tuple[str, ...] = ("iou", "iou_interior")) -> str:
+    """The per-dataset rule, stricter than `ceiling_check`, per ceiling: on one dataset,
+    method, subset and policy, an unsupervised classifier whose IoU exceeds a ceiling's
+    there has beaten that ceiling. Counted over all such comparisons, per ceiling (the
+    key bound included: beating it would be a bug), the largest margin named."""
+    counts: dict[str, list] = {}
+    for (dataset, method, subset, policy), group in rows.groupby(["dataset", "method", "attributes", "failure_policy"]):
+        others = group[~group["uses_labels"]]
+        for _, ceiling in group[group["uses_labels"]].iterrows():
+            tally = counts.setdefault(ceiling["classifier"], [0, []])
+            for metric in metrics:
+                for _, row in others.iterrows():
+                    if np.isnan(row[metric]) or np.isnan(ceiling[metric]):
+                        continue
+                    tally[0] += 1
+                    if row[metric] > ceiling[metric]:
+                        tally[1].append((row[metric] - ceiling[metric],
+                                         f"{row['classifier']} {metric} {row[metric]:.3f} vs {ceiling[metric]:.3f} "
+                                         f"({dataset}, {method}, {subset}, {policy})"))
+    parts = []
+    for name, (compared, beaten) in sorted(counts.items()):
+        text = f"`{name}` beaten in {len(beaten)} of {compared} comparisons"
+        if beaten:
+            text += " (largest: " + max(beaten)[1] + ")"
+        parts.append(text)
+    return "; ".join(parts) + f" (dataset × method × subset × policy × unsupervised classifier × {', '.join(metrics)})."
 
 
 def _bars(ax, labels: list[str], series: dict[str, list[pd.Series | None]], metric: str) -> None:
