@@ -1,6 +1,6 @@
 """Posture cells: joint vector -> cell id.
 
-The robot is not told which joints move its camera (METHOD.md), so a quantizer only
+The robot is not told which joints move its camera (docs/METHOD.md), so a quantizer only
 ever sees the uninterpreted joint matrix (frames x N). It finds the joints that vary in
 the data itself and quantizes those; constant joints (the arm held still) are ignored
 because every cell would share their single value anyway.
@@ -49,6 +49,15 @@ def _as_joint_matrix(joints: np.ndarray) -> np.ndarray:
 QUANTIZERS: dict[str, type["Quantizer"]] = {}
 
 
+def _is_count(value: Any) -> bool:
+    return isinstance(value, (int, np.integer)) and not isinstance(value, bool)
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool) \
+        and bool(np.isfinite(value))
+
+
 def register_quantizer(cls: type["Quantizer"]) -> type["Quantizer"]:
     """Class decorator: make `cls` available to `get_quantizer` under `cls.name`."""
     QUANTIZERS[cls.name] = cls
@@ -61,6 +70,8 @@ class Quantizer(ABC):
     name: ClassVar[str]
 
     def __init__(self, varying_tol: float = DEFAULT_VARYING_TOL) -> None:
+        if not (_is_number(varying_tol) and varying_tol >= 0):
+            raise BodyxError(f"{self.name} quantizer: varying_tol must be a number >= 0 (rad), got {varying_tol!r}")
         self.varying_tol = varying_tol
         self.varying_joints: list[int] | None = None
 
@@ -124,11 +135,11 @@ class GridQuantizer(Quantizer):
         varying_tol: float = DEFAULT_VARYING_TOL,
     ) -> None:
         super().__init__(varying_tol)
-        if cell_width is not None and cell_width <= 0:
-            raise BodyxError(f"grid quantizer: cell_width must be > 0 rad, got {cell_width}")
-        counts = [bins] if isinstance(bins, (int, np.integer)) else list(bins)
-        if not counts or any(int(b) < 1 for b in counts):
-            raise BodyxError(f"grid quantizer: bins must be positive integers, got {bins!r}")
+        if cell_width is not None and not (_is_number(cell_width) and cell_width > 0):
+            raise BodyxError(f"grid quantizer: cell_width must be a number > 0 (rad), got {cell_width!r}")
+        counts = [bins] if _is_count(bins) else list(bins) if isinstance(bins, (list, tuple)) else None
+        if not counts or not all(_is_count(b) and b >= 1 for b in counts):
+            raise BodyxError(f"grid quantizer: bins must be a positive integer or a list of them, got {bins!r}")
         self.bins = bins if isinstance(bins, (int, np.integer)) else [int(b) for b in bins]
         self.cell_width = cell_width
         self.lower: np.ndarray | None = None
@@ -202,8 +213,9 @@ class KMeansQuantizer(Quantizer):
 
     def __init__(self, k: int = 144, seed: int = 0, n_init: int = 4, varying_tol: float = DEFAULT_VARYING_TOL) -> None:
         super().__init__(varying_tol)
-        if k < 2:
-            raise BodyxError(f"kmeans quantizer: k must be >= 2, got {k}")
+        for what, value, least in (("k", k, 2), ("seed", seed, 0), ("n_init", n_init, 1)):
+            if not (_is_count(value) and value >= least):
+                raise BodyxError(f"kmeans quantizer: {what} must be an integer >= {least}, got {value!r}")
         self.k, self.seed, self.n_init = int(k), int(seed), int(n_init)
         self.centres: np.ndarray | None = None
         self._model: Any = None

@@ -5,6 +5,8 @@ from __future__ import annotations
 import inspect
 import json
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -113,3 +115,24 @@ def test_quantizer_input_errors_are_one_line():
         get_quantizer("voronoi")
     with pytest.raises(BodyxError, match="frames"):
         get_quantizer({"name": "kmeans", "k": 50}).fit(joints_with([0], n=10))
+
+
+@pytest.mark.parametrize("spec, field", [
+    ({"name": "grid", "bins": "x"}, "bins"), ({"name": "grid", "bins": [3, "4"]}, "bins"),
+    ({"name": "grid", "bins": 2.5}, "bins"), ({"name": "grid", "bins": True}, "bins"), ({"name": "grid", "bins": []}, "bins"),
+    ({"name": "grid", "cell_width": "wide"}, "cell_width"), ({"name": "grid", "cell_width": float("nan")}, "cell_width"),
+    ({"name": "grid", "varying_tol": None}, "varying_tol"), ({"name": "kmeans", "k": "many"}, "k"),
+    ({"name": "kmeans", "n_init": 0}, "n_init"), ({"name": "grid", "binz": 3}, "binz"),
+])
+def test_bad_quantizer_parameters_are_one_error_naming_the_field(spec, field):
+    with pytest.raises(BodyxError, match=field):
+        get_quantizer(spec)
+
+
+def test_ablate_refuses_a_bad_quantizer_in_one_line(tiny_dataset, tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "bodyx_eval.cli", "ablate", str(tiny_dataset), "--out",
+                           str(tmp_path / "r"), "--quantizer", '{"name":"grid","bins":"x"}'],
+                          capture_output=True, text=True)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert proc.stderr.strip().count("\n") == 0 and "bins" in proc.stderr
+    assert not (tmp_path / "r").exists()
