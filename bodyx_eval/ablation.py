@@ -33,7 +33,7 @@ from dataclasses import asdict, dataclass, field
 from multiprocessing import Manager
 from pathlib import Path
 from queue import Empty, Queue
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 from sklearn.exceptions import ConvergenceWarning
@@ -51,6 +51,8 @@ from bodyx_eval.groundtruth import pure_cells
 from bodyx_eval.metrics import METRICS, cell_metrics, mean_and_ci, texture_of_cells
 from bodyx_eval.quantizer import get_quantizer
 from bodyx_eval.variance import DEFAULT_MIN_VALID, FAILURE_POLICIES, NORMALIZATIONS
+
+T = TypeVar("T")
 
 # The attribute sets the paper shows (Figs. 5-10), reported first.
 PAPER_SETS: tuple[tuple[str, ...], ...] = (
@@ -367,17 +369,29 @@ def plan_table(dataset_dir: Path, out: Path, settings: AblationSettings) -> Tabl
                     key, scene)
 
 
+def load_cached(path: Path, load: Callable[[Path], T]) -> T | None:
+    """load(path), or None: when there is no such file, or when it is damaged or stale (one
+    line on stderr says so and that it is rebuilt; it is never reused). A cache is keyed by
+    the manifest, and the manifest by the shards' sha256, so callers check those first:
+    a shard changed since the cache was made is an error, not a reason to trust the cache."""
+    if not path.is_file():
+        return None
+    try:
+        return load(path)
+    except BodyxError as exc:
+        print(f"cache: {exc}; rebuilding it (--rebuild recomputes every cached table)", file=sys.stderr)
+        return None
+
+
 def load_or_build_table(plan: TablePlan, settings: AblationSettings,
                         on_frames: Callable[[int], None] | None = None) -> CellTable:
     """The plan's cached table if it was built under the plan's key, else build it and
     cache it (atomically). `on_frames` gets the frames read: a bar's `update` in-process,
     a queue's `put` from another process."""
-    if plan.table_path.is_file():
-        try:
-            return CellTable.load(plan.table_path, expect_key=plan.key)
-        except BodyxError:
-            pass   # stale or unreadable: rebuilt below, never reused
-    ds = Dataset.open(plan.dataset, prefer_format=settings.prefer_format)
+    ds = Dataset.open(plan.dataset, prefer_format=settings.prefer_format)   # shards' sha256, cached or not
+    table = load_cached(plan.table_path, lambda path: CellTable.load(path, expect_key=plan.key))
+    if table is not None:
+        return table
     table = build_cell_table(ds, list(settings.attributes), quantizer=settings.quantizer,
                              max_frames=settings.max_frames, on_frames=on_frames, key=plan.key,
                              **settings.build)
@@ -413,10 +427,14 @@ def run_ablation(dataset_dirs: Sequence[str | Path], out: str | Path, settings: 
 
 
 def dataset_dirs_and_labels(dataset_dirs: Sequence[str | Path], command: str) -> tuple[list[Path], list[str]]:
-    """The directories and their short names; none, or a name given twice, is one error line."""
+    """The directories and their short names; none, a name given twice, or a directory
+    that is no readable dataset (its manifest against the schema, its shards present) is
+    one error line, before any frame is read."""
     if not dataset_dirs:
         raise BodyxError(f"{command}: at least one dataset directory is needed")
     dirs = [Path(d) for d in dataset_dirs]
+    for d in dirs:
+        Dataset.open(d, verify_checksums=False)
     labels = [dataset_label(d) for d in dirs]
     repeated = sorted({n for n in labels if labels.count(n) > 1})
     if repeated:

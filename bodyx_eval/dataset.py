@@ -17,6 +17,7 @@ from __future__ import annotations
 import hashlib
 import importlib
 import json
+import os
 from abc import ABC, abstractmethod
 from pathlib import Path
 from typing import Any, ClassVar, Iterable, Iterator, Sequence
@@ -27,6 +28,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from bodyx_eval.errors import BodyxError
+from bodyx_eval.manifest import schema_problems
 
 SCHEMA_MAJOR = 1
 
@@ -46,7 +48,6 @@ COLUMNS = INT_COLUMNS + LIST_COLUMNS + tuple(IMAGE_COLUMNS)
 # Manifest keys a reader needs; `verify` checks the rest of the contract on top.
 READER_KEYS = ("schema_version", "robot", "cameras", "shards")
 MANIFEST_KEYS = ("schema_version", "generator", "config", "seed", "pybullet", "robot", "cameras", "shards", "totals")
-SHARD_KEYS = ("path", "format", "sha256", "bytes", "rows", "episode")
 CAMERA_KEYS = (
     "width",
     "height",
@@ -244,7 +245,9 @@ def read_manifest(root: Path) -> dict[str, Any]:
 
 
 def manifest_problems(manifest: dict[str, Any], path: Path, keys: Sequence[str] = READER_KEYS) -> list[str]:
-    """Everything wrong with the manifest's structure (empty = usable), one line each."""
+    """Everything wrong with the manifest at `path` (empty = usable), one line each: the
+    top-level `keys` present, a schema version this reader knows, and the typed schema
+    (bodyx_eval.manifest: every field's type, every path inside the dataset)."""
     problems: list[str] = []
     missing = [k for k in keys if k not in manifest]
     if missing:
@@ -262,48 +265,12 @@ def manifest_problems(manifest: dict[str, Any], path: Path, keys: Sequence[str] 
             problems.append(
                 f"{path}: schema_version {version} predates schema {SCHEMA_MAJOR}.x; regenerate the dataset"
             )
-    robot = manifest.get("robot")
-    if "robot" in manifest:
-        if not isinstance(robot, dict):
-            problems.append(f"{path}: robot must be an object")
-        else:
-            joints = robot.get("joints")
-            if (
-                not isinstance(joints, list)
-                or not joints
-                or not all(isinstance(j, dict) and "name" in j for j in joints)
-            ):
-                problems.append(f"{path}: robot.joints must be a non-empty list of {{name, lower, upper}}")
-            parts = robot.get("parts")
-            if not isinstance(parts, dict) or not all(
-                str(k).isdigit() and int(k) > 0 and isinstance(v, dict) and "name" in v and "texture" in v
-                for k, v in parts.items()
-            ):
-                problems.append(f'{path}: robot.parts must map positive mask values ("1", ...) to {{name, texture}}')
+    problems += schema_problems(manifest, path.parent, path)
     cameras = manifest.get("cameras")
-    if "cameras" in manifest:
-        if not isinstance(cameras, dict):
-            problems.append(f"{path}: cameras must be an object")
-        else:
-            need = CAMERA_KEYS if keys is MANIFEST_KEYS else ("width", "height", "K", "baseline")
-            absent = [k for k in need if k not in cameras]
-            if absent:
-                problems.append(f"{path}: cameras is missing {', '.join(absent)}")
-            if "K" in cameras:
-                try:
-                    if np.asarray(cameras["K"], dtype=np.float64).shape != (3, 3):
-                        raise ValueError
-                except (TypeError, ValueError):
-                    problems.append(f"{path}: cameras.K must be a 3x3 nested list of numbers")
-    shards = manifest.get("shards")
-    if "shards" in manifest:
-        if not isinstance(shards, list) or not shards:
-            problems.append(f"{path}: shards must be a non-empty list")
-        else:
-            for i, shard in enumerate(shards):
-                absent = [k for k in SHARD_KEYS if not isinstance(shard, dict) or k not in shard]
-                if absent:
-                    problems.append(f"{path}: shards[{i}] is missing {', '.join(absent)}")
+    if keys is MANIFEST_KEYS and isinstance(cameras, dict):   # what verify also requires of a finished dataset
+        absent = [k for k in CAMERA_KEYS if k not in cameras]
+        if absent:
+            problems.append(f"{path}: cameras is missing {', '.join(absent)}")
     return problems
 
 
@@ -354,7 +321,9 @@ class Dataset:
     # --- metadata -------------------------------------------------------------------
     @property
     def name(self) -> str:
-        return self.root.resolve().name
+        """The directory's name as given (absolute, links not followed): a linked copy
+        keeps its own name, the same one every table and report uses."""
+        return Path(os.path.abspath(self.root)).name
 
     @property
     def cameras(self) -> dict[str, Any]:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import sys
 from collections import Counter
+from xml.etree import ElementTree
 from pathlib import Path
 from typing import Any
 
@@ -31,6 +32,7 @@ from bodyx_eval.dataset import (
     sha256_file,
 )
 from bodyx_eval.errors import BodyxError
+from bodyx_eval.manifest import path_problem, schema_problems
 
 SCHEMA_METADATA_KEY = b"bodyx.schema_version"
 CHECKED = ("the manifest's keys, schema version, shard list and totals; every shard's size, sha256, "
@@ -63,6 +65,8 @@ def verify_dataset(path: str | Path, progress: bool = False, deep: bool = False)
         return [str(exc)]
     manifest_path = root / "manifest.json"
     problems = manifest_problems(manifest, manifest_path, MANIFEST_KEYS)
+    if schema_problems(manifest, root, manifest_path):
+        return problems   # the files are read only through a manifest that holds its types and paths
     version = manifest.get("schema_version")
     if (
         not isinstance(version, str)
@@ -155,7 +159,23 @@ def _check_robot_files(root: Path, manifest: dict[str, Any], where: Path) -> lis
         return [f"{urdf}: missing (robot.urdf in the manifest)"]
     if robot.get("urdf_sha256") != sha256_file(urdf):
         return [f"{urdf}: sha256 differs from robot.urdf_sha256 in the manifest"]
-    return []
+    return urdf_problems(root, urdf)
+
+
+def urdf_problems(root: Path, urdf: Path) -> list[str]:
+    """The URDF's mesh files must lie inside the dataset too (a simulator loading it
+    would otherwise read files the dataset was never given), one line each."""
+    try:
+        tree = ElementTree.parse(urdf)
+    except (ElementTree.ParseError, OSError) as exc:
+        return [f"{urdf}: not a readable URDF ({exc})"]
+    problems = []
+    for mesh in tree.iter("mesh"):
+        name = mesh.get("filename", "")
+        problem = path_problem(urdf.parent, name)   # urdf.parent lies inside root
+        if problem:
+            problems.append(f"{urdf}: mesh filename {problem}")
+    return problems
 
 
 def check_parquet_shard(path: Path, shard: dict[str, Any], manifest: dict[str, Any]) -> list[str]:

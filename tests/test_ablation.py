@@ -159,6 +159,28 @@ def test_a_stale_cache_is_rejected_and_rebuilt(tiny_dataset, tmp_path):
     assert CellTable.load(plan.table_path).key == plan.key
 
 
+def test_a_cache_is_used_only_while_the_shards_match_and_a_damaged_one_says_rebuild(tiny_dataset, tmp_path, capsys):
+    data = Path(shutil.copytree(tiny_dataset, tmp_path / "tiny"))
+    out = tmp_path / "r"
+    args = ["ablate", str(data), "--out", str(out), "--quantizer", TINY_GRID, "--attributes", *PAPER4,
+            "--classifiers", "paper", "--normalization", "minmax", "--figures", "none"]
+    assert main(args) == 0
+    shard = data / "frames" / "episode-000001.parquet"
+    good = shard.read_bytes()
+    shard.write_bytes(good[: len(good) // 2])             # truncated after the table was cached
+    capsys.readouterr()
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert "episode-000001.parquet" in err[-1] and "sha256 differs" in err[-1]
+    shard.write_bytes(good)
+    cache = next((out / "cache").glob("tiny-*.npz"))
+    cache.write_bytes(b"not a table")
+    assert main(args) == 0
+    err = capsys.readouterr().err
+    assert f"{cache}: not a readable cell table" in err and "--rebuild" in err
+    assert CellTable.load(cache).n_frames > 0             # rebuilt
+
+
 def test_rerun_reuses_the_cached_table_and_gives_the_same_numbers(ablated, tiny_dataset, tmp_path, capsys):
     out = tmp_path / "again"
     shutil.copytree(ablated / "cache", out / "cache")   # as if an earlier run had stopped here

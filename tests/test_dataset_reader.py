@@ -337,3 +337,12 @@ def test_verify_reports_a_bad_manifest_and_the_cli_refuses_a_non_directory(copy,
     assert len(problems) == 1 and "newer" in problems[0]
     with pytest.raises(BodyxError, match="not a directory"):
         run_verify(tmp_path / "absent", capsys)
+
+
+def test_a_linked_dataset_has_one_name_everywhere(tiny_dataset, tmp_path):
+    from bodyx_eval.ablation import dataset_label
+
+    link = tmp_path / "linked-copy"
+    link.symlink_to(tiny_dataset.resolve(), target_is_directory=True)
+    assert Dataset.open(link).name == dataset_label(link) == "linked-copy"
+    assert Dataset.open(tiny_dataset).name == dataset_label(tiny_dataset) == tiny_dataset.name

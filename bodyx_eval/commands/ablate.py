@@ -7,7 +7,14 @@ import json
 import sys
 from pathlib import Path
 
-from bodyx_eval.ablation import DEFAULT_ATTRIBUTES, AblationSettings, attribute_subsets, build_options, run_ablation
+from bodyx_eval.ablation import (
+    DEFAULT_ATTRIBUTES,
+    AblationSettings,
+    attribute_subsets,
+    build_options,
+    dataset_dirs_and_labels,
+    run_ablation,
+)
 from bodyx_eval.attributes import ATTRIBUTES
 from bodyx_eval.classifiers import classifier_names
 from bodyx_eval.errors import BodyxError
@@ -82,6 +89,7 @@ def run(args: argparse.Namespace) -> int:
         normalizations=tuple(args.normalizations), min_valid=args.min_valid,
         build=build_options(centre=args.centre, first_episodes=args.first_episodes),
     )
+    dataset_dirs_and_labels(args.datasets, "ablate")   # every manifest checked before --out is touched
     check_report_dir(args.out)
     n_subsets = len(attribute_subsets(settings.attributes))
     print(f"ablate: {len(args.datasets)} dataset(s) x {n_subsets} attribute subsets x "

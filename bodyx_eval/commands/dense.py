@@ -6,6 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from bodyx_eval.ablation import dataset_dirs_and_labels
 from bodyx_eval.attributes import PAPER_ATTRIBUTES
 from bodyx_eval.commands.ablate import _quantizer
 from bodyx_eval.dense.evaluate import DENSE_CLASSIFIERS, DenseSettings
@@ -55,6 +56,7 @@ def run(args: argparse.Namespace) -> int:
         stride=args.stride, quantizer=_quantizer(args.quantizer), seed=args.seed, max_frames=args.max_frames,
         max_fit=args.max_fit,
     )
+    dataset_dirs_and_labels(args.datasets, "dense")   # every manifest checked before --out is touched
     check_report_dir(args.out)
     print(f"dense: {len(args.datasets)} dataset(s), {args.patch}px patches every {args.stride}px, "
           f"{len(settings.classifiers)} classifiers x {len(settings.failure_policies)} failure policies -> {args.out}",

@@ -52,6 +52,7 @@ from bodyx_eval.dataset import Dataset
 from bodyx_eval.dense.masks import cell_masks
 from bodyx_eval.dense.table import DenseTable
 from bodyx_eval.errors import BodyxError
+from bodyx_eval.verify import urdf_problems
 
 FUSED_FRAMES = 240        # frames fused, spread evenly over the dataset
 VOXEL_M = 0.01            # the fusion's voxel
@@ -126,11 +127,15 @@ def robot_surface(ds: Dataset, joints: np.ndarray, density: float = SURFACE_DENS
                   seed: int = 0) -> np.ndarray:
     """(m, 3) the URDF's visual geometry posed at `joints` (manifest order) with the base
     at the origin, sampled uniformly by area."""
+    urdf = ds.root / str(ds.manifest["robot"].get("urdf", "robot.urdf"))   # inside the dataset (the schema)
+    problems = urdf_problems(ds.root, urdf)   # and so must its meshes be, before PyBullet opens them
+    if problems:
+        raise BodyxError(problems[0])
     import pybullet as p   # here, not at the top: importing it prints a banner on stderr, which
                            # every command that imports this module would show before its one line
     cid = p.connect(p.DIRECT)
     try:
-        robot = p.loadURDF(str(ds.root / "robot.urdf"), useFixedBase=True, physicsClientId=cid)
+        robot = p.loadURDF(str(urdf), useFixedBase=True, physicsClientId=cid)
         names = {p.getJointInfo(robot, j, physicsClientId=cid)[1].decode(): j
                  for j in range(p.getNumJoints(robot, physicsClientId=cid))}
         for name, value in zip(ds.joint_names, joints):
@@ -155,7 +160,7 @@ def robot_surface(ds: Dataset, joints: np.ndarray, density: float = SURFACE_DENS
     finally:
         p.disconnect(cid)
     if not points:
-        raise BodyxError(f"{ds.root / 'robot.urdf'}: no box or mesh visual to sample the robot's surface from")
+        raise BodyxError(f"{urdf}: no box or mesh visual to sample the robot's surface from")
     return np.concatenate(points)
 
 

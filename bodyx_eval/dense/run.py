@@ -22,6 +22,7 @@ from bodyx_eval.ablation import (
     build_options,
     dataset_dirs_and_labels,
     dataset_label,
+    load_cached,
     load_or_build_table,
     map_datasets,
     plan_table,
@@ -86,12 +87,11 @@ def plan_dense(dataset_dir: Path, out: Path, settings: DenseSettings) -> DensePl
 
 def load_or_build_dense(plan: DensePlan, settings: DenseSettings,
                         on_frames: Callable[[int], None] | None = None) -> DenseTable:
-    """The cached dense table if built under the plan's key, else built and cached."""
-    if plan.dense_path.is_file():
-        try:
-            return DenseTable.load(plan.dense_path, expect_key=plan.dense_key)
-        except BodyxError:
-            pass   # stale or unreadable: rebuilt, never reused
+    """The cached dense table if built under the plan's key, else built and cached (the
+    caller checked the shards' sha256: `_dense_task`)."""
+    table = load_cached(plan.dense_path, lambda path: DenseTable.load(path, expect_key=plan.dense_key))
+    if table is not None:
+        return table
     table = build_dense_table(Dataset.open(plan.centre.dataset), list(settings.attributes),
                               quantizer=settings.quantizer, patch=settings.patch, stride=settings.stride,
                               max_frames=settings.max_frames, on_frames=on_frames, key=plan.dense_key)
@@ -105,7 +105,8 @@ def _dense_task(plan: DensePlan, settings: DenseSettings,
     """The dataset's rows and 3-D body: cached ones if made under the same keys, settings
     and code (scoring dense keys costs minutes per dataset), else built and cached. No
     3-D body where the body is not rigid (bodyx_eval.dense.body3d)."""
-    rows = _cached_rows(plan.rows_path)
+    Dataset.open(plan.centre.dataset)   # the shards still match the manifest every cache key covers
+    rows = load_cached(plan.rows_path, _read_rows)
     body = Body3D.load(plan.body_path) if plan.body_path.is_file() else None
     if rows is not None and body is not None:
         return rows, body
@@ -125,13 +126,11 @@ def _dense_task(plan: DensePlan, settings: DenseSettings,
     return rows, body
 
 
-def _cached_rows(path: Path) -> list[dict[str, Any]] | None:
-    if path.is_file():
-        try:
-            return pd.read_parquet(path).to_dict("records")
-        except (OSError, ValueError):
-            pass   # unreadable: scored again
-    return None
+def _read_rows(path: Path) -> list[dict[str, Any]]:
+    try:
+        return pd.read_parquet(path).to_dict("records")
+    except (OSError, ValueError) as exc:
+        raise BodyxError(f"{path}: unreadable scored rows ({exc})") from None
 
 
 def run_dense(dataset_dirs: Sequence[str | Path], out: str | Path, settings: DenseSettings,
