@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import struct
+import zlib
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
@@ -88,10 +89,13 @@ class McapFrameSource(FrameSource):
 
     @classmethod
     def check(cls, path: Path, shard: dict[str, Any], manifest: dict[str, Any]) -> list[str]:
-        """Channels and schemas, the embedded manifest and URDF, every chunk's CRC (by
-        reading every frame record), frame order, and the first frame's images."""
+        """The summary section's CRC, channels and schemas, the embedded manifest and URDF,
+        every chunk's CRC (by reading every frame record), frame order, and the first
+        frame's images."""
         source = cls(path, shard, len(manifest.get("robot", {}).get("joints", [])))
-        problems: list[str] = []
+        problems: list[str] = summary_crc_problems(path)
+        if problems:
+            return problems   # cut short or a damaged index: every later check would say so again
         try:
             with open(path, "rb") as f:
                 reader = make_reader(f, validate_crcs=True)
@@ -168,6 +172,27 @@ class McapFrameSource(FrameSource):
             return image.data if encoded else decode_image(column, image.data, where)
         raw = _decode_raw(where, column, RawImage.FromString(data))
         return _png16(raw, where) if encoded else raw
+
+
+FOOTER = struct.Struct("<BQQQI")   # opcode 0x02, record length 20, summary_start, summary_offset_start, summary_crc
+MAGIC = b"\x89MCAP0\r\n"
+
+
+def summary_crc_problems(path: Path) -> list[str]:
+    """The footer's summary CRC against the bytes it covers: CRC-32 from the summary
+    section's start through the footer's summary_offset_start field (the MCAP
+    specification; 0 = not written). The mcap reader checks chunk CRCs but not this one,
+    so a damaged summary (the index every seek goes through) would pass unnoticed."""
+    data = path.read_bytes()
+    start = len(data) - len(MAGIC) - FOOTER.size
+    if start < len(MAGIC) or data[-len(MAGIC):] != MAGIC:
+        return [f"{path}: damaged or cut-short MCAP file (no footer and closing magic)"]
+    opcode, length, summary_start, _, crc = FOOTER.unpack_from(data, start)
+    if opcode != 0x02 or length != FOOTER.size - 9 or not (summary_start == 0 or len(MAGIC) <= summary_start <= start):
+        return [f"{path}: damaged MCAP footer (opcode {opcode:#x}, length {length}, summary at {summary_start})"]
+    if crc != 0 and zlib.crc32(data[summary_start or start:start + FOOTER.size - 4]) != crc:
+        return [f"{path}: the summary section fails its CRC (damaged index, statistics or attachments index)"]
+    return []
 
 
 def read_shard_manifest(path: Path) -> dict[str, Any]:

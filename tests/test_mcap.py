@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import shutil
+import struct
 import subprocess
 import sys
 from collections import Counter
@@ -28,7 +29,7 @@ from mcap.stream_reader import StreamReader
 from scipy.spatial.transform import Rotation
 
 from bodyx_eval.dataset import COLUMNS, IMAGE_COLUMNS, Dataset, decode_image, sha256_file
-from bodyx_eval.dataset_mcap import McapFrameSource
+from bodyx_eval.dataset_mcap import McapFrameSource, summary_crc_problems
 from bodyx_eval.errors import BodyxError
 from bodyx_eval.verify import verify_dataset
 from generate.writers.base import EncodedFrame, ShardContext
@@ -534,3 +535,16 @@ def test_mcap_alone_is_a_complete_dataset(tmp_path):
 
     counts = build_recording(out, tmp_path / "only.rrd", progress=False)
     assert counts["frames"] == 6 and (tmp_path / "only.rrd").is_file()
+
+
+def test_the_summary_crc_is_checked(shard, tmp_path):
+    path, _, info = shard
+    assert summary_crc_problems(path) == []
+    data = bytearray(path.read_bytes())
+    summary_start = struct.unpack_from("<Q", data, len(data) - 8 - 29 + 9)[0]
+    assert 0 < summary_start < len(data) - 37
+    data[summary_start + 20] ^= 0x01      # one bit inside the summary section
+    bad = tmp_path / "summary.mcap"
+    bad.write_bytes(bytes(data))
+    problems = McapFrameSource.check(bad, {"rows": info.rows, "episode": 0}, HEADER)
+    assert any("summary.mcap: the summary section fails its CRC" in p for p in problems), problems
