@@ -28,16 +28,12 @@ import sys
 import warnings
 from functools import partial
 from collections.abc import Callable, Sequence
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass, field
-from multiprocessing import Manager
 from pathlib import Path
-from queue import Empty, Queue
 from typing import Any, TypeVar
 
 import numpy as np
 from sklearn.exceptions import ConvergenceWarning
-from tqdm import tqdm
 
 import bodyx_eval
 from bodyx_eval.attributes import ATTRIBUTES, PAPER_ATTRIBUTES
@@ -49,6 +45,7 @@ from bodyx_eval.dataset import Dataset, get_frame_source
 from bodyx_eval.errors import BodyxError
 from bodyx_eval.groundtruth import pure_cells
 from bodyx_eval.metrics import METRICS, cell_metrics, mean_and_ci, texture_of_cells
+from bodyx_eval.pool import map_datasets
 from bodyx_eval.quantizer import get_quantizer
 from bodyx_eval.variance import DEFAULT_MIN_VALID, FAILURE_POLICIES, NORMALIZATIONS
 
@@ -441,50 +438,6 @@ def dataset_dirs_and_labels(dataset_dirs: Sequence[str | Path], command: str) ->
         raise BodyxError(f"{command}: dataset directory name(s) given twice: {', '.join(repeated)} "
                          f"(rows are keyed by the directory name)")
     return dirs, labels
-
-
-def map_datasets(task: Callable[..., Any], plans: Sequence[Any], labels: Sequence[str], total_frames: int,
-                 workers: int | None, progress: bool, desc: str) -> list[Any]:
-    """`task(plan, on_frames=...)` for every plan, in a process pool of at most one
-    worker per core (in this process with one), results in the plans' order. One bar
-    (stderr) counts the frames the tasks report through `on_frames` (a queue across
-    processes) and names the last dataset finished."""
-    n_workers = max(1, min(len(plans), workers or os.cpu_count() or 1))
-    results: dict[int, Any] = {}
-    bar = tqdm(total=total_frames, desc=desc, unit="frame", file=sys.stderr, disable=not progress,
-               postfix=f"0/{len(plans)} datasets")
-
-    def finished(i: int, result: Any) -> None:
-        results[i] = result
-        bar.set_postfix_str(f"{len(results)}/{len(plans)} datasets (last: {labels[i]})")
-
-    try:
-        if n_workers == 1:
-            for i, plan in enumerate(plans):
-                finished(i, task(plan, on_frames=bar.update))
-        else:
-            with Manager() as manager, ProcessPoolExecutor(max_workers=n_workers) as pool:
-                queue = manager.Queue()
-                futures = {pool.submit(task, plan, on_frames=queue.put): i for i, plan in enumerate(plans)}
-                pending = set(futures)
-                while pending:
-                    done, pending = wait(pending, timeout=0.25, return_when=FIRST_COMPLETED)
-                    _drain(queue, bar)
-                    for future in done:
-                        finished(futures[future], future.result())
-                _drain(queue, bar)
-    finally:
-        bar.close()
-    return [results[i] for i in range(len(plans))]
-
-
-def _drain(queue: Queue, bar: tqdm) -> None:
-    """Move the frame counts the workers have reported so far onto the bar."""
-    while True:
-        try:
-            bar.update(queue.get_nowait())
-        except Empty:
-            return
 
 
 # dense/: the modules rows depend on (the report, the runner and the 3-D fusion do not change a row)

@@ -24,7 +24,6 @@ from bodyx_eval.ablation import (
     dataset_label,
     load_cached,
     load_or_build_table,
-    map_datasets,
     plan_table,
     scoring_code_version,
 )
@@ -34,6 +33,7 @@ from bodyx_eval.dense.body3d import FUSED_FRAMES, Body3D, RigidBodyError, body_r
 from bodyx_eval.dense.evaluate import DenseSettings, aggregate_dense, dense_rows, shown_decisions
 from bodyx_eval.dense.table import DenseTable, build_dense_table
 from bodyx_eval.errors import BodyxError
+from bodyx_eval.pool import map_datasets
 
 
 @dataclass(frozen=True)
