@@ -66,7 +66,7 @@ def test_a_killed_ablate_leaves_no_worker(datasets, tmp_path):
     proc = start(datasets, tmp_path / "r")
     workers = wait_workers(proc)
     os.kill(proc.pid, signal.SIGKILL)    # the parent alone
-    proc.communicate()
+    proc.wait()                          # not communicate(): an orphan would hold the pipes open
     _, alive = psutil.wait_procs(workers, timeout=15)
     left = [p for p in alive if p.status() != psutil.STATUS_ZOMBIE]
     assert not left, [(p.pid, p.cmdline()) for p in left]
