@@ -64,7 +64,7 @@ def map_datasets(task: Callable[..., Any], plans: Sequence[Any], labels: Sequenc
                         finished(futures[future], future.result())
                 _drain(queue, bar)
             except BaseException:
-                _kill_workers()   # Ctrl-C, a worker's error: nothing of this run goes on
+                _kill_workers(pool)   # Ctrl-C, a worker's error: nothing of this run goes on
                 pool.shutdown(wait=False, cancel_futures=True)
                 raise
             pool.shutdown()
@@ -84,13 +84,14 @@ def _run(task: Callable[..., Any], plan: Any) -> Any:
     return task(plan, on_frames=_frames.put)
 
 
-def _kill_workers() -> None:
-    """SIGKILL the pool's workers (this process's multiprocessing children) and whatever
-    they started, and wait for them: a worker mid-task would otherwise finish its dataset."""
+def _kill_workers(pool: ProcessPoolExecutor) -> None:
+    """SIGKILL the pool's workers and whatever they started, and wait for them: a worker
+    mid-task would otherwise finish its dataset. Only this pool's (CPython keeps them in
+    `_processes`): other children of this process (a test's dask cluster) are not ours."""
     procs = []
-    for child in multiprocessing.active_children():
+    for worker in list((getattr(pool, "_processes", None) or {}).values()):
         try:
-            parent = psutil.Process(child.pid)
+            parent = psutil.Process(worker.pid)
             procs += [parent, *parent.children(recursive=True)]
         except psutil.NoSuchProcess:
             pass

@@ -22,10 +22,17 @@ from conftest import ROOT, run_generate
 LONG = ("--preset", "tiny", "--seed", "0", "--set", "frames_per_episode=3000", "--workers", "2")
 
 
+def interruptible() -> None:
+    """In the child, before exec: Ctrl-C back to its default. A shell starts background jobs
+    with SIGINT ignored, and Python keeps an ignored SIGINT ignored: run that way (`cmd &`,
+    nohup) the run under test would never see the Ctrl-C this test sends."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def start(out: Path, *extra: str) -> subprocess.Popen:
     cmd = [sys.executable, "-m", "generate.cli", "--quiet", *LONG, "--out", str(out), *extra]
     return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
+                            start_new_session=True, preexec_fn=interruptible)
 
 
 def wait_rendering(proc: subprocess.Popen, out: Path, workers: int = 2) -> list[psutil.Process]:

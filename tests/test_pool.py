@@ -20,12 +20,19 @@ from conftest import ROOT
 GRID = '{"name": "grid", "bins": [4, 3]}'
 
 
+def interruptible() -> None:
+    """In the child, before exec: Ctrl-C back to its default. A shell starts background jobs
+    with SIGINT ignored, and Python keeps an ignored SIGINT ignored: run that way (`cmd &`,
+    nohup) the run under test would never see the Ctrl-C this test sends."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def start(datasets: list[Path], out: Path) -> subprocess.Popen:
     # every classifier, policy and normalization: long enough to be caught mid-run
     cmd = [sys.executable, "-m", "bodyx_eval.cli", "ablate", *map(str, datasets), "--out", str(out),
            "--quantizer", GRID, "--workers", "2", "--figures", "none", "--rebuild"]
     return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
+                            start_new_session=True, preexec_fn=interruptible)
 
 
 def wait_workers(proc: subprocess.Popen, n: int = 2) -> list[psutil.Process]:
