@@ -28,16 +28,12 @@ import sys
 import warnings
 from functools import partial
 from collections.abc import Callable, Sequence
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass, field
-from multiprocessing import Manager
 from pathlib import Path
-from queue import Empty, Queue
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 from sklearn.exceptions import ConvergenceWarning
-from tqdm import tqdm
 
 import bodyx_eval
 from bodyx_eval.attributes import ATTRIBUTES, PAPER_ATTRIBUTES
@@ -49,8 +45,11 @@ from bodyx_eval.dataset import Dataset, get_frame_source
 from bodyx_eval.errors import BodyxError
 from bodyx_eval.groundtruth import pure_cells
 from bodyx_eval.metrics import METRICS, cell_metrics, mean_and_ci, texture_of_cells
+from bodyx_eval.pool import map_datasets
 from bodyx_eval.quantizer import get_quantizer
 from bodyx_eval.variance import DEFAULT_MIN_VALID, FAILURE_POLICIES, NORMALIZATIONS
+
+T = TypeVar("T")
 
 # The attribute sets the paper shows (Figs. 5-10), reported first.
 PAPER_SETS: tuple[tuple[str, ...], ...] = (
@@ -367,17 +366,29 @@ def plan_table(dataset_dir: Path, out: Path, settings: AblationSettings) -> Tabl
                     key, scene)
 
 
+def load_cached(path: Path, load: Callable[[Path], T]) -> T | None:
+    """load(path), or None: when there is no such file, or when it is damaged or stale (one
+    line on stderr says so and that it is rebuilt; it is never reused). A cache is keyed by
+    the manifest, and the manifest by the shards' sha256, so callers check those first:
+    a shard changed since the cache was made is an error, not a reason to trust the cache."""
+    if not path.is_file():
+        return None
+    try:
+        return load(path)
+    except BodyxError as exc:
+        print(f"cache: {exc}; rebuilding it (--rebuild recomputes every cached table)", file=sys.stderr)
+        return None
+
+
 def load_or_build_table(plan: TablePlan, settings: AblationSettings,
                         on_frames: Callable[[int], None] | None = None) -> CellTable:
     """The plan's cached table if it was built under the plan's key, else build it and
     cache it (atomically). `on_frames` gets the frames read: a bar's `update` in-process,
     a queue's `put` from another process."""
-    if plan.table_path.is_file():
-        try:
-            return CellTable.load(plan.table_path, expect_key=plan.key)
-        except BodyxError:
-            pass   # stale or unreadable: rebuilt below, never reused
-    ds = Dataset.open(plan.dataset, prefer_format=settings.prefer_format)
+    ds = Dataset.open(plan.dataset, prefer_format=settings.prefer_format)   # shards' sha256, cached or not
+    table = load_cached(plan.table_path, lambda path: CellTable.load(path, expect_key=plan.key))
+    if table is not None:
+        return table
     table = build_cell_table(ds, list(settings.attributes), quantizer=settings.quantizer,
                              max_frames=settings.max_frames, on_frames=on_frames, key=plan.key,
                              **settings.build)
@@ -413,60 +424,20 @@ def run_ablation(dataset_dirs: Sequence[str | Path], out: str | Path, settings: 
 
 
 def dataset_dirs_and_labels(dataset_dirs: Sequence[str | Path], command: str) -> tuple[list[Path], list[str]]:
-    """The directories and their short names; none, or a name given twice, is one error line."""
+    """The directories and their short names; none, a name given twice, or a directory
+    that is no readable dataset (its manifest against the schema, its shards present) is
+    one error line, before any frame is read."""
     if not dataset_dirs:
         raise BodyxError(f"{command}: at least one dataset directory is needed")
     dirs = [Path(d) for d in dataset_dirs]
+    for d in dirs:
+        Dataset.open(d, verify_checksums=False)
     labels = [dataset_label(d) for d in dirs]
     repeated = sorted({n for n in labels if labels.count(n) > 1})
     if repeated:
         raise BodyxError(f"{command}: dataset directory name(s) given twice: {', '.join(repeated)} "
                          f"(rows are keyed by the directory name)")
     return dirs, labels
-
-
-def map_datasets(task: Callable[..., Any], plans: Sequence[Any], labels: Sequence[str], total_frames: int,
-                 workers: int | None, progress: bool, desc: str) -> list[Any]:
-    """`task(plan, on_frames=...)` for every plan, in a process pool of at most one
-    worker per core (in this process with one), results in the plans' order. One bar
-    (stderr) counts the frames the tasks report through `on_frames` (a queue across
-    processes) and names the last dataset finished."""
-    n_workers = max(1, min(len(plans), workers or os.cpu_count() or 1))
-    results: dict[int, Any] = {}
-    bar = tqdm(total=total_frames, desc=desc, unit="frame", file=sys.stderr, disable=not progress,
-               postfix=f"0/{len(plans)} datasets")
-
-    def finished(i: int, result: Any) -> None:
-        results[i] = result
-        bar.set_postfix_str(f"{len(results)}/{len(plans)} datasets (last: {labels[i]})")
-
-    try:
-        if n_workers == 1:
-            for i, plan in enumerate(plans):
-                finished(i, task(plan, on_frames=bar.update))
-        else:
-            with Manager() as manager, ProcessPoolExecutor(max_workers=n_workers) as pool:
-                queue = manager.Queue()
-                futures = {pool.submit(task, plan, on_frames=queue.put): i for i, plan in enumerate(plans)}
-                pending = set(futures)
-                while pending:
-                    done, pending = wait(pending, timeout=0.25, return_when=FIRST_COMPLETED)
-                    _drain(queue, bar)
-                    for future in done:
-                        finished(futures[future], future.result())
-                _drain(queue, bar)
-    finally:
-        bar.close()
-    return [results[i] for i in range(len(plans))]
-
-
-def _drain(queue: Queue, bar: tqdm) -> None:
-    """Move the frame counts the workers have reported so far onto the bar."""
-    while True:
-        try:
-            bar.update(queue.get_nowait())
-        except Empty:
-            return
 
 
 # dense/: the modules rows depend on (the report, the runner and the 3-D fusion do not change a row)
