@@ -1,7 +1,9 @@
 """Shared fixtures: small datasets generated for real with the bodyx-generate CLI."""
 from __future__ import annotations
 
+import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -26,3 +28,16 @@ def tiny_dataset(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("datasets") / "tiny"
     run_generate("--preset", "tiny", "--seed", "0", "--out", str(out))
     return out
+
+
+@pytest.fixture
+def copy(tiny_dataset, tmp_path) -> Path:
+    """A private copy of the tiny dataset, to break."""
+    return Path(shutil.copytree(tiny_dataset, tmp_path / "copy"))
+
+
+def edit_manifest(root: Path, change) -> None:
+    path = root / "manifest.json"
+    manifest = json.loads(path.read_text())
+    change(manifest)
+    path.write_text(json.dumps(manifest))

@@ -17,24 +17,12 @@ import pytest
 from PIL import Image
 
 from bodyx_eval.commands import verify as verify_command
+from conftest import edit_manifest
 from bodyx_eval.dataset import FRAME_SOURCES, Dataset, ParquetFrameSource, decode_image, sha256_file
 from bodyx_eval.errors import BodyxError
 from bodyx_eval.verify import verify_dataset
 
 IMAGES = ["left_rgb", "right_rgb", "left_depth", "left_mask", "right_mask"]
-
-
-@pytest.fixture
-def copy(tiny_dataset, tmp_path) -> Path:
-    """A private copy of the tiny dataset, to break."""
-    return Path(shutil.copytree(tiny_dataset, tmp_path / "copy"))
-
-
-def edit_manifest(root: Path, change) -> None:
-    path = root / "manifest.json"
-    manifest = json.loads(path.read_text())
-    change(manifest)
-    path.write_text(json.dumps(manifest))
 
 
 def one_line_naming(exc: pytest.ExceptionInfo, name: str) -> None:

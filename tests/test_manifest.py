@@ -3,7 +3,6 @@ line naming the field, in verify and in every reader alike; a path that leaves t
 dataset is refused before anything is opened."""
 from __future__ import annotations
 
-import json
 import os
 import shutil
 import subprocess
@@ -15,18 +14,7 @@ import pytest
 from bodyx_eval.dataset import Dataset, sha256_file
 from bodyx_eval.errors import BodyxError
 from bodyx_eval.verify import verify_dataset
-
-
-@pytest.fixture
-def copy(tiny_dataset, tmp_path) -> Path:
-    return Path(shutil.copytree(tiny_dataset, tmp_path / "copy"))
-
-
-def edit(root: Path, change) -> None:
-    path = root / "manifest.json"
-    manifest = json.loads(path.read_text())
-    change(manifest)
-    path.write_text(json.dumps(manifest))
+from conftest import edit_manifest
 
 
 def set_in(obj, dotted: str, value) -> None:
@@ -51,7 +39,7 @@ BAD_TYPES = [
 
 @pytest.mark.parametrize("field, value, line", BAD_TYPES, ids=[b[0] for b in BAD_TYPES])
 def test_a_wrong_type_is_one_line_naming_the_field_in_verify_and_the_reader(copy, field, value, line):
-    edit(copy, lambda m: set_in(m, field, value))
+    edit_manifest(copy, lambda m: set_in(m, field, value))
     problems = verify_dataset(copy)
     assert any(line in p for p in problems), problems
     with pytest.raises(BodyxError, match=line.split(":")[0].replace("[", r"\[").replace("]", r"\]")) as exc:
@@ -61,7 +49,7 @@ def test_a_wrong_type_is_one_line_naming_the_field_in_verify_and_the_reader(copy
 
 @pytest.mark.parametrize("command", ["verify", "ablate"])
 def test_the_clis_refuse_a_wrong_type_in_one_line_with_exit_2(copy, tmp_path, command):
-    edit(copy, lambda m: set_in(m, "cameras.height", None))
+    edit_manifest(copy, lambda m: set_in(m, "cameras.height", None))
     args = [str(copy)] + (["--out", str(tmp_path / "r")] if command == "ablate" else [])
     proc = subprocess.run([sys.executable, "-m", "bodyx_eval.cli", command, *args], capture_output=True, text=True)
     assert "Traceback" not in proc.stderr
@@ -93,7 +81,7 @@ def test_a_valid_shard_outside_the_dataset_is_refused(copy, tmp_path, how):
         expect = "outside the dataset directory"
     else:
         path = str(outside) if how == "absolute" else os.path.relpath(outside, copy)
-        edit(copy, lambda m: m["shards"][0].update(path=path, sha256=digest))
+        edit_manifest(copy, lambda m: m["shards"][0].update(path=path, sha256=digest))
         expect = "absolute" if how == "absolute" else "contains '..'"
     with pytest.raises(BodyxError, match=expect):
         Dataset.open(copy)
@@ -103,14 +91,14 @@ def test_a_valid_shard_outside_the_dataset_is_refused(copy, tmp_path, how):
 
 
 def test_robot_files_outside_the_dataset_are_refused(copy, tmp_path):
-    edit(copy, lambda m: m["robot"].update(urdf="../robot.urdf"))
+    edit_manifest(copy, lambda m: m["robot"].update(urdf="../robot.urdf"))
     assert any("robot.urdf: " in p and "'..'" in p for p in verify_dataset(copy))
-    edit(copy, lambda m: m["robot"].update(urdf="robot.urdf"))
+    edit_manifest(copy, lambda m: m["robot"].update(urdf="robot.urdf"))
     urdf = copy / "robot.urdf"
     text = urdf.read_text()
     if 'filename="' not in text:
         pytest.skip("the tiny robot has no mesh to point outside")
     start = text.index('filename="') + len('filename="')
     urdf.write_text(text[:start] + "/etc/hostname" + text[text.index('"', start):])
-    edit(copy, lambda m: m["robot"].update(urdf_sha256=sha256_file(urdf)))
+    edit_manifest(copy, lambda m: m["robot"].update(urdf_sha256=sha256_file(urdf)))
     assert any("mesh filename '/etc/hostname' is absolute" in p for p in verify_dataset(copy))
