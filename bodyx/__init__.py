@@ -1,2 +1,9 @@
 """bodyx's shared core: what the generator (`generate`) and the evaluator (`bodyx_eval`)
-both rely on, kept free of third-party dependencies so either side can import it."""
+both rely on, so that neither imports the other.
+
+- `bodyx.contract`: the dataset contract (columns, types, MCAP topics, schema version);
+  standard library only;
+- `bodyx.parquet`: the contract as an Arrow schema;
+- `bodyx.files`: atomic writes and checksums;
+- `bodyx.lifecycle`: how pool workers die with their parent and leave Ctrl-C to it.
+"""

@@ -41,7 +41,8 @@ from bodyx_eval.cells import CellTable, build_cell_table, cell_table_key, code_v
 from bodyx_eval.classifiers import classifier_names, get_classifier
 from bodyx_eval.classifiers._base import DegenerateInputWarning
 from bodyx_eval.classifiers.protocol import CellScores, score_cells
-from bodyx_eval.dataset import Dataset, get_frame_source
+from bodyx_eval.dataset import Dataset
+from bodyx_eval.readers import get_frame_source
 from bodyx_eval.errors import BodyxError
 from bodyx_eval.groundtruth import pure_cells
 from bodyx_eval.metrics import METRICS, cell_metrics, mean_and_ci, texture_of_cells

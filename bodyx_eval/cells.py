@@ -56,8 +56,8 @@ from bodyx_eval.variance import (
 TABLE_FORMAT = "bodyx.celltable/2"
 # The code that decides a table's contents (paths relative to the package): changing any
 # of it changes evaluation_code_version() and so every cache key.
-TABLE_CODE = ("attributes", "cells.py", "variance.py", "groundtruth.py", "quantizer.py", "dataset.py",
-              "dataset_mcap.py", "dense/table.py")
+TABLE_CODE = ("attributes", "cells.py", "variance.py", "groundtruth.py", "quantizer.py", "dataset.py", "readers",
+              "dense/table.py")
 DEFAULT_MIN_VISITS = 5
 PROGRESS_EVERY = 16  # frames between `on_frames` calls: a few calls a second, cheap across processes
 

@@ -7,224 +7,24 @@ fails an hour in on a bad shard wastes the hour.
 
 Frames are streamed, never loaded: a shard is read a few rows at a time and only the
 requested columns are decoded, so memory depends on the image size, not on the number of
-frames. Shard formats are pluggable: a `FrameSource` per manifest `format`, registered in
-`FRAME_SOURCES`. Parquet lives here; another format `X` lives in `bodyx_eval/dataset_X.py`
-and registers itself on import (it is imported the first time a shard of that format is met).
+frames. How a shard file is read is its format's reader's job (`bodyx_eval/readers/`);
+this module knows the manifest and which shard serves which episode.
 """
 
 from __future__ import annotations
 
-import hashlib
-import importlib
 import json
 import os
-from abc import ABC, abstractmethod
 from pathlib import Path
-from typing import Any, ClassVar, Iterable, Iterator, Sequence
+from typing import Any, Iterable, Iterator, Sequence
 
-import cv2
 import numpy as np
-import pyarrow as pa
-import pyarrow.parquet as pq
 
+from bodyx.contract import CAMERA_KEYS, COLUMN_NAMES, IMAGE_COLUMNS, MANIFEST_KEYS, READER_KEYS, SCHEMA_MAJOR
+from bodyx.files import sha256_file
 from bodyx_eval.errors import BodyxError
 from bodyx_eval.manifest import schema_problems
-
-SCHEMA_MAJOR = 1
-
-# The Parquet columns of the contract (docs/DATASET.md) and how each one is decoded.
-IMAGE_COLUMNS = {
-    # column: (channels, dtype) of the decoded array
-    "left_rgb": (3, np.uint8),
-    "right_rgb": (3, np.uint8),
-    "left_depth": (1, np.uint16),
-    "left_mask": (1, np.uint16),
-    "right_mask": (1, np.uint16),
-}
-INT_COLUMNS = ("episode", "frame", "t_ns")
-LIST_COLUMNS = ("joints", "base_pose", "T_world_left")
-COLUMNS = INT_COLUMNS + LIST_COLUMNS + tuple(IMAGE_COLUMNS)
-
-# Manifest keys a reader needs; `verify` checks the rest of the contract on top.
-READER_KEYS = ("schema_version", "robot", "cameras", "shards")
-MANIFEST_KEYS = ("schema_version", "generator", "config", "seed", "pybullet", "robot", "cameras", "shards", "totals")
-CAMERA_KEYS = (
-    "width",
-    "height",
-    "K",
-    "baseline",
-    "near",
-    "far",
-    "fov_y_deg",
-    "depth_unit",
-    "convention",
-    "left_to_right",
-)
-
-
-# ----------------------------------------------------------------------------- decoding
-def decode_image(column: str, data: bytes, where: str = "") -> np.ndarray:
-    """PNG bytes of an image column -> array: RGB HxWx3 uint8, or HxW uint16 (depth mm, masks).
-
-    cv2 decodes colour as BGR; the contract's images are RGB, so they are swapped here,
-    once, for every frame source.
-    """
-    channels, dtype = IMAGE_COLUMNS[column]
-    image = None
-    if data:
-        image = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
-    if image is None:
-        raise BodyxError(f"{where}: column '{column}' is not a decodable PNG")
-    got_channels = 1 if image.ndim == 2 else image.shape[2]
-    if image.dtype != dtype or got_channels != channels:
-        raise BodyxError(
-            f"{where}: column '{column}' decodes to {got_channels}-channel {image.dtype}, "
-            f"expected {channels}-channel {np.dtype(dtype).name} PNG"
-        )
-    if channels == 3:
-        image = cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
-    return image
-
-
-# ----------------------------------------------------------------------- frame sources
-class FrameSource(ABC):
-    """Reads the frames of one shard file, in frame order, decoding only what is asked.
-
-    One instance per shard. `iter_frames` yields dicts with the requested columns plus
-    `episode` and `frame` (cheap, and every consumer needs to know where a frame is from).
-    Image columns named in `encoded` come back as PNG bytes instead of arrays: a consumer
-    that only passes images on (the rerun viewer) then skips a decode and a re-encode.
-    """
-
-    format: ClassVar[str]
-
-    def __init__(self, path: Path, shard: dict[str, Any], n_joints: int) -> None:
-        self.path = path
-        self.shard = shard
-        self.n_joints = n_joints
-
-    @abstractmethod
-    def iter_frames(self, columns: Sequence[str], encoded: frozenset[str] = frozenset()) -> Iterator[dict[str, Any]]:
-        """Decoded frames of this shard in frame order (`encoded` image columns as PNG bytes)."""
-
-    @abstractmethod
-    def joints(self) -> np.ndarray:
-        """(rows, n_joints) float64: the joints column alone."""
-
-    @classmethod
-    def check(cls, path: Path, shard: dict[str, Any], manifest: dict[str, Any]) -> list[str]:
-        """Problems with this shard's content against the contract (for `bodyx-eval verify`)."""
-        return []
-
-
-FRAME_SOURCES: dict[str, type[FrameSource]] = {}
-
-
-def register_frame_source(cls: type[FrameSource]) -> type[FrameSource]:
-    """Class decorator: make `cls` the reader of shards whose manifest `format` is `cls.format`."""
-    FRAME_SOURCES[cls.format] = cls
-    return cls
-
-
-def get_frame_source(fmt: str) -> type[FrameSource] | None:
-    """The reader for a shard format; imports `bodyx_eval.dataset_<fmt>` on first use."""
-    if fmt not in FRAME_SOURCES and fmt.isidentifier():
-        try:
-            importlib.import_module(f"bodyx_eval.dataset_{fmt}")
-        except ModuleNotFoundError as exc:
-            if exc.name != f"bodyx_eval.dataset_{fmt}":
-                raise
-    return FRAME_SOURCES.get(fmt)
-
-
-@register_frame_source
-class ParquetFrameSource(FrameSource):
-    """Parquet shards, a few rows at a time, page checksums verified.
-
-    `pre_buffer=False` (the default pre-buffering loads the whole file) and a positive
-    `buffer_size` (without it a whole column chunk, i.e. every PNG of a row group, is
-    read at once) keep memory independent of how the writer sized its row groups.
-    """
-
-    format = "parquet"
-    batch_rows = 8  # rows per read: a handful of PNGs in memory at once
-    buffer_bytes = 1 << 20  # read-ahead per column stream
-
-    def _open(self) -> pq.ParquetFile:
-        try:
-            return pq.ParquetFile(
-                self.path, pre_buffer=False, buffer_size=self.buffer_bytes, page_checksum_verification=True
-            )
-        except (OSError, pa.ArrowException) as exc:
-            raise BodyxError(f"{self.path}: not a readable Parquet file ({_first_line(exc)})") from None
-
-    def _check_columns(self, pf: pq.ParquetFile, columns: Iterable[str]) -> None:
-        have = set(pf.schema_arrow.names)
-        missing = [c for c in columns if c not in have]
-        if missing:
-            raise BodyxError(f"{self.path}: missing column(s) {', '.join(missing)} (docs/DATASET.md)")
-        if pf.metadata.num_rows != int(self.shard["rows"]):
-            raise BodyxError(f"{self.path}: {pf.metadata.num_rows} rows, the manifest says {self.shard['rows']}")
-
-    def iter_frames(self, columns: Sequence[str], encoded: frozenset[str] = frozenset()) -> Iterator[dict[str, Any]]:
-        wanted = list(dict.fromkeys(["episode", "frame", *columns]))
-        row = 0
-        with self._open() as pf:
-            self._check_columns(pf, wanted)
-            try:
-                for batch in pf.iter_batches(batch_size=self.batch_rows, columns=wanted):
-                    decoded = {name: _column_values(name, batch.column(name)) for name in wanted}
-                    for i in range(batch.num_rows):
-                        frame: dict[str, Any] = {}
-                        for name in wanted:
-                            value = decoded[name][i]
-                            if name in IMAGE_COLUMNS and name not in encoded:
-                                value = decode_image(name, value, f"{self.path} row {row}")
-                            frame[name] = value
-                        row += 1
-                        yield frame
-            except (OSError, pa.ArrowException) as exc:
-                raise BodyxError(f"{self.path}: unreadable at row {row} ({_first_line(exc)})") from None
-
-    def joints(self) -> np.ndarray:
-        with self._open() as pf:
-            self._check_columns(pf, ["joints"])
-            try:
-                table = pf.read(columns=["joints"])
-            except (OSError, pa.ArrowException) as exc:
-                raise BodyxError(f"{self.path}: unreadable joints column ({_first_line(exc)})") from None
-        values = _column_values("joints", table.column("joints").combine_chunks())
-        if values.shape[1:] != (self.n_joints,):
-            raise BodyxError(
-                f"{self.path}: joints has {values.shape[1:]} values per row, the manifest lists {self.n_joints} joints"
-            )
-        return values.astype(np.float64)
-
-    @classmethod
-    def check(cls, path: Path, shard: dict[str, Any], manifest: dict[str, Any]) -> list[str]:
-        from bodyx_eval.verify import (
-            check_parquet_shard,  # the contract's column checks live there
-        )
-
-        return check_parquet_shard(path, shard, manifest)
-
-
-def _column_values(name: str, array: pa.Array) -> Any:
-    """A batch's column as per-row Python/numpy values (lists -> one 2-D array)."""
-    if name in LIST_COLUMNS:
-        width = array.type.list_size if pa.types.is_fixed_size_list(array.type) else None
-        flat = array.flatten().to_numpy(zero_copy_only=False)
-        if width is None:  # a variable-size list: only valid if every row has the same length
-            width = len(flat) // max(len(array), 1)
-        return flat.reshape(len(array), width)
-    if name in INT_COLUMNS:
-        return [int(v) for v in array.to_numpy(zero_copy_only=False)]
-    return array.to_pylist()
-
-
-def _first_line(exc: BaseException) -> str:
-    text = str(exc).strip() or type(exc).__name__
-    return text.splitlines()[0]
+from bodyx_eval.readers import FRAME_SOURCES, FrameSource, get_frame_source
 
 
 # ------------------------------------------------------------------------------ manifest
@@ -281,11 +81,6 @@ def _schema_major(version: Any) -> int | None:
     if not (dot and major.isdigit() and minor.isdigit()):
         return None
     return int(major)
-
-
-def sha256_file(path: Path) -> str:
-    with open(path, "rb") as f:
-        return hashlib.file_digest(f, "sha256").hexdigest()
 
 
 # ------------------------------------------------------------------------------- Dataset
@@ -370,9 +165,9 @@ class Dataset:
         colour images are the stored PNG bytes too, but depth and masks are stored raw,
         so they are PNG-encoded on read: ask for those encoded only if PNG is what you need.
         """
-        unknown = [c for c in columns if c not in COLUMNS]
+        unknown = [c for c in columns if c not in COLUMN_NAMES]
         if unknown:
-            raise BodyxError(f"unknown column(s) {', '.join(unknown)}; valid: {', '.join(COLUMNS)}")
+            raise BodyxError(f"unknown column(s) {', '.join(unknown)}; valid: {', '.join(COLUMN_NAMES)}")
         encoded = frozenset(encoded)
         not_images = sorted(encoded - set(IMAGE_COLUMNS))
         if not_images:

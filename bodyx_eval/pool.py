@@ -24,7 +24,7 @@ from typing import Any
 import psutil
 from tqdm import tqdm
 
-from generate.lifecycle import die_with_parent, ignore_interrupts
+from bodyx.lifecycle import die_with_parent, ignore_interrupts
 
 START_METHOD = "fork"
 _frames: Any = None   # in a worker: the queue its task reports frames read to

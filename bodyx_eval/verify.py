@@ -12,47 +12,24 @@ from __future__ import annotations
 
 import sys
 from collections import Counter
-from xml.etree import ElementTree
 from pathlib import Path
+from xml.etree import ElementTree
 from typing import Any
 
-import numpy as np
-import pyarrow as pa
-import pyarrow.parquet as pq
 from tqdm import tqdm
 
-from bodyx_eval.dataset import (
-    IMAGE_COLUMNS,
-    MANIFEST_KEYS,
-    SCHEMA_MAJOR,
-    decode_image,
-    get_frame_source,
-    manifest_problems,
-    read_manifest,
-    sha256_file,
-)
+from bodyx.contract import IMAGE_COLUMNS, MANIFEST_KEYS, SCHEMA_MAJOR
+from bodyx.files import sha256_file
+from bodyx_eval.dataset import manifest_problems, read_manifest
 from bodyx_eval.errors import BodyxError
 from bodyx_eval.manifest import path_problem, schema_problems
+from bodyx_eval.readers import get_frame_source
 
-SCHEMA_METADATA_KEY = b"bodyx.schema_version"
 CHECKED = ("the manifest's keys, schema version, shard list and totals; every shard's size, sha256, "
            "columns and types, schema metadata, row count, episode/frame order; the images of each "
            "shard's first row; robot.urdf's sha256")
 DEEP_CHECKED = "and every image of every row (dtype, channels, size, mask part values)"
 MAX_DEEP_PROBLEMS = 10   # per shard: a systematically broken shard does not flood the list
-
-
-def parquet_schema(n_joints: int) -> dict[str, pa.DataType]:
-    """The contract's Parquet columns and types (docs/DATASET.md), in order."""
-    return {
-        "episode": pa.int32(),
-        "frame": pa.int32(),
-        "t_ns": pa.int64(),
-        "joints": pa.list_(pa.float32(), n_joints),
-        "base_pose": pa.list_(pa.float32(), 3),
-        **{name: pa.binary() for name in ("left_rgb", "right_rgb", "left_depth", "left_mask", "right_mask")},
-        "T_world_left": pa.list_(pa.float64(), 16),
-    }
 
 
 def verify_dataset(path: str | Path, progress: bool = False, deep: bool = False) -> list[str]:
@@ -175,81 +152,4 @@ def urdf_problems(root: Path, urdf: Path) -> list[str]:
         problem = path_problem(urdf.parent, name)   # urdf.parent lies inside root
         if problem:
             problems.append(f"{urdf}: mesh filename {problem}")
-    return problems
-
-
-def check_parquet_shard(path: Path, shard: dict[str, Any], manifest: dict[str, Any]) -> list[str]:
-    """Schema, schema-version metadata, row count, episode/frame order and the first row's images."""
-    try:
-        pf = pq.ParquetFile(path, pre_buffer=False, page_checksum_verification=True)
-    except (OSError, pa.ArrowException) as exc:
-        return [f"{path}: not a readable Parquet file ({str(exc).splitlines()[0] if str(exc) else type(exc).__name__})"]
-    with pf:
-        return _check_parquet_content(pf, path, shard, manifest)
-
-
-def _check_parquet_content(
-    pf: pq.ParquetFile, path: Path, shard: dict[str, Any], manifest: dict[str, Any]
-) -> list[str]:
-    problems = []
-    n_joints = len(manifest.get("robot", {}).get("joints", []))
-    expected = parquet_schema(n_joints)
-    schema = pf.schema_arrow
-    for name, typ in expected.items():
-        if name not in schema.names:
-            problems.append(f"{path}: missing column {name} ({typ})")
-        elif not schema.field(name).type.equals(typ):
-            problems.append(f"{path}: column {name} is {schema.field(name).type}, expected {typ}")
-    extra = [n for n in schema.names if n not in expected]
-    if extra:
-        problems.append(f"{path}: column(s) not in the contract: {', '.join(extra)}")
-    version = (schema.metadata or {}).get(SCHEMA_METADATA_KEY)
-    if version is None:
-        problems.append(f"{path}: no {SCHEMA_METADATA_KEY.decode()} in the Parquet schema metadata")
-    elif version.decode() != manifest.get("schema_version"):
-        problems.append(
-            f"{path}: {SCHEMA_METADATA_KEY.decode()} is {version.decode()}, the manifest says {manifest.get('schema_version')}"
-        )
-    rows = pf.metadata.num_rows
-    if rows != shard.get("rows"):
-        problems.append(f"{path}: {rows} rows, the manifest says {shard.get('rows')}")
-    if problems:
-        return problems
-    try:
-        table = pf.read(columns=["episode", "frame", "t_ns"])
-    except (OSError, pa.ArrowException) as exc:
-        return [f"{path}: unreadable ({str(exc).splitlines()[0]})"]
-    episode = table.column("episode").to_numpy()
-    frame = table.column("frame").to_numpy()
-    t_ns = table.column("t_ns").to_numpy()
-    if (episode != shard["episode"]).any():
-        problems.append(
-            f"{path}: episode column holds {sorted(set(episode.tolist()))}, the manifest says {shard['episode']}"
-        )
-    if rows > 1 and (np.diff(frame) <= 0).any():
-        problems.append(f"{path}: rows are not in increasing frame order")
-    if rows > 1 and (np.diff(t_ns) < 0).any():
-        problems.append(f"{path}: t_ns decreases between rows")
-    if rows:
-        problems += _check_first_images(pf, path, manifest.get("cameras", {}))
-    return problems
-
-
-def _check_first_images(pf: pq.ParquetFile, path: Path, cameras: dict[str, Any]) -> list[str]:
-    problems = []
-    try:
-        first = next(pf.iter_batches(batch_size=1, columns=list(IMAGE_COLUMNS)))
-    except (OSError, pa.ArrowException) as exc:   # e.g. a page that fails its checksum
-        return [f"{path}: row 0's images are unreadable ({str(exc).splitlines()[0] if str(exc) else type(exc).__name__})"]
-    size = (cameras.get("height"), cameras.get("width"))
-    for name in IMAGE_COLUMNS:
-        try:
-            image = decode_image(name, first.column(name)[0].as_py(), f"{path} row 0")
-        except BodyxError as exc:
-            problems.append(str(exc))
-            continue
-        if image.shape[:2] != size:
-            problems.append(
-                f"{path} row 0: {name} is {image.shape[1]}x{image.shape[0]}, the manifest's cameras say {size[1]}x{size[0]}"
-            )
     return problems

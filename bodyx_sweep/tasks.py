@@ -11,7 +11,6 @@ from __future__ import annotations
 import hashlib
 import json
 import multiprocessing as mp
-import os
 import shutil
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
@@ -20,6 +19,7 @@ from typing import Any
 
 import pandas as pd
 
+from bodyx.files import atomic_path
 from bodyx_eval.ablation import (AblationSettings, evaluate_table, load_or_build_table, plan_table,
                                  scoring_code_version)
 from bodyx_eval.cells import CellTable
@@ -90,10 +90,8 @@ def score_table(table: TableRef, settings: AblationSettings, out: str) -> pd.Dat
             pass   # unreadable: scored again below
     rows = evaluate_table(CellTable.load(table.path, expect_key=table.key), settings, scene=table.scene)
     frame = pd.DataFrame(rows)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
-    frame.to_parquet(tmp, index=False)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        frame.to_parquet(tmp, index=False)
     return frame
 
 

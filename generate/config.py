@@ -102,6 +102,10 @@ PRESETS: dict[str, dict[str, Any]] = {
     # drives around, so disparity variance loses its cue (a stress test).
     "large-room": {"world.room_size": (9.0, 7.0), "world.room_height": 3.0, "world.base_travel": 2.0,
                    "world.object_distance": (0.6, 4.5)},
+    # The paper scene at half the image size (every px-denominated size unchanged, so the
+    # textures look the same in image px): sweeps may render here, once one point agrees
+    # with `paper` within its intervals (reports/sweeps/resolution).
+    "paper-160": {"camera.width": 160, "camera.height": 120},
     # The arm moves too: posture cells span head and arm joints.
     "moving-arm": {"robot.arm_moves": True},
     # Tiny images and few frames, for tests and smoke runs.

@@ -10,6 +10,7 @@ from typing import Callable
 
 import numpy as np
 
+from bodyx.lifecycle import die_with_parent
 from generate import seeds
 from generate.config import GeneratorConfig
 from generate.encode import encode_frame
@@ -17,7 +18,6 @@ from generate.postures import head_posture
 from generate.robot import ARM_JOINTS, arm_limits, link_parents
 from generate.scene import Scene
 from generate.world import sample_world
-from generate.lifecycle import die_with_parent
 from generate.writers import writers
 from generate.writers.base import ShardContext, ShardInfo
 

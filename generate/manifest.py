@@ -7,6 +7,8 @@ import os
 from pathlib import Path
 from typing import Any
 
+from bodyx.contract import SCHEMA_VERSION
+from bodyx.files import atomic_path
 from generate.bullet import p
 
 import generate
@@ -14,7 +16,6 @@ from generate import camera
 from generate.config import GeneratorConfig, to_dict
 from generate.robot import ARM_JOINTS, PARTS, RobotFiles, arm_limits
 
-SCHEMA_VERSION = "1.0"
 MANIFEST = "manifest.json"
 PROGRESS = ".progress.json"
 
@@ -22,14 +23,12 @@ PROGRESS = ".progress.json"
 def write_json_atomic(path: Path, data: Any) -> None:
     """Write JSON to a temporary file, fsync, then rename over `path`. Strict JSON: a
     non-finite number (Infinity/NaN, which other readers reject) raises instead."""
-    tmp = path.with_name(path.name + ".tmp")
     text = json.dumps(data, indent=2, allow_nan=False)
-    with open(tmp, "w") as f:
+    with atomic_path(path) as tmp, open(tmp, "w") as f:
         f.write(text)
         f.write("\n")
         f.flush()
         os.fsync(f.fileno())
-    os.replace(tmp, path)
 
 
 def config_hash(cfg: GeneratorConfig) -> str:

@@ -18,15 +18,16 @@ from pathlib import Path
 import psutil
 from tqdm import tqdm
 
+from bodyx.files import sha256_file
+from bodyx.lifecycle import die_with_parent, ignore_interrupts
 from generate import seeds
 from generate.assets import write_assets
 from generate.config import ConfigError, GeneratorConfig
 from generate.episode import EpisodeResult, generate_episode
-from generate.lifecycle import LOCK, DatasetLock, die_with_parent, ignore_interrupts
+from generate.lifecycle import LOCK, DatasetLock
 from generate.manifest import MANIFEST, PROGRESS, config_hash, header, write_json_atomic
 from generate.robot import JOINT_ORDER
 from generate.scene import probe_egl
-from generate.writers.base import sha256_file
 
 
 class OutputError(ConfigError):
@@ -197,7 +198,7 @@ def _render(cfg: GeneratorConfig, out: Path, record: dict | None, workers: int, 
 
 
 def _stop(pids: set[int]) -> None:
-    """SIGKILL the workers (their encoders follow: generate.lifecycle.die_with_parent):
+    """SIGKILL the workers (their encoders follow: bodyx.lifecycle.die_with_parent):
     those that reported their pid, and any spawned child that had not yet (an interrupt in
     the pool's first second). The spawn context's resource tracker is left alone."""
     spawned = {c.pid for c in psutil.Process().children() if "spawn_main" in " ".join(_cmdline(c))}

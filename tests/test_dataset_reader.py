@@ -18,7 +18,10 @@ from PIL import Image
 
 from bodyx_eval.commands import verify as verify_command
 from conftest import edit_manifest
-from bodyx_eval.dataset import FRAME_SOURCES, Dataset, ParquetFrameSource, decode_image, sha256_file
+from bodyx.files import sha256_file
+from bodyx_eval.dataset import Dataset
+from bodyx_eval.readers import FRAME_SOURCES, decode_image
+from bodyx_eval.readers.parquet import ParquetFrameSource
 from bodyx_eval.errors import BodyxError
 from bodyx_eval.verify import verify_dataset
 

@@ -11,7 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from bodyx_eval.dataset import Dataset, sha256_file
+from bodyx.files import sha256_file
+from bodyx_eval.dataset import Dataset
 from bodyx_eval.errors import BodyxError
 from bodyx_eval.verify import verify_dataset
 from conftest import edit_manifest

@@ -28,9 +28,12 @@ from mcap.records import DataEnd
 from mcap.stream_reader import StreamReader
 from scipy.spatial.transform import Rotation
 
-from bodyx_eval.dataset import COLUMNS, IMAGE_COLUMNS, Dataset, decode_image, sha256_file
-from bodyx_eval.dataset_mcap import McapFrameSource, summary_crc_problems
+from bodyx.contract import COLUMN_NAMES, IMAGE_COLUMNS
+from bodyx.files import sha256_file
+from bodyx_eval.dataset import Dataset
 from bodyx_eval.errors import BodyxError
+from bodyx_eval.readers import decode_image
+from bodyx_eval.readers.mcap import McapFrameSource, summary_crc_problems
 from bodyx_eval.verify import verify_dataset
 from generate.writers.base import EncodedFrame, ShardContext
 from generate.writers.mcap import McapShardWriter
@@ -53,7 +56,7 @@ IMAGE_TOPIC = {
     "left_mask": "/camera/left/mask",
     "right_mask": "/camera/right/mask",
 }
-DATA_COLUMNS = [c for c in COLUMNS if c not in ("episode", "frame")]
+DATA_COLUMNS = [c for c in COLUMN_NAMES if c not in ("episode", "frame")]
 
 # ----------------------------------------------------------------- synthetic frames
 W, H, F, BASELINE = 40, 30, 36.0, 0.07

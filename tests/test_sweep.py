@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -16,6 +17,8 @@ import pandas as pd
 import pytest
 
 from bodyx_eval.cli import main as eval_main
+from bodyx_sweep.agreement import METRICS, compare, report
+from bodyx_sweep.agreement import main as main_agreement
 from bodyx_sweep.cli import main as sweep_main
 from bodyx_sweep.runner import plan_sweep
 from bodyx_sweep.spec import SpecError, load_spec, parse_spec
@@ -264,3 +267,42 @@ def test_existing_scheduler_and_worker_processes(serial, spec_file, tmp_path):
                     p.wait(timeout=30)
                 except subprocess.TimeoutExpired:
                     p.kill()
+
+
+# ------------------------------------------------------------------ agreement of two points
+def _points(intervals: dict[str, tuple[float, float]]) -> pd.DataFrame:
+    """A points.csv with two values of `preset`: per metric one attribute row whose
+    intervals are (low, high) for `a` and the given one for `b`."""
+    records = []
+    for preset, shift in (("a", None), ("b", intervals)):
+        row = {"preset": preset, "attributes": "disparity", "classifier": "paper", "failure_policy": "zero",
+               "normalization": "minmax"}
+        for metric in METRICS:
+            low, high = (0.4, 0.6) if shift is None else shift[metric]
+            row.update({metric: (low + high) / 2, f"{metric}_ci_low": low, f"{metric}_ci_high": high,
+                        f"{metric}_n": 5})
+        records.append(row)
+    return pd.DataFrame(records)
+
+
+def test_two_points_agree_only_if_every_interval_overlaps():
+    overlapping = {m: (0.55, 0.9) for m in METRICS}
+    assert compare(_points(overlapping), "preset", "a", "b")["overlap"].all()
+    apart = dict(overlapping, **{METRICS[0]: (0.61, 0.7)})
+    assert compare(_points(apart), "preset", "a", "b")["overlap"].tolist() == [False] + [True] * (len(METRICS) - 1)
+    undefined = dict(overlapping, **{METRICS[-1]: (float("nan"), float("nan"))})
+    assert not compare(_points(undefined), "preset", "a", "b")["overlap"].iloc[-1]
+
+
+def test_agreement_report_of_a_real_sweep(serial, tmp_path):
+    out, _ = serial
+    copy = tmp_path / "sweep"
+    shutil.copytree(out, copy)
+    agree = report(copy, "robot.gaze_jitter_px", "0", "6")
+    table = pd.read_csv(copy / "agreement.csv")
+    assert len(table) == N_SUBSETS * 2 * len(METRICS)          # subsets x failure policies x metrics
+    apart = (table["a_high"] < table["b_low"]) | (table["b_high"] < table["a_low"])
+    assert (table["overlap"] == ~apart).all() and agree == bool(table["overlap"].all())
+    text = (copy / "agreement.md").read_text()
+    assert ("they agree" if agree else "they do not agree") in text and (copy / "agreement.png").stat().st_size
+    assert main_agreement([str(copy), "--axis", "robot.gaze_jitter_px", "--a", "0", "--b", "9"]) == 2

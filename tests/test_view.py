@@ -20,7 +20,8 @@ from bodyx_eval.ablation import AblationSettings, run_ablation
 from bodyx_eval.cells import CellTable
 from bodyx_eval.classifiers.protocol import score_cells
 from bodyx_eval.cli import main
-from bodyx_eval.dataset import Dataset, sha256_file
+from bodyx.files import sha256_file
+from bodyx_eval.dataset import Dataset
 from bodyx_eval.report import write_report
 from bodyx_eval.report.figures import mosaic
 from bodyx_eval.view import build_recording, frames, posture

@@ -37,7 +37,6 @@ The fusion is rigid, so it is defined only while the body is: a dataset whose ar
 """
 from __future__ import annotations
 
-import os
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -46,6 +45,7 @@ from typing import Any
 import numpy as np
 import open3d as o3d
 
+from bodyx.files import atomic_path
 from bodyx_eval.attributes import CentreRegion, get_attribute
 from bodyx_eval.cells import PostureCells
 from bodyx_eval.dataset import Dataset
@@ -91,9 +91,8 @@ class Body3D:
             arrays[f"cloud_{source}"] = self.clouds[source]
             arrays[f"colours_{source}"] = self.colours[source]
             arrays[f"scores_{source}"] = np.array([self.scores[source][k] for k in SCORE_KEYS])
-        tmp = path.with_name(path.name + f".tmp-{os.getpid()}.npz")
-        np.savez_compressed(tmp, **arrays)
-        os.replace(tmp, path)
+        with atomic_path(path, suffix=".npz") as tmp:
+            np.savez_compressed(tmp, **arrays)
 
     @classmethod
     def load(cls, path: Path) -> "Body3D":

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from functools import partial
@@ -15,6 +14,7 @@ from typing import Any
 
 import pandas as pd
 
+from bodyx.files import atomic_path
 from bodyx_eval.ablation import (
     CACHE_DIR,
     AblationSettings,
@@ -114,9 +114,8 @@ def _dense_task(plan: DensePlan, settings: DenseSettings,
     if rows is None:
         centre = load_or_build_table(plan.centre, centre_settings(settings), on_frames)
         rows = dense_rows(dense, centre, settings, scene=plan.centre.scene)
-        tmp = plan.rows_path.with_name(plan.rows_path.name + f".tmp-{os.getpid()}")
-        pd.DataFrame(rows).to_parquet(tmp)
-        os.replace(tmp, plan.rows_path)
+        with atomic_path(plan.rows_path) as tmp:
+            pd.DataFrame(rows).to_parquet(tmp)
     if body is None:
         try:
             body = fuse_body(dense, shown_decisions(dense, settings), on_frames=on_frames)

@@ -38,7 +38,8 @@ import rerun as rr
 from scipy.spatial.transform import Rotation
 from tqdm import tqdm
 
-from bodyx_eval.dataset import Dataset, decode_image
+from bodyx_eval.dataset import Dataset
+from bodyx_eval.readers import decode_image
 from bodyx_eval.view import legend
 from bodyx_eval.view.pointcloud import depth_cloud
 from bodyx_eval.view.dense import DenseTrack

@@ -18,6 +18,7 @@ from pathlib import Path
 import rerun as rr
 import rerun.blueprint as rrb
 
+from bodyx.files import atomic_path
 from bodyx_eval.dataset import Dataset
 from bodyx_eval.errors import BodyxError
 from bodyx_eval.view import blueprint, dense, evaluation, frames, posture
@@ -116,18 +117,14 @@ def build_recording(
     except OSError as exc:
         raise BodyxError(f"{out}: cannot write there ({exc.strerror})") from None
     source = open_source(dataset_dir, results=results, max_frames=max_frames, episodes=episodes)
-    tmp = out.with_name(out.name + ".tmp")
     rec = rr.RecordingStream(APPLICATION_ID)
-    try:
-        rec.save(tmp, default_blueprint=source.blueprint())
-        counts = log_source(rec, source, voxel_m=voxel_m, progress=progress)
-        rec.flush()
-        rec.disconnect()
-        os.replace(tmp, out)
-    except BaseException:
-        rec.disconnect()
-        tmp.unlink(missing_ok=True)
-        raise
+    with atomic_path(out) as tmp:
+        try:
+            rec.save(tmp, default_blueprint=source.blueprint())
+            counts = log_source(rec, source, voxel_m=voxel_m, progress=progress)
+            rec.flush()
+        finally:
+            rec.disconnect()
     return counts
 
 

@@ -6,7 +6,6 @@ shard is complete, so a killed run never leaves a file that looks finished.
 """
 from __future__ import annotations
 
-import hashlib
 import os
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
@@ -14,6 +13,9 @@ from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
+
+from bodyx.contract import shard_path
+from bodyx.files import sha256_file
 
 
 @dataclass
@@ -60,14 +62,12 @@ class ShardInfo:
 class ShardWriter(ABC):
     """Writes one episode to one file, atomically."""
 
-    format: ClassVar[str]
-    subdir: ClassVar[str]
-    suffix: ClassVar[str]
+    format: ClassVar[str]   # a format of the contract's SHARD_LAYOUT, which places its files
 
     def __init__(self, root: Path, context: ShardContext) -> None:
         self.root = Path(root)
         self.context = context
-        self.relpath = f"{self.subdir}/episode-{context.episode:06d}{self.suffix}"
+        self.relpath = shard_path(self.format, context.episode)
         self.final_path = self.root / self.relpath
         self.final_path.parent.mkdir(parents=True, exist_ok=True)
         self.tmp_path = self.final_path.with_name(self.final_path.name + ".tmp")
@@ -104,7 +104,3 @@ class ShardWriter(ABC):
             pass
         self.tmp_path.unlink(missing_ok=True)
 
-
-def sha256_file(path: Path) -> str:
-    with open(path, "rb") as f:
-        return hashlib.file_digest(f, "sha256").hexdigest()

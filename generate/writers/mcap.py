@@ -41,42 +41,20 @@ from mcap_protobuf.schema import register_schema
 from scipy.spatial.transform import Rotation
 
 from generate import __version__
+from bodyx.contract import (
+    CALIBRATION_TOPICS,
+    FRAME_RECORD_SCHEMA,
+    FRAME_TOPIC,
+    IMAGE_TOPICS,
+    JOINTS_TOPIC,
+    LEFT_FRAME,
+    MANIFEST_METADATA,
+    RIGHT_FRAME,
+    TF_TOPIC,
+    URDF_ATTACHMENT,
+    WORLD_FRAME,
+)
 from generate.writers.base import EncodedFrame, ShardContext, ShardWriter
-
-# Topic -> (Foxglove frame id, what it carries). Part of the dataset contract
-# (docs/DATASET.md); bodyx_eval.dataset_mcap reads the same names.
-LEFT_FRAME, RIGHT_FRAME, WORLD_FRAME = "left_camera", "right_camera", "world"
-# Column -> (topic, frame id, encoding): "png" = CompressedImage, else a RawImage encoding.
-IMAGE_TOPICS = {
-    "left_rgb": ("/camera/left/image", LEFT_FRAME, "png"),
-    "right_rgb": ("/camera/right/image", RIGHT_FRAME, "png"),
-    "left_depth": ("/camera/left/depth", LEFT_FRAME, "16UC1"),
-    "left_mask": ("/camera/left/mask", LEFT_FRAME, "mono16"),
-    "right_mask": ("/camera/right/mask", RIGHT_FRAME, "mono16"),
-}
-CALIBRATION_TOPICS = {
-    LEFT_FRAME: "/camera/left/calibration",
-    RIGHT_FRAME: "/camera/right/calibration",
-}
-TF_TOPIC = "/tf"
-JOINTS_TOPIC = "/joint_states"
-FRAME_TOPIC = "/bodyx/frame"
-MANIFEST_METADATA = "bodyx.manifest"
-URDF_ATTACHMENT = "robot.urdf"
-
-# The JSON record of `/bodyx/frame`: the exact values behind the dataset's scalar columns.
-FRAME_RECORD_SCHEMA = {
-    "title": "bodyx.Frame",
-    "type": "object",
-    "properties": {
-        "episode": {"type": "integer"},
-        "frame": {"type": "integer"},
-        "t_ns": {"type": "integer"},
-        "base_pose": {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3},
-        "T_world_left": {"type": "array", "items": {"type": "number"}, "minItems": 16, "maxItems": 16},
-    },
-    "required": ["episode", "frame", "t_ns", "base_pose", "T_world_left"],
-}
 
 CHUNK_BYTES = 4 << 20  # a few frames of PNGs per chunk: fewer, better-compressed chunks
 
@@ -85,8 +63,6 @@ class McapShardWriter(ShardWriter):
     """One episode as one MCAP file (Foxglove Protobuf schemas, zstd chunks, CRCs)."""
 
     format = "mcap"
-    subdir = "mcap"
-    suffix = ".mcap"
 
     def __init__(self, root: Path, context: ShardContext) -> None:
         super().__init__(root, context)
@@ -122,8 +98,8 @@ class McapShardWriter(ShardWriter):
             )
 
         channels = {
-            topic: channel(topic, CompressedImage if encoding == "png" else RawImage)
-            for topic, _, encoding in IMAGE_TOPICS.values()
+            t.topic: channel(t.topic, CompressedImage if t.encoding == "png" else RawImage)
+            for t in IMAGE_TOPICS.values()
         }
         channels.update({topic: channel(topic, CameraCalibration) for topic in CALIBRATION_TOPICS.values()})
         channels[TF_TOPIC] = channel(TF_TOPIC, FrameTransforms)
@@ -150,8 +126,8 @@ class McapShardWriter(ShardWriter):
                 data=data,
             )
 
-        for column, (topic, frame_id, encoding) in IMAGE_TOPICS.items():
-            put(topic, _image_message(getattr(frame, column), frame_id, encoding, stamp).SerializeToString())
+        for column, t in IMAGE_TOPICS.items():
+            put(t.topic, _image_message(getattr(frame, column), t.frame_id, t.encoding, stamp).SerializeToString())
         for frame_id, topic in CALIBRATION_TOPICS.items():
             calibration = CameraCalibration()
             calibration.CopyFrom(self._calibrations[frame_id])

@@ -1,8 +1,7 @@
 """MCAP shards as a frame source: the same frames, decoded exactly as from Parquet.
 
 The shard layout (topics, Foxglove schemas, the `/bodyx/frame` JSON record) is part of
-the dataset contract (docs/DATASET.md); the evaluator never imports the generator, so
-the names are restated here. Colour images are the Parquet PNG bytes (decoded by the
+the dataset contract (docs/DATASET.md, `bodyx.contract`), shared with the writer. Colour images are the Parquet PNG bytes (decoded by the
 same `decode_image`); depth and masks are raw 16-bit images; joint angles come from
 `JointStates` (float64 holds every float32 exactly); the float64 camera pose and the
 base pose come from the JSON record. So every decoded array equals the Parquet one.
@@ -33,31 +32,19 @@ from mcap.reader import McapReader, make_reader
 from mcap.stream_reader import CRCValidationError
 from zstandard import ZstdError
 
-from bodyx_eval.dataset import IMAGE_COLUMNS, FrameSource, decode_image, register_frame_source
+from bodyx.contract import (
+    FRAME_TOPIC,
+    IMAGE_COLUMNS,
+    IMAGE_TOPICS,
+    JOINTS_TOPIC,
+    MANIFEST_METADATA,
+    MCAP_SCHEMAS,
+    RECORD_COLUMNS,
+    URDF_ATTACHMENT,
+)
 from bodyx_eval.errors import BodyxError
-
-# Column -> (topic, Foxglove schema name).
-IMAGE_TOPICS: dict[str, tuple[str, str]] = {
-    "left_rgb": ("/camera/left/image", "foxglove.CompressedImage"),
-    "right_rgb": ("/camera/right/image", "foxglove.CompressedImage"),
-    "left_depth": ("/camera/left/depth", "foxglove.RawImage"),
-    "left_mask": ("/camera/left/mask", "foxglove.RawImage"),
-    "right_mask": ("/camera/right/mask", "foxglove.RawImage"),
-}
-CALIBRATION_TOPICS = ("/camera/left/calibration", "/camera/right/calibration")
-JOINTS_TOPIC = "/joint_states"
-FRAME_TOPIC = "/bodyx/frame"
-TF_TOPIC = "/tf"
-SCHEMAS = {
-    **{topic: schema for topic, schema in IMAGE_TOPICS.values()},
-    **{topic: "foxglove.CameraCalibration" for topic in CALIBRATION_TOPICS},
-    TF_TOPIC: "foxglove.FrameTransforms",
-    JOINTS_TOPIC: "foxglove.JointStates",
-    FRAME_TOPIC: "bodyx.Frame",
-}
-RECORD_COLUMNS = ("episode", "frame", "t_ns", "base_pose", "T_world_left")
-MANIFEST_METADATA = "bodyx.manifest"
-URDF_ATTACHMENT = "robot.urdf"
+from bodyx_eval.readers import register_frame_source
+from bodyx_eval.readers.base import FrameSource, decode_image
 
 # What a damaged MCAP raises inside the mcap library: its own errors, struct errors from
 # a record cut in half, CRC mismatches, torn zstd chunks, torn protobuf messages, and
@@ -76,7 +63,7 @@ class McapFrameSource(FrameSource):
         topics = {FRAME_TOPIC: "_record"}
         if "joints" in wanted:
             topics[JOINTS_TOPIC] = "joints"
-        topics.update({IMAGE_TOPICS[c][0]: c for c in wanted if c in IMAGE_TOPICS})
+        topics.update({IMAGE_TOPICS[c].topic: c for c in wanted if c in IMAGE_TOPICS})
         for parts in self._messages(topics, encoded):
             record = parts.pop("_record")
             frame = {name: _record_value(name, record) for name in wanted if name in RECORD_COLUMNS}
@@ -99,7 +86,7 @@ class McapFrameSource(FrameSource):
         try:
             with open(path, "rb") as f:
                 reader = make_reader(f, validate_crcs=True)
-                _check_channels(path, reader, SCHEMAS, int(shard["rows"]))
+                _check_channels(path, reader, MCAP_SCHEMAS, int(shard["rows"]))
                 if URDF_ATTACHMENT not in {a.name for a in reader.iter_attachments()}:
                     problems.append(f"{path}: no {URDF_ATTACHMENT!r} attachment")
             header = read_shard_manifest(path)
@@ -137,7 +124,7 @@ class McapFrameSource(FrameSource):
         try:
             with open(self.path, "rb") as f:
                 reader = make_reader(f, validate_crcs=True)
-                _check_channels(self.path, reader, {t: SCHEMAS[t] for t in topics}, int(self.shard["rows"]))
+                _check_channels(self.path, reader, {t: MCAP_SCHEMAS[t] for t in topics}, int(self.shard["rows"]))
                 pending: dict[int, dict[str, Any]] = {}
                 for _schema, channel, message in reader.iter_messages(topics=list(topics)):
                     column = topics[channel.topic]
@@ -165,7 +152,7 @@ class McapFrameSource(FrameSource):
             if len(joints) != self.n_joints:
                 raise BodyxError(f"{where}: {JOINTS_TOPIC} has {len(joints)} joints, the manifest lists {self.n_joints}")
             return np.array([j.position for j in joints], dtype=np.float32)
-        if IMAGE_TOPICS[column][1] == "foxglove.CompressedImage":
+        if IMAGE_TOPICS[column].schema == "foxglove.CompressedImage":
             image = CompressedImage.FromString(data)
             if image.format != "png":
                 raise BodyxError(f"{where}: {column} is {image.format!r}, expected 'png'")

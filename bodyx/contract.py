@@ -1,0 +1,144 @@
+"""The dataset contract (docs/DATASET.md) as data: the one place that names the columns,
+their types, the MCAP topics and the schema version.
+
+The generator's writers (`generate/writers/`) and the evaluator's readers
+(`bodyx_eval/readers/`) both import these names instead of restating them, so a column
+renamed here is renamed for both, and `tests/test_contract.py` checks docs/DATASET.md
+against this module. Standard library only: importing the contract must not pull in a
+writer's or a reader's dependencies.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+SCHEMA_VERSION = "1.0"
+SCHEMA_MAJOR = int(SCHEMA_VERSION.partition(".")[0])
+
+# The schema version is also stored inside each Parquet shard, under this metadata key.
+PARQUET_SCHEMA_METADATA_KEY = "bodyx.schema_version"
+
+# The top-level keys of manifest.json: a reader needs the first four, a finished dataset has all.
+READER_KEYS = ("schema_version", "robot", "cameras", "shards")
+MANIFEST_KEYS = ("schema_version", "generator", "config", "seed", "pybullet", "robot", "cameras", "shards", "totals")
+CAMERA_KEYS = ("width", "height", "K", "baseline", "near", "far", "fov_y_deg", "depth_unit", "convention",
+               "left_to_right")
+
+# Where each shard format lives in the dataset directory: (sub-directory, file suffix).
+SHARD_LAYOUT = {"parquet": ("frames", ".parquet"), "mcap": ("mcap", ".mcap")}
+
+
+def shard_path(fmt: str, episode: int) -> str:
+    """The contract's relative path of an episode's shard in format `fmt`."""
+    subdir, suffix = SHARD_LAYOUT[fmt]
+    return f"{subdir}/episode-{episode:06d}{suffix}"
+
+
+@dataclass(frozen=True)
+class Column:
+    """One Parquet column. `dtype` is the stored scalar type (Arrow's name); lists have
+    `length` items (`"N"`: one per manifest joint). Images are PNG bytes that decode to
+    `channels` x `image_dtype`."""
+
+    name: str
+    dtype: str
+    length: int | str | None = None
+    channels: int | None = None
+    image_dtype: str | None = None
+
+    @property
+    def kind(self) -> str:
+        """`int`, `list` or `image`: how a reader turns a stored value into a frame value."""
+        if self.channels is not None:
+            return "image"
+        return "list" if self.length is not None else "int"
+
+    @property
+    def doc_type(self) -> str:
+        """The type as docs/DATASET.md writes it."""
+        if self.length is not None:
+            return f"fixed_size_list<{self.dtype}>[{self.length}]"
+        return self.dtype
+
+
+JOINTS_LENGTH = "N"
+COLUMNS: tuple[Column, ...] = (
+    Column("episode", "int32"),
+    Column("frame", "int32"),
+    Column("t_ns", "int64"),
+    Column("joints", "float32", JOINTS_LENGTH),
+    Column("base_pose", "float32", 3),
+    Column("left_rgb", "binary", channels=3, image_dtype="uint8"),
+    Column("right_rgb", "binary", channels=3, image_dtype="uint8"),
+    Column("left_depth", "binary", channels=1, image_dtype="uint16"),
+    Column("left_mask", "binary", channels=1, image_dtype="uint16"),
+    Column("right_mask", "binary", channels=1, image_dtype="uint16"),
+    Column("T_world_left", "float64", 16),
+)
+COLUMN_NAMES = tuple(c.name for c in COLUMNS)
+INT_COLUMNS = tuple(c.name for c in COLUMNS if c.kind == "int")
+LIST_COLUMNS = tuple(c.name for c in COLUMNS if c.kind == "list")
+IMAGE_COLUMNS = tuple(c.name for c in COLUMNS if c.kind == "image")
+
+
+def column(name: str) -> Column:
+    return COLUMNS[COLUMN_NAMES.index(name)]
+
+
+# ----------------------------------------------------------------------------- MCAP
+LEFT_FRAME, RIGHT_FRAME, WORLD_FRAME = "left_camera", "right_camera", "world"
+
+
+@dataclass(frozen=True)
+class ImageTopic:
+    """The MCAP topic of an image column. `encoding` "png" means a CompressedImage with
+    the Parquet PNG bytes; anything else is the RawImage encoding of the decoded pixels."""
+
+    topic: str
+    frame_id: str
+    encoding: str
+
+    @property
+    def schema(self) -> str:
+        return "foxglove.CompressedImage" if self.encoding == "png" else "foxglove.RawImage"
+
+
+IMAGE_TOPICS = {
+    "left_rgb": ImageTopic("/camera/left/image", LEFT_FRAME, "png"),
+    "right_rgb": ImageTopic("/camera/right/image", RIGHT_FRAME, "png"),
+    "left_depth": ImageTopic("/camera/left/depth", LEFT_FRAME, "16UC1"),
+    "left_mask": ImageTopic("/camera/left/mask", LEFT_FRAME, "mono16"),
+    "right_mask": ImageTopic("/camera/right/mask", RIGHT_FRAME, "mono16"),
+}
+CALIBRATION_TOPICS = {LEFT_FRAME: "/camera/left/calibration", RIGHT_FRAME: "/camera/right/calibration"}
+TF_TOPIC = "/tf"
+JOINTS_TOPIC = "/joint_states"
+FRAME_TOPIC = "/bodyx/frame"
+FRAME_RECORD = "bodyx.Frame"
+MANIFEST_METADATA = "bodyx.manifest"
+URDF_ATTACHMENT = "robot.urdf"
+
+# Every topic of a shard and its schema: one message of each per frame.
+MCAP_SCHEMAS = {
+    **{t.topic: t.schema for t in IMAGE_TOPICS.values()},
+    **{topic: "foxglove.CameraCalibration" for topic in CALIBRATION_TOPICS.values()},
+    TF_TOPIC: "foxglove.FrameTransforms",
+    JOINTS_TOPIC: "foxglove.JointStates",
+    FRAME_TOPIC: FRAME_RECORD,
+}
+
+# The JSON record of `/bodyx/frame`: the exact values behind the Parquet scalar columns.
+RECORD_COLUMNS = ("episode", "frame", "t_ns", "base_pose", "T_world_left")
+FRAME_RECORD_SCHEMA = {
+    "title": FRAME_RECORD,
+    "type": "object",
+    "properties": {
+        name: (
+            {"type": "integer"}
+            if column(name).kind == "int"
+            else {"type": "array", "items": {"type": "number"},
+                  "minItems": column(name).length, "maxItems": column(name).length}
+        )
+        for name in RECORD_COLUMNS
+    },
+    "required": list(RECORD_COLUMNS),
+}
