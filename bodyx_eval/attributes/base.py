@@ -15,6 +15,7 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
+from bodyx.registry import init_params
 from bodyx_eval.errors import BodyxError
 
 # ITU-R BT.601 luma weights (R, G, B): the grey value every attribute works on.
@@ -214,8 +215,10 @@ class Attribute(ABC):
 
     @property
     def params(self) -> dict[str, Any]:
-        """The constructor parameters (recorded with results, so a table says how it was made)."""
-        return {}
+        """The constructor parameters, read back from the attributes `__init__` stores each
+        one under (bodyx.registry.init_params): recorded with results, so a table says how
+        it was made, and an attribute never writes this by hand."""
+        return init_params(self)
 
     @abstractmethod
     def measure(self, frame: dict[str, Any], region: CentreRegion) -> np.ndarray:

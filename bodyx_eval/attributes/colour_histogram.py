@@ -31,10 +31,6 @@ class ColourHistogram(Attribute):
             raise ValueError(f"bins must be >= 2, got {bins}")
         self.bins = bins
 
-    @property
-    def params(self) -> dict[str, Any]:
-        return {"bins": self.bins}
-
     def output_dim(self, region: CentreRegion) -> int:
         return 3 * self.bins
 

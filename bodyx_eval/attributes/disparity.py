@@ -85,18 +85,6 @@ class Disparity(Attribute):
         self._stereo: Any = None
         self._stereo_range: int | None = None
 
-    @property
-    def params(self) -> dict[str, Any]:
-        return {
-            "matcher": self.matcher,
-            "num_disparities": self.num_disparities,
-            "min_depth": self.min_depth,
-            "block_size": self.block_size,
-            "uniqueness_ratio": self.uniqueness_ratio,
-            "texture_threshold": self.texture_threshold,
-            "min_valid_fraction": self.min_valid_fraction,
-        }
-
     def prepare(self, cameras: dict[str, Any], region: CentreRegion) -> None:
         super().prepare(cameras, region)
         if self.num_disparities is None:

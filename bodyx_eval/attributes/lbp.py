@@ -52,10 +52,6 @@ class LocalBinaryPatterns(Attribute):
             raise ValueError(f"threshold must be >= 0 grey levels, got {threshold}")
         self.threshold = threshold
 
-    @property
-    def params(self) -> dict[str, Any]:
-        return {"threshold": self.threshold}
-
     def measure(self, frame: dict[str, Any], region: CentreRegion) -> np.ndarray:
         g = grey(region.crop(frame["left_rgb"], pad=1))
         h, w = g.shape[0] - 2, g.shape[1] - 2

@@ -7,21 +7,21 @@ from typing import Any
 import numpy as np
 
 from bodyx_eval.attributes import register
-from bodyx_eval.attributes.base import Attribute, CentreRegion, PatchGrid
+from bodyx_eval.attributes.base import CentreRegion, PatchGrid
 from bodyx_eval.attributes.disparity import Disparity
 
 
 @register
-class MatchFailure(Attribute):
+class MatchFailure(Disparity):
     """Match failure: 1.0 when stereo matching of the centre patch failed on this visit, else 0.0 (M = 1).
 
-    The failure rule is exactly the `disparity` attribute's (a wrapped Disparity with the
-    same constructor parameters decides; see its docstring): fewer than
-    `min_valid_fraction` of the patch pixels have a valid, textured match. This
-    attribute never fails itself. Its observing variance over a cell's visits is the
-    Bernoulli variance f (1 - f) of the cell's failure share f: 0 for a surface on which
-    matching always or never fails, at most 1/4 for one on which it fails on half the
-    visits.
+    The failure rule is exactly the `disparity` attribute's (this is a Disparity with the
+    same constructor parameters, measuring its failure instead of its value; see its
+    docstring): fewer than `min_valid_fraction` of the patch pixels have a valid,
+    textured match. This attribute never fails itself. Its observing variance over a
+    cell's visits is the Bernoulli variance f (1 - f) of the cell's failure share f: 0
+    for a surface on which matching always or never fails, at most 1/4 for one on which
+    it fails on half the visits.
 
     Why it exists: the paper explains why disparity misses the coarse texture (C1) by
     matching failures adding variance -- matching fails on the texture's uniform blocks
@@ -31,49 +31,23 @@ class MatchFailure(Attribute):
     """
 
     name = "match_failure"
-    columns = Disparity.columns
     can_fail = False
     fixed_dim = 1
 
-    def __init__(
-        self,
-        matcher: str = "sgbm",
-        num_disparities: int | None = None,
-        min_depth: float = 0.2,
-        block_size: int = 5,
-        uniqueness_ratio: int = 10,
-        texture_threshold: float = 2.0,
-        min_valid_fraction: float = 0.5,
-    ) -> None:
-        super().__init__()
-        self.disparity = Disparity(
-            matcher=matcher,
-            num_disparities=num_disparities,
-            min_depth=min_depth,
-            block_size=block_size,
-            uniqueness_ratio=uniqueness_ratio,
-            texture_threshold=texture_threshold,
-            min_valid_fraction=min_valid_fraction,
-        )
-
-    @property
-    def params(self) -> dict[str, Any]:
-        return self.disparity.params
-
-    def prepare(self, cameras: dict[str, Any], region: CentreRegion) -> None:
-        super().prepare(cameras, region)
-        self.disparity.prepare(cameras, region)
+    def evaluate(self, frame: dict[str, Any], region: CentreRegion) -> tuple[np.ndarray, bool]:
+        _, failed = super().evaluate(frame, region)
+        return np.array([1.0 if failed else 0.0]), False
 
     def measure(self, frame: dict[str, Any], region: CentreRegion) -> np.ndarray:
-        _, failed = self.disparity.evaluate(frame, region)
-        return np.array([1.0 if failed else 0.0])
+        return self.evaluate(frame, region)[0]
 
     def measure_grid(self, frame: dict[str, Any], grid: PatchGrid) -> tuple[np.ndarray, np.ndarray]:
-        """The wrapped disparity's per-patch failures (one whole-image match, shared with a
-        `disparity` attribute of the same parameters); NaN outside its support."""
-        _, failed = self.disparity.measure_grid(frame, grid)
+        """Disparity's per-patch failures (one whole-image match, shared with a `disparity`
+        attribute of the same parameters); NaN outside its support."""
+        _, failed = super().measure_grid(frame, grid)
         values = np.where(self.grid_support(grid), failed.astype(np.float64), np.nan)
         return values[:, None], np.zeros(grid.n, dtype=bool)
 
-    def grid_support(self, grid: PatchGrid) -> np.ndarray:
-        return self.disparity.grid_support(grid)
+    def failure_range(self) -> None:
+        """None: a match failure is this attribute's value, not a failure to measure."""
+        return None
