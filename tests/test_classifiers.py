@@ -12,7 +12,7 @@ from sklearn.mixture import GaussianMixture
 from sklearn.utils.estimator_checks import parametrize_with_checks
 from threadpoolctl import threadpool_limits
 
-from bodyx_eval.classifiers import classifier_names, get_classifier, make_classifier
+from bodyx_eval.classifiers import CLASSIFIERS, classifier_names, get_classifier, make_classifier
 from bodyx_eval.classifiers._base import DegenerateInputWarning
 from bodyx_eval.classifiers._mixture import (
     SEPARATION_BIC,
@@ -180,11 +180,12 @@ def test_unknown_classifier_lists_the_valid_ones():
 
 def test_registry_order_puts_the_method_first_and_the_bounds_last():
     names = classifier_names()
-    assert names[0] == "paper"
-    assert names[-3:] == ["chance", "forest-oracle", "lda-oracle"]
-    assert set(names) == {"paper", "gmm-map", "kmeans", "otsu", "hebbian", "chance",
-                          "forest-oracle", "lda-oracle"}
-    assert ORACLES == ["forest-oracle", "lda-oracle"]
+    roles = [get_classifier(n).role for n in names]
+    assert names[0] == "paper" and roles.count("method") == 1
+    assert roles == sorted(roles, key=CLASSIFIERS.roles.index)           # grouped by role, in ROLES order
+    floor_and_ceilings = [n for n in names if get_classifier(n).role in ("floor", "ceiling")]
+    assert names[-len(floor_and_ceilings):] == floor_and_ceilings == ["chance", *ORACLES]
+    assert ORACLES == [n for n in names if get_classifier(n).role == "ceiling"]
     assert all(get_classifier(n).summary.startswith("USES LABELS:") for n in ORACLES)
 
 

@@ -7,10 +7,9 @@ which is the method's only prior (docs/METHOD.md, step 5).
 """
 from __future__ import annotations
 
-import importlib
-import pkgutil
-
+from bodyx.registry import import_submodules
 from bodyx_eval.classifiers.registry import (
+    CLASSIFIERS,
     ClassifierSpec,
     classifier_names,
     get_classifier,
@@ -18,9 +17,6 @@ from bodyx_eval.classifiers.registry import (
     register,
 )
 
-_INFRASTRUCTURE = {"registry", "protocol"}
-for _module in pkgutil.iter_modules(__path__):
-    if not _module.name.startswith("_") and _module.name not in _INFRASTRUCTURE:
-        importlib.import_module(f"{__name__}.{_module.name}")
+import_submodules(__name__, __path__, skip={"registry", "protocol"})
 
-__all__ = ["ClassifierSpec", "classifier_names", "get_classifier", "make_classifier", "register"]
+__all__ = ["CLASSIFIERS", "ClassifierSpec", "classifier_names", "get_classifier", "make_classifier", "register"]

@@ -47,5 +47,5 @@ register(ClassifierSpec(
     name="chance",
     factory=lambda random_state: ChanceClassifier(random_state=random_state),
     summary="a fair coin per cell, independent of z (the floor)",
-    rank=90,
+    role="floor",
 ))

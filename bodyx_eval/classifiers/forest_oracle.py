@@ -79,6 +79,6 @@ register(ClassifierSpec(
     factory=lambda random_state: ForestOracle(random_state=random_state),
     summary="USES LABELS: supervised class-balanced random forest, spatially grouped "
             "cross-validation (non-linear upper bound)",
-    rank=98,
+    role="ceiling",
     uses_labels=True,
 ))

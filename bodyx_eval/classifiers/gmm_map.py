@@ -31,5 +31,5 @@ register(ClassifierSpec(
     name="gmm-map",
     factory=lambda random_state: GmmMapClassifier(random_state=random_state),
     summary="the same mixture, maximum-posterior decision",
-    rank=1,
+    role="baseline",
 ))

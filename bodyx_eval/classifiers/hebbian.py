@@ -47,6 +47,6 @@ register(ClassifierSpec(
     factory=lambda random_state: HebbianClassifier(),  # deterministic: no seed
     summary="previous work: one attribute, threshold fixed a priori at the middle of "
             "the normalized range",
-    rank=4,
+    role="previous work",
     single_attribute=True,
 ))

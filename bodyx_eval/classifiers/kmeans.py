@@ -36,5 +36,5 @@ register(ClassifierSpec(
     name="kmeans",
     factory=lambda random_state: KMeansClassifier(random_state=random_state),
     summary="k-means (k = 2); body = the centre with the lower mean variance",
-    rank=2,
+    role="baseline",
 ))

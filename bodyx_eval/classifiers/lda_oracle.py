@@ -58,6 +58,6 @@ register(ClassifierSpec(
     factory=lambda random_state: LdaOracle(),  # deterministic: no seed
     summary="USES LABELS: supervised linear discriminant (equal priors), spatially "
             "grouped cross-validation (linear upper bound)",
-    rank=99,
+    role="ceiling",
     uses_labels=True,
 ))

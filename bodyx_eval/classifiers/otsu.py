@@ -54,5 +54,5 @@ register(ClassifierSpec(
     name="otsu",
     factory=lambda random_state: OtsuClassifier(),  # deterministic: no seed
     summary="Otsu threshold on z (one attribute) or on its first principal component",
-    rank=3,
+    role="baseline",
 ))

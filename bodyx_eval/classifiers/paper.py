@@ -42,5 +42,5 @@ register(ClassifierSpec(
     factory=lambda random_state: PaperClassifier(random_state=random_state),
     summary="2-component Gaussian mixture by EM; Fisher discriminant through the midpoint "
             "of the means (the paper, eq. 8)",
-    rank=0,
+    role="method",
 ))

@@ -2,10 +2,12 @@
 
 A classifier is one module in this package that calls `register(ClassifierSpec(...))`
 at import time; `bodyx_eval.classifiers` imports every module, so adding a classifier
-is adding one file. The spec carries what the evaluation protocol must know about an
-estimator but cannot read from the scikit-learn API: whether it learns from the ground
-truth (then its scores are cross-validated and tables mark it) and whether it is
-defined only for one attribute.
+is adding one file (or, out of tree, an entry point in the `bodyx.classifiers` group
+naming a ClassifierSpec: bodyx.registry). The spec carries what the evaluation protocol
+must know about an estimator but cannot read from the scikit-learn API: its role in the
+comparison (which orders the tables), whether it learns from the ground truth (then its
+scores are cross-validated and tables mark it) and whether it is defined only for one
+attribute.
 """
 from __future__ import annotations
 
@@ -14,7 +16,13 @@ from dataclasses import dataclass
 
 from sklearn.base import BaseEstimator
 
+from bodyx.registry import Registry
 from bodyx_eval.errors import BodyxError
+
+# Table order, by what a classifier is for: the paper's method, then what it is compared
+# with (other unsupervised rules, then the previous work it improves on), then the bounds
+# that frame every score, the floor (chance) and the ceilings (supervised oracles).
+ROLES = ("method", "baseline", "previous work", "floor", "ceiling")
 
 
 @dataclass(frozen=True)
@@ -28,33 +36,16 @@ class ClassifierSpec:
     name: str
     factory: Callable[[int | None], BaseEstimator]
     summary: str
-    rank: int  # position in tables: the method first, the floor and the oracle last
+    role: str  # one of ROLES: where the classifier sits in every table
     uses_labels: bool = False
     single_attribute: bool = False
 
 
-_CLASSIFIERS: dict[str, ClassifierSpec] = {}
+CLASSIFIERS: Registry[ClassifierSpec] = Registry("classifier", BodyxError, roles=ROLES)
 
-
-def register(spec: ClassifierSpec) -> ClassifierSpec:
-    if spec.name in _CLASSIFIERS:
-        raise RuntimeError(f"classifier {spec.name!r} registered twice")
-    _CLASSIFIERS[spec.name] = spec
-    return spec
-
-
-def classifier_names() -> list[str]:
-    """Every registered name, in table order."""
-    return [s.name for s in sorted(_CLASSIFIERS.values(), key=lambda s: (s.rank, s.name))]
-
-
-def get_classifier(name: str) -> ClassifierSpec:
-    try:
-        return _CLASSIFIERS[name]
-    except KeyError:
-        raise BodyxError(
-            f"unknown classifier {name!r}; expected one of: {', '.join(classifier_names())}"
-        ) from None
+register = CLASSIFIERS.register
+classifier_names = CLASSIFIERS.names   # every registered name, in table order
+get_classifier = CLASSIFIERS.get
 
 
 def make_classifier(name: str, random_state: int | None = 0) -> BaseEstimator:
