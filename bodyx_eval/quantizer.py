@@ -16,6 +16,7 @@ from typing import Any, ClassVar, Sequence
 
 import numpy as np
 
+from bodyx.registry import Registry, init_params
 from bodyx_eval.errors import BodyxError
 
 DEFAULT_VARYING_TOL = 1e-2  # rad: a joint whose observed range is smaller is held still
@@ -46,7 +47,8 @@ def _as_joint_matrix(joints: np.ndarray) -> np.ndarray:
     return joints
 
 
-QUANTIZERS: dict[str, type["Quantizer"]] = {}
+QUANTIZERS: Registry[type["Quantizer"]] = Registry("quantizer", BodyxError)
+register_quantizer = QUANTIZERS.register   # class decorator: `get_quantizer` finds `cls` under `cls.name`
 
 
 def _is_count(value: Any) -> bool:
@@ -58,16 +60,13 @@ def _is_number(value: Any) -> bool:
         and bool(np.isfinite(value))
 
 
-def register_quantizer(cls: type["Quantizer"]) -> type["Quantizer"]:
-    """Class decorator: make `cls` available to `get_quantizer` under `cls.name`."""
-    QUANTIZERS[cls.name] = cls
-    return cls
-
-
 class Quantizer(ABC):
     """Learns posture cells from a joint matrix; maps joint vectors to integer cell ids."""
 
     name: ClassVar[str]
+    # what `fit` learns, recorded by `config` after the parameters and re-learned (never
+    # passed back) when a quantizer is rebuilt from a config
+    fitted: ClassVar[tuple[str, ...]] = ()
 
     def __init__(self, varying_tol: float = DEFAULT_VARYING_TOL) -> None:
         if not (_is_number(varying_tol) and varying_tol >= 0):
@@ -110,9 +109,17 @@ class Quantizer(ABC):
     def cell_centres(self, cell_ids: np.ndarray) -> np.ndarray:
         """(q, J) float joint values (rad) at the centre of each cell, varying joints only."""
 
-    @abstractmethod
     def config(self) -> dict[str, Any]:
-        """Everything needed to rebuild the fitted quantizer, as JSON-able data."""
+        """Everything needed to rebuild the fitted quantizer, as JSON-able data: its name, its
+        `__init__` parameters (bodyx.registry.init_params) and what it learned (`fitted`)."""
+        learned = {key: _jsonable(getattr(self, key)) for key in ("varying_joints", *self.fitted)}
+        return {"name": self.name, **init_params(self), **learned}
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    return list(value) if isinstance(value, tuple) else value
 
 
 @register_quantizer
@@ -127,6 +134,7 @@ class GridQuantizer(Quantizer):
     """
 
     name = "grid"
+    fitted = ("grid_shape", "lower", "upper")
 
     def __init__(
         self,
@@ -187,18 +195,6 @@ class GridQuantizer(Quantizer):
         width = (self.upper - self.lower) / np.array(self._shape)
         return self.lower + (coords + 0.5) * width
 
-    def config(self) -> dict[str, Any]:
-        return {
-            "name": self.name,
-            "bins": self.bins if isinstance(self.bins, (int, np.integer)) else list(self.bins),
-            "cell_width": self.cell_width,
-            "varying_tol": self.varying_tol,
-            "varying_joints": self.varying_joints,
-            "grid_shape": list(self._shape) if self._shape else None,
-            "lower": None if self.lower is None else self.lower.tolist(),
-            "upper": None if self.upper is None else self.upper.tolist(),
-        }
-
 
 @register_quantizer
 class KMeansQuantizer(Quantizer):
@@ -210,6 +206,7 @@ class KMeansQuantizer(Quantizer):
     """
 
     name = "kmeans"
+    fitted = ("centres",)
 
     def __init__(self, k: int = 144, seed: int = 0, n_init: int = 4, varying_tol: float = DEFAULT_VARYING_TOL) -> None:
         super().__init__(varying_tol)
@@ -238,17 +235,6 @@ class KMeansQuantizer(Quantizer):
         assert self.centres is not None
         return self.centres[np.asarray(cell_ids, dtype=np.int64)]
 
-    def config(self) -> dict[str, Any]:
-        return {
-            "name": self.name,
-            "k": self.k,
-            "seed": self.seed,
-            "n_init": self.n_init,
-            "varying_tol": self.varying_tol,
-            "varying_joints": self.varying_joints,
-            "centres": None if self.centres is None else self.centres.tolist(),
-        }
-
 
 def get_quantizer(spec: str | dict[str, Any] | Quantizer = "grid") -> Quantizer:
     """A quantizer from a name, a {"name": ..., **params} dict, or an instance (returned as is)."""
@@ -256,11 +242,6 @@ def get_quantizer(spec: str | dict[str, Any] | Quantizer = "grid") -> Quantizer:
         return spec
     params = dict(spec) if isinstance(spec, dict) else {"name": spec}
     name = params.pop("name", "grid")
-    for derived in ("varying_joints", "grid_shape", "lower", "upper", "centres"):
-        params.pop(derived, None)  # a saved config() carries fitted values; they are re-learned
-    if name not in QUANTIZERS:
-        raise BodyxError(f"unknown quantizer '{name}'; valid: {', '.join(QUANTIZERS)}")
-    try:
-        return QUANTIZERS[name](**params)
-    except TypeError as exc:
-        raise BodyxError(f"quantizer '{name}': {exc}") from None
+    for learned in ("varying_joints", *QUANTIZERS.get(name).fitted):
+        params.pop(learned, None)  # a saved config() carries fitted values; they are re-learned
+    return QUANTIZERS.create(name, **params)

@@ -57,7 +57,7 @@ def test_the_quantizer_never_sees_joint_names(tiny_dataset, tmp_path):
     assert Dataset.open(copy).joint_names != Dataset.open(tiny_dataset).joint_names
     np.testing.assert_array_equal(renamed.ids, original.ids)
     np.testing.assert_array_equal(renamed.frame_cell, original.frame_cell)
-    for cls in QUANTIZERS.values():   # and no quantizer takes names as a parameter
+    for _, cls in QUANTIZERS.items():   # and no quantizer takes names as a parameter
         for method in (cls.__init__, cls.fit, cls.transform):
             assert not any("name" in p for p in inspect.signature(method).parameters)
 
