@@ -10,7 +10,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from generate.config import FORMATS, PRESETS, RENDERERS, ConfigError, build_config, load_toml
+from generate.config import PRESETS, RENDERERS, ConfigError, build_config, load_toml
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -23,7 +23,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--width", type=int, help="image width (px)")
     ap.add_argument("--height", type=int, help="image height (px)")
     ap.add_argument("--renderer", help=f"one of: {', '.join(RENDERERS)}")
-    ap.add_argument("--format", help=f"comma-separated shard formats: {', '.join(FORMATS)} (default parquet)")
+    ap.add_argument("--format", help="comma-separated shard formats: parquet, mcap or an installed plugin's (default parquet)")
     ap.add_argument("--workers", type=int, default=1, help="parallel episode workers (default 1)")
     ap.add_argument("--resume", action="store_true", help="keep finished episodes whose checksums match, redo the rest")
     ap.add_argument("--config", type=Path, help="TOML file of config keys (applied after the preset)")

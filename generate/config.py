@@ -91,7 +91,6 @@ class GeneratorConfig:
 
 RENDERERS = ("auto", "egl", "tiny")
 POSTURE_MODES = ("uniform", "lattice")
-FORMATS = ("parquet", "mcap")
 
 PRESETS: dict[str, dict[str, Any]] = {
     # The seed paper's test-bed with a changing world.
@@ -274,8 +273,12 @@ def validate(cfg: GeneratorConfig) -> None:
     need(cfg.seed >= 0, "seed", "a non-negative integer")
     need(cfg.frame_period_ns > 0, "frame_period_ns", "a positive integer")
     need(cfg.renderer in RENDERERS, "renderer", "one of " + ", ".join(RENDERERS))
-    need(len(cfg.formats) > 0 and all(f in FORMATS for f in cfg.formats), "formats",
-         "a list of " + ", ".join(FORMATS))
+    # imported here: the writers bring pyarrow and MCAP's protobuf, which a config alone does not need
+    from generate.writers import writers
+
+    formats = writers()
+    need(len(cfg.formats) > 0 and all(f in formats for f in cfg.formats), "formats",
+         "a list of " + ", ".join(formats))
     need(len(set(cfg.formats)) == len(cfg.formats), "formats", "each format at most once")
     t = cfg.texture
     need(0.5 <= t.fine_element_px <= 64, "texture.fine_element_px", "pixels in 0.5..64")

@@ -1,12 +1,14 @@
 """On-disk formats for episode shards, by name (`--format parquet,mcap`)."""
 from __future__ import annotations
 
-from generate.writers.base import ShardWriter
-from generate.writers.parquet import ParquetShardWriter
+from bodyx.registry import Registry
+from generate.writers import parquet  # noqa: F401  (registers itself)
+from generate.writers.base import WRITERS, ShardWriter
 
 
-def writers() -> dict[str, type[ShardWriter]]:
-    """Registry of shard writers; MCAP is imported lazily (its dependencies are heavier)."""
-    from generate.writers.mcap import McapShardWriter
+def writers() -> Registry[type[ShardWriter]]:
+    """Every shard writer, plugins' included; MCAP is imported here, on first use, not
+    with the package (its dependencies are heavier)."""
+    from generate.writers import mcap  # noqa: F401  (registers itself)
 
-    return {"parquet": ParquetShardWriter, "mcap": McapShardWriter}
+    return WRITERS

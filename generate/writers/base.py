@@ -15,6 +15,9 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from bodyx.registry import Registry
+from generate.config import ConfigError
+
 
 @dataclass
 class EncodedFrame:
@@ -108,3 +111,8 @@ class ShardWriter(ABC):
 def sha256_file(path: Path) -> str:
     with open(path, "rb") as f:
         return hashlib.file_digest(f, "sha256").hexdigest()
+
+
+# Shard writers by format name (`--format parquet,mcap`), in the `bodyx.writers`
+# entry-point group out of tree; look them up through generate.writers.writers().
+WRITERS: Registry[type[ShardWriter]] = Registry("writer", ConfigError, key="format")

@@ -41,7 +41,7 @@ from mcap_protobuf.schema import register_schema
 from scipy.spatial.transform import Rotation
 
 from generate import __version__
-from generate.writers.base import EncodedFrame, ShardContext, ShardWriter
+from generate.writers.base import WRITERS, EncodedFrame, ShardContext, ShardWriter
 
 # Topic -> (Foxglove frame id, what it carries). Part of the dataset contract
 # (docs/DATASET.md); bodyx_eval.dataset_mcap reads the same names.
@@ -81,6 +81,7 @@ FRAME_RECORD_SCHEMA = {
 CHUNK_BYTES = 4 << 20  # a few frames of PNGs per chunk: fewer, better-compressed chunks
 
 
+@WRITERS.register
 class McapShardWriter(ShardWriter):
     """One episode as one MCAP file (Foxglove Protobuf schemas, zstd chunks, CRCs)."""
 

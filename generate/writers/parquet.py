@@ -4,7 +4,7 @@ from __future__ import annotations
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from generate.writers.base import EncodedFrame, ShardContext, ShardWriter
+from generate.writers.base import WRITERS, EncodedFrame, ShardContext, ShardWriter
 
 SCHEMA_METADATA_KEY = b"bodyx.schema_version"
 ROW_GROUP = 64  # frames per row group: small enough for bounded-memory streaming reads
@@ -29,6 +29,7 @@ def schema(n_joints: int, schema_version: str) -> pa.Schema:
     )
 
 
+@WRITERS.register
 class ParquetShardWriter(ShardWriter):
     format = "parquet"
     subdir = "frames"
