@@ -24,18 +24,20 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    prog = "bodyx-eval"
     try:
+        args = build_parser().parse_args(argv)   # the help lists the plugins: a broken one is an error here
+        prog = f"bodyx-eval {args.command}"
         return int(args.func(args) or 0)
     except BodyxError as exc:
-        print(f"bodyx-eval {args.command}: error: {exc}", file=sys.stderr)
+        print(f"{prog}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("bodyx-eval: interrupted", file=sys.stderr)
         return 130
     except OSError as exc:   # disk full, an I/O error: the machine's, not the input's (finished caches stay)
         detail = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        print(f"bodyx-eval {args.command}: error: {detail}", file=sys.stderr)
+        print(f"{prog}: error: {detail}", file=sys.stderr)
         return 1
 
 
