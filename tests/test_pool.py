@@ -14,7 +14,9 @@ from pathlib import Path
 import psutil
 import pytest
 
+from bodyx.registry import Registry
 from bodyx_eval import pool
+from bodyx_eval.errors import BodyxError
 from conftest import ROOT
 
 GRID = '{"name": "grid", "bins": [4, 3]}'
@@ -84,16 +86,18 @@ def _report_frames(plan, on_frames):
     return (plan, os.getpid(), "late-plugin" in _RUNTIME_REGISTRY)
 
 
-_RUNTIME_REGISTRY: set[str] = set()
+# a registry of its own (the real ones are bodyx.registry.Registry too), so that the
+# plugin this test registers leaves the attributes other tests iterate over untouched
+_RUNTIME_REGISTRY: Registry[type] = Registry("attribute", BodyxError, group="bodyx.test-pool")
 
 
 def test_workers_see_what_was_registered_at_run_time_and_report_frames():
-    _RUNTIME_REGISTRY.add("late-plugin")   # registered after import, before the pool starts
-    try:
-        results = pool.map_datasets(_report_frames, [3, 4, 5], ["a", "b", "c"], 12, workers=2,
-                                    progress=False, desc="t")
-    finally:
-        _RUNTIME_REGISTRY.discard("late-plugin")
+    @_RUNTIME_REGISTRY.register   # registered after import, before the pool starts
+    class LatePlugin:
+        name = "late-plugin"
+
+    results = pool.map_datasets(_report_frames, [3, 4, 5], ["a", "b", "c"], 12, workers=2,
+                                progress=False, desc="t")
     assert [r[0] for r in results] == [3, 4, 5] and all(r[2] for r in results)
     assert {r[1] for r in results} - {os.getpid()}   # ran in worker processes
     assert pool.START_METHOD == "fork"
