@@ -77,8 +77,7 @@ class Registry(Generic[T]):
 
     def get(self, name: str) -> T:
         """The plugin named `name`; an unknown name is one line listing the valid ones."""
-        self._load()
-        if name not in self._plugins:
+        if name not in self:   # a name from JSON may be any value: also one line, not a TypeError
             raise self._error(f"unknown {self.kind} {name!r}; expected one of: {', '.join(self.names())}")
         return self._plugins[name]
 
@@ -103,7 +102,7 @@ class Registry(Generic[T]):
 
     def __contains__(self, name: object) -> bool:
         self._load()
-        return name in self._plugins
+        return isinstance(name, str) and name in self._plugins
 
     def __iter__(self) -> Iterator[str]:
         return iter(self.names())

@@ -62,6 +62,9 @@ def test_an_unknown_name_is_one_line_listing_the_valid_ones_in_table_order():
     with pytest.raises(Oops) as exc:
         reg.get("z")
     assert str(exc.value) == "unknown gadget 'z'; expected one of: b, a"
+    with pytest.raises(Oops, match=r"unknown gadget \[\]; expected one of: b, a"):   # e.g. {"name": []} in JSON
+        reg.get([])
+    assert [] not in reg
 
 
 def test_order_is_by_declared_role_then_registration():
