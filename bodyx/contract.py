@@ -28,8 +28,9 @@ SHARD_LAYOUT = {"parquet": ("frames", ".parquet"), "mcap": ("mcap", ".mcap")}
 
 
 def shard_path(fmt: str, episode: int) -> str:
-    """The contract's relative path of an episode's shard in format `fmt`."""
-    subdir, suffix = SHARD_LAYOUT[fmt]
+    """The relative path of an episode's shard in format `fmt`; a format outside the
+    contract (a plugin writer's) gets `<fmt>/episode-NNNNNN.<fmt>`."""
+    subdir, suffix = SHARD_LAYOUT.get(fmt, (fmt, f".{fmt}"))
     return f"{subdir}/episode-{episode:06d}{suffix}"
 
 

@@ -24,7 +24,7 @@ from bodyx.contract import CAMERA_KEYS, COLUMN_NAMES, IMAGE_COLUMNS, MANIFEST_KE
 from bodyx.files import sha256_file
 from bodyx_eval.errors import BodyxError
 from bodyx_eval.manifest import schema_problems
-from bodyx_eval.readers import FRAME_SOURCES, FrameSource, get_frame_source
+from bodyx_eval.readers import FrameSource, get_frame_source, reader_formats
 
 
 # ------------------------------------------------------------------------------ manifest
@@ -206,7 +206,7 @@ class Dataset:
 def _choose_shards(shards: list[dict[str, Any]], prefer_format: str, where: Path) -> list[dict[str, Any]]:
     """One shard per episode: the preferred format if listed, else one with a reader."""
     if get_frame_source(prefer_format) is None:
-        raise BodyxError(f"no reader for shard format '{prefer_format}' (readers: {', '.join(sorted(FRAME_SOURCES))})")
+        raise BodyxError(f"no reader for shard format '{prefer_format}' (readers: {', '.join(reader_formats())})")
     by_episode: dict[int, dict[str, dict[str, Any]]] = {}
     for shard in shards:
         by_episode.setdefault(int(shard["episode"]), {})[str(shard["format"])] = shard
@@ -218,7 +218,7 @@ def _choose_shards(shards: list[dict[str, Any]], prefer_format: str, where: Path
         if not readable:
             raise BodyxError(
                 f"{where}: episode {episode} has shards only in format(s) {', '.join(sorted(formats))}, "
-                f"which bodyx_eval cannot read (readers: {', '.join(sorted(FRAME_SOURCES))})"
+                f"which bodyx_eval cannot read (readers: {', '.join(reader_formats())})"
             )
         chosen.append(formats[readable[0]])
     return chosen

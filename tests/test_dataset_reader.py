@@ -20,7 +20,7 @@ from bodyx_eval.commands import verify as verify_command
 from conftest import edit_manifest
 from bodyx.files import sha256_file
 from bodyx_eval.dataset import Dataset
-from bodyx_eval.readers import FRAME_SOURCES, decode_image
+from bodyx_eval.readers import READERS, decode_image
 from bodyx_eval.readers.parquet import ParquetFrameSource
 from bodyx_eval.errors import BodyxError
 from bodyx_eval.verify import verify_dataset
@@ -197,8 +197,8 @@ class _OtherFormat(ParquetFrameSource):
     format = "other"
 
 
-def test_preferred_format_chooses_among_shards_of_one_episode(copy, monkeypatch):
-    monkeypatch.setitem(FRAME_SOURCES, "other", _OtherFormat)
+def test_preferred_format_chooses_among_shards_of_one_episode(copy):
+    READERS.register(_OtherFormat)   # again a no-op: the registry refuses only a different "other"
     edit_manifest(copy, lambda m: m["shards"].extend([dict(s, format="other") for s in m["shards"]]))
     assert {s["format"] for s in Dataset.open(copy).shards} == {"parquet"}
     other = Dataset.open(copy, prefer_format="other")

@@ -18,6 +18,7 @@ from bodyx_eval.ablation import (
 from bodyx_eval.attributes import ATTRIBUTES
 from bodyx_eval.classifiers import classifier_names
 from bodyx_eval.errors import BodyxError
+from bodyx_eval.readers import reader_formats
 from bodyx_eval.report import write_report
 from bodyx_eval.report.io import check_report_dir
 from bodyx_eval.variance import DEFAULT_MIN_VALID, FAILURE_POLICIES, NORMALIZATIONS
@@ -56,7 +57,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--centre", type=int, default=None, metavar="PX",
                    help="side of the centre region the attributes and the truth use (default 8, the paper's)")
     p.add_argument("--workers", type=int, default=None, help="parallel datasets (default: one per core)")
-    p.add_argument("--format", choices=("parquet", "mcap"), default="parquet", dest="shard_format",
+    p.add_argument("--format", choices=reader_formats(), default="parquet", dest="shard_format",
                    help="shard format to read where a dataset has both (default: parquet); "
                         "cached cell tables are kept per format")
     p.add_argument("--rebuild", action="store_true", help="recompute cached cell tables")

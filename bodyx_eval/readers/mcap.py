@@ -43,7 +43,7 @@ from bodyx.contract import (
     URDF_ATTACHMENT,
 )
 from bodyx_eval.errors import BodyxError
-from bodyx_eval.readers import register_frame_source
+from bodyx_eval.readers import READERS
 from bodyx_eval.readers.base import FrameSource, decode_image
 
 # What a damaged MCAP raises inside the mcap library: its own errors, struct errors from
@@ -52,7 +52,7 @@ from bodyx_eval.readers.base import FrameSource, decode_image
 _DAMAGE = (McapError, struct.error, CRCValidationError, ZstdError, DecodeError, EOFError, OSError)
 
 
-@register_frame_source
+@READERS.register
 class McapFrameSource(FrameSource):
     """One MCAP shard; reads only the topics of the requested columns."""
 

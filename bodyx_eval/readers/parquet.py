@@ -13,13 +13,13 @@ import pyarrow.parquet as pq
 from bodyx.contract import IMAGE_COLUMNS, INT_COLUMNS, LIST_COLUMNS, PARQUET_SCHEMA_METADATA_KEY
 from bodyx.parquet import arrow_schema
 from bodyx_eval.errors import BodyxError
-from bodyx_eval.readers import register_frame_source
+from bodyx_eval.readers import READERS
 from bodyx_eval.readers.base import FrameSource, decode_image, first_line
 
 _UNREADABLE = (OSError, pa.ArrowException)   # what a damaged file raises, e.g. a failed page checksum
 
 
-@register_frame_source
+@READERS.register
 class ParquetFrameSource(FrameSource):
     """Parquet shards, a few rows at a time, page checksums verified.
 

@@ -16,6 +16,8 @@ import numpy as np
 
 from bodyx.contract import shard_path
 from bodyx.files import sha256_file
+from bodyx.registry import Registry
+from generate.config import ConfigError
 
 
 @dataclass
@@ -104,3 +106,7 @@ class ShardWriter(ABC):
             pass
         self.tmp_path.unlink(missing_ok=True)
 
+
+# Shard writers by format name (`--format parquet,mcap`), in the `bodyx.writers`
+# entry-point group out of tree; look them up through generate.writers.writers().
+WRITERS: Registry[type[ShardWriter]] = Registry("writer", ConfigError, key="format")

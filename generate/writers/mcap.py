@@ -40,7 +40,6 @@ from mcap.writer import CompressionType, Writer
 from mcap_protobuf.schema import register_schema
 from scipy.spatial.transform import Rotation
 
-from generate import __version__
 from bodyx.contract import (
     CALIBRATION_TOPICS,
     FRAME_RECORD_SCHEMA,
@@ -54,11 +53,13 @@ from bodyx.contract import (
     URDF_ATTACHMENT,
     WORLD_FRAME,
 )
-from generate.writers.base import EncodedFrame, ShardContext, ShardWriter
+from generate import __version__
+from generate.writers.base import WRITERS, EncodedFrame, ShardContext, ShardWriter
 
 CHUNK_BYTES = 4 << 20  # a few frames of PNGs per chunk: fewer, better-compressed chunks
 
 
+@WRITERS.register
 class McapShardWriter(ShardWriter):
     """One episode as one MCAP file (Foxglove Protobuf schemas, zstd chunks, CRCs)."""
 

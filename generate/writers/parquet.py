@@ -6,11 +6,12 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from bodyx.parquet import arrow_schema
-from generate.writers.base import EncodedFrame, ShardContext, ShardWriter
+from generate.writers.base import WRITERS, EncodedFrame, ShardContext, ShardWriter
 
 ROW_GROUP = 64  # frames per row group: small enough for bounded-memory streaming reads
 
 
+@WRITERS.register
 class ParquetShardWriter(ShardWriter):
     format = "parquet"
 
