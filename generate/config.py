@@ -13,9 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, get_type_hints
 
-
-class ConfigError(ValueError):
-    """A bad preset, key, value or file: the message is the whole user-facing line."""
+from generate.errors import ConfigError
 
 
 @dataclass

@@ -17,7 +17,7 @@ import numpy as np
 from bodyx.contract import shard_path
 from bodyx.files import sha256_file
 from bodyx.registry import Registry
-from generate.config import ConfigError
+from generate.errors import ConfigError
 
 
 @dataclass

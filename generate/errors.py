@@ -1,0 +1,7 @@
+"""The generator's user-input error, in a module of its own so that the config (which
+checks formats against the writers) and the writers (which refuse bad plugins) can both
+raise it without importing each other."""
+
+
+class ConfigError(ValueError):
+    """A bad preset, key, value or file: the message is the whole user-facing line."""
