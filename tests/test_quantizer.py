@@ -62,6 +62,21 @@ def test_the_quantizer_never_sees_joint_names(tiny_dataset, tmp_path):
             assert not any("name" in p for p in inspect.signature(method).parameters)
 
 
+@pytest.mark.parametrize("varying_at", [[0, 1], [2, 5], [1, 3, 4]])
+def test_the_same_joints_in_another_column_order_give_the_same_cells(varying_at):
+    """Where a joint sits in the matrix (its name's slot in the manifest) does not matter:
+    the columns permuted give every frame the same cell coordinates, in the permuted joint
+    order, and each is the hand-computed bin of 12 over that joint's observed range."""
+    joints = joints_with(varying_at)
+    perm = np.random.default_rng(2).permutation(joints.shape[1])
+    original, permuted = get_quantizer("grid").fit(joints), get_quantizer("grid").fit(joints[:, perm])
+    by_hand = np.column_stack([
+        np.clip(np.floor((x - x.min()) / (x.max() - x.min()) * 12), 0, 11) for x in joints[:, varying_at].T])
+    np.testing.assert_array_equal(original.cell_coords(original.transform(joints)), by_hand)
+    moved = [varying_at.index(int(perm[k])) for k in permuted.varying_joints]   # permuted -> original order
+    np.testing.assert_array_equal(permuted.cell_coords(permuted.transform(joints[:, perm])), by_hand[:, moved])
+
+
 def test_grid_bins_every_varying_joint_uniformly_over_its_range():
     joints = np.zeros((4, 3))
     joints[:, 1] = [-1.0, -0.49, 0.51, 1.0]
