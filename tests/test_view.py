@@ -10,6 +10,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import pandas as pd
 import pytest
 import rerun as rr
 import rerun.blueprint as rrb
@@ -18,16 +19,16 @@ import rerun.encodings as rre
 
 from bodyx_eval.ablation import AblationSettings, run_ablation
 from bodyx_eval.cells import CellTable
-from bodyx_eval.classifiers.protocol import score_cells
 from bodyx_eval.cli import main
 from bodyx_eval.dataset import Dataset, sha256_file
 from bodyx_eval.report import write_report
-from bodyx_eval.report.figures import mosaic
+from bodyx_eval.report.figures import EMPTY_CELL
 from bodyx_eval.view import build_recording, frames, posture
 from bodyx_eval.view import evaluation as ev
 
 RERUN = Path(sys.executable).with_name("rerun")
 CAMERA_ENTITIES = ("/world/left_camera", "/world/right_camera")
+EXTRACTED = ("disparity", "luminance", "disparity-luminance", "disparity-luminance-chroma-edge")
 
 
 def read_rrd(path: Path) -> dict[str, dict[str, list]]:
@@ -195,6 +196,9 @@ def test_bulk_data_is_sent_in_columns(recording):
 
 
 def test_evaluation_entities_match_the_report(rrd_data, report_dir):
+    """Against the report, not against the functions the viewer calls: the mosaic is each
+    cell's mean patch at its grid place (grey elsewhere), and the extracted cells' counts
+    are the report's own `paper` row (ablation.csv: predicted body, body cells, recall)."""
     run = json.loads((report_dir / "run.json").read_text())
     table = CellTable.load(report_dir / run["datasets"][0]["table"])
     data = rrd_data
@@ -203,17 +207,26 @@ def test_evaluation_entities_match_the_report(rrd_data, report_dir):
         ((fmt,),) = data[f"/evaluation/variance/{attribute}"]["static:DepthImage:format"]
         assert (fmt["width"], fmt["height"]) == (columns, rows)
     ((buffer,),) = data["/evaluation/correction_mosaic"]["static:Image:buffer"]
-    np.testing.assert_array_equal(np.array(buffer, dtype=np.uint8), mosaic(table).ravel())
-    seed = run["settings"]["seed"]
-    for label in ("disparity", "luminance", "disparity-luminance", "disparity-luminance-chroma-edge"):
-        subset = label.split("-")
-        predicted = score_cells("paper", table.subset(subset), table.is_body, table.cell_coords, random_state=seed).predicted
+    h, w = table.mean_patch.shape[1:3]
+    image = np.array(buffer, dtype=np.uint8).reshape(rows * h, columns * w, 3)
+    covered = np.zeros((rows, columns), bool)
+    for (x, y), patch in zip(table.cell_coords, table.mean_patch):
+        np.testing.assert_array_equal(image[y * h:(y + 1) * h, x * w:(x + 1) * w], patch)
+        covered[y, x] = True
+    for y, x in np.argwhere(~covered):
+        assert (image[y * h:(y + 1) * h, x * w:(x + 1) * w] == EMPTY_CELL).all()
+    csv = pd.read_csv(report_dir / "ablation.csv")
+    for label in EXTRACTED:
+        (row,) = csv[(csv["dataset"] == run["datasets"][0]["name"]) & (csv["classifier"] == "paper")
+                     & (csv["attributes"] == label.replace("-", "+")) & (csv["failure_policy"] == "zero")
+                     & (csv["normalization"] == "minmax")].itertuples()
+        found = round(row.recall * row.n_body)
         ((cells,),) = data[f"/evaluation/extracted/{label}"]["static:SegmentationImage:buffer"]
         cells = np.array(cells, dtype=np.uint8)
-        assert (cells == ev.FOUND).sum() == (predicted & table.is_body).sum()
-        assert (cells == ev.FALSE_ALARM).sum() == (predicted & ~table.is_body).sum()
-        assert (cells == ev.MISSED).sum() == (~predicted & table.is_body).sum()
-        assert (cells != ev.NO_CELL).sum() == table.q
+        assert (cells == ev.FOUND).sum() == found, label
+        assert (cells == ev.FALSE_ALARM).sum() == row.predicted_body - found, label
+        assert (cells == ev.MISSED).sum() == row.n_body - found, label
+        assert (cells != ev.NO_CELL).sum() == row.n_cells == table.q
     ((truth,),) = data["/evaluation/truth"]["static:SegmentationImage:buffer"]
     assert (np.array(truth) == ev.WORLD).sum() == (~table.is_body).sum()
     scatter = data["/evaluation/mixture/disparity-luminance"]
@@ -224,12 +237,20 @@ def test_evaluation_entities_match_the_report(rrd_data, report_dir):
     assert "disparity+luminance" in summary
 
 
-def test_the_blueprint_lays_out_logged_entities(recording, rrd_data):
+def test_the_blueprint_lays_out_logged_entities(recording, rrd_data, report_dir):
+    """The views are exactly these; each shows a logged entity, except the three groups,
+    which are no entity themselves but the parents of logged ones."""
     entities = set(rrd_data)
-    origins = blueprint_origins(recording)
-    assert {"world", "joints", "posture", "legend/robot_parts", "evaluation/correction_mosaic"} <= set(origins)
-    for origin in origins:
-        assert f"/{origin}" in entities or any(e.startswith(f"/{origin}/") for e in entities), origin
+    run = json.loads((report_dir / "run.json").read_text())
+    attributes = CellTable.load(report_dir / run["datasets"][0]["table"]).attributes
+    groups = {"joints", "posture", "legend/robot_parts"}
+    logged = {"world", "world/left_camera", "world/right_camera", "evaluation/correction_mosaic",
+              "evaluation/truth", "evaluation/summary", "evaluation/mixture/disparity-luminance",
+              *(f"evaluation/variance/{a}" for a in attributes), *(f"evaluation/extracted/{e}" for e in EXTRACTED)}
+    origins = set(blueprint_origins(recording))
+    assert origins == groups | logged
+    assert {o for o in origins if f"/{o}" in entities} == logged
+    assert all(any(e.startswith(f"/{g}/") for e in entities) for g in groups)
 
 
 # ------------------------------------------------------- what a person sees on screen
@@ -282,7 +303,8 @@ def test_variance_maps_are_colormapped_scalar_images(rrd_data, report_dir):
         assert fmt["channel_datatype"] == rre.ChannelDatatype.F32.value
         ((buffer,),) = image["static:DepthImage:buffer"]
         values = np.frombuffer(bytes(buffer), dtype=np.float32).reshape(fmt["height"], fmt["width"])
-        expected = ev.grid_image(table, z[:, i]).astype(np.float32)
+        expected = np.full((fmt["height"], fmt["width"]), np.nan, dtype=np.float32)   # by hand: the first
+        expected[table.cell_coords[:, 1], table.cell_coords[:, 0]] = z[:, i]          # varying joint left to right
         np.testing.assert_array_equal(values, expected)  # NaN exactly where the grid has no cell
         assert (f"/evaluation/variance/{attribute}/no_cell" in rrd_data) == bool(np.isnan(expected).any())
         bar = rrd_data[f"/evaluation/variance/{attribute}/colour_bar"]
