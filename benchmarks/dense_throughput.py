@@ -33,6 +33,7 @@ from bodyx_eval.attributes import CentreRegion, get_attribute  # noqa: E402
 from bodyx_eval.cells import build_cell_table  # noqa: E402
 from bodyx_eval.dataset import Dataset  # noqa: E402
 from bodyx_eval.dense.table import build_dense_table  # noqa: E402
+from _record import default_out, relative, write_record  # noqa: E402
 
 PAPER = ["disparity", "luminance", "chroma", "edge"]
 
@@ -99,7 +100,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--dataset", type=Path, default=ROOT / "datasets" / "paper-seed0")
     parser.add_argument("--frames", type=int, default=600)
-    parser.add_argument("--out", type=Path, default=ROOT / "reports" / "bench" / "dense_throughput.json")
+    parser.add_argument("--out", type=Path, default=default_out(__file__))
     parser.add_argument("--memory-child", help=argparse.SUPPRESS)
     parser.add_argument("--trace", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
@@ -134,15 +135,11 @@ def main() -> None:
     growth = memory["2N"]["peak"] / memory["N"]["peak"]
     live = memory["2N"]["python_peak"] / memory["N"]["python_peak"]
     print(f"  frames x2 -> peak RSS x{growth:.3f}, Python/numpy peak x{live:.3f} (target < 1.2)")
-    summary = {"dataset": str(args.dataset.relative_to(ROOT) if args.dataset.is_relative_to(ROOT) else args.dataset),
-               "frames": frames, "centre_s": centre, "dense_s": dense, "ratio_dense_centre": ratio,
-               "sgbm_ms_per_frame": 1000 * sgbm, "sgbm_over_centre_pass": sgbm * frames / min(centre),
-               "memory": memory, "peak_rss_growth_2x": growth, "python_peak_growth_2x": live, "cpus": os.cpu_count()}
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = args.out.with_name(args.out.name + ".tmp")
-    tmp.write_text(json.dumps(summary, indent=2) + "\n")
-    os.replace(tmp, args.out)
-    print(f"  wrote {args.out}")
+    write_record(args.out, {
+        "dataset": relative(args.dataset), "frames": frames, "centre_s": centre, "dense_s": dense,
+        "ratio_dense_centre": ratio, "sgbm_ms_per_frame": 1000 * sgbm,
+        "sgbm_over_centre_pass": sgbm * frames / min(centre), "memory": memory,
+        "peak_rss_growth_2x": growth, "python_peak_growth_2x": live})
 
 
 if __name__ == "__main__":

@@ -12,6 +12,8 @@
    process: peak resident memory (sampled every 2 ms; target: < 1.2x for twice the
    frames), and the live memory behind it (Arrow allocations, Python/numpy heap).
    The pass streams, so all of these should stay near 1x.
+
+Prints a summary and writes it to reports/bench/eval_throughput.json.
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ sys.path.insert(0, str(ROOT))
 from bodyx_eval.attributes import ATTRIBUTES, CentreRegion, get_attribute  # noqa: E402
 from bodyx_eval.cells import build_cell_table  # noqa: E402
 from bodyx_eval.dataset import Dataset  # noqa: E402
+from _record import default_out, relative, write_record  # noqa: E402
 
 PASS_COLUMNS = ["left_rgb", "right_rgb", "left_mask"]
 PAPER = ["disparity", "luminance", "chroma", "edge"]
@@ -67,7 +70,7 @@ def attribute_ms(ds: Dataset, frames: int = 50) -> dict[str, float]:
     return out
 
 
-def throughput(path: Path, attributes: list[str], frames: int) -> None:
+def throughput(path: Path, attributes: list[str], frames: int) -> dict:
     ds = Dataset.open(path, verify_checksums=False)
     frames = min(frames, ds.n_frames)
     w, h = ds.cameras["width"], ds.cameras["height"]
@@ -85,8 +88,12 @@ def throughput(path: Path, attributes: list[str], frames: int) -> None:
         f"  ratio pass / decode: {e / d:.2f}  (the attributes cost {1 / e * 1000 - 1 / d * 1000:.2f} ms/frame on top of decoding)"
     )
     print("  each attribute alone on decoded frames, ms/frame:")
-    for name, ms in attribute_ms(ds).items():
+    per_attribute = attribute_ms(ds)
+    for name, ms in per_attribute.items():
         print(f"    {name:18s} {ms:7.3f}")
+    return {"dataset": relative(path), "frames": frames, "decode_fps": dec, "pass_fps": ext,
+            "ratio_pass_decode": e / d, "attributes_ms_per_frame_over_decode": 1000 / e - 1000 / d,
+            "attribute_ms_per_frame": per_attribute}
 
 
 # ------------------------------------------------------------------------------ memory
@@ -154,7 +161,7 @@ def generate(out: Path, preset: str, episodes: int, frames_per_episode: int, see
     return out
 
 
-def memory(short: Path, long: Path, attributes: list[str]) -> None:
+def memory(short: Path, long: Path, attributes: list[str]) -> dict:
     print(f"peak memory of the cell-table pass (attributes: {', '.join(attributes)})")
     results = {}
     mib = 2.0**20
@@ -175,6 +182,11 @@ def memory(short: Path, long: Path, attributes: list[str]) -> None:
         f"live Arrow x{b['arrow_peak'] / max(a['arrow_peak'], 1):.2f}, "
         f"live Python/numpy x{b['python_peak'] / max(a['python_peak'], 1):.2f}"
     )
+    return {"datasets": [relative(short), relative(long)], "dataset": a, "twice_as_long": b,
+            "frames_ratio": b["frames"] / a["frames"], "peak_rss_growth_2x": b["peak"] / a["peak"],
+            "rss_above_baseline_growth_2x": b["growth"] / max(a["growth"], 1),
+            "arrow_peak_growth_2x": b["arrow_peak"] / max(a["arrow_peak"], 1),
+            "python_peak_growth_2x": b["python_peak"] / max(a["python_peak"], 1)}
 
 
 def main() -> None:
@@ -190,6 +202,7 @@ def main() -> None:
     parser.add_argument("--preset", default="paper")
     parser.add_argument("--episodes", type=int, default=3)
     parser.add_argument("--frames-per-episode", type=int, default=150)
+    parser.add_argument("--out", type=Path, default=default_out(__file__))
     parser.add_argument("--memory-child", help=argparse.SUPPRESS)
     parser.add_argument("--trace", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
@@ -206,8 +219,9 @@ def main() -> None:
         long = generate(
             args.work / f"{base}-{2 * args.episodes}ep", args.preset, 2 * args.episodes, args.frames_per_episode, 0
         )
-    throughput(args.dataset or long, args.attributes, args.frames)
-    memory(short, long, args.attributes)
+    speed = throughput(args.dataset or long, args.attributes, args.frames)
+    write_record(args.out, {"attributes": args.attributes, "throughput": speed,
+                            "memory": memory(short, long, args.attributes)})
 
 
 if __name__ == "__main__":

@@ -8,6 +8,8 @@ generator's does). The two alternate for `--repeats` rounds (the
 machines are noisy); prints each round and the median ratio (target <= 1.15).
 
     python benchmarks/generate_overhead.py [--frames 300] [--repeats 3] [--width 320 --height 240]
+
+The record goes to reports/bench/generate_overhead.json.
 """
 from __future__ import annotations
 
@@ -26,6 +28,8 @@ from generate.robot import ARM_JOINTS, HEAD_JOINTS
 from generate.run import generate, resolve_renderer
 from generate.scene import SEG_FLAGS, Scene, _cv_frame
 from generate.world import sample_world
+
+from _record import default_out, write_record
 
 
 def bare_render(cfg, root: Path, renderer: str) -> float:
@@ -59,13 +63,14 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--width", type=int, default=320)
     ap.add_argument("--height", type=int, default=240)
+    ap.add_argument("--out", type=Path, default=default_out(__file__))
     args = ap.parse_args()
     cfg = build_config("paper", overrides={"episodes": 1, "frames_per_episode": args.frames,
                                            "camera.width": args.width, "camera.height": args.height})
     renderer = resolve_renderer(cfg.renderer)
     n = cfg.frames_per_episode
     print(f"renderer {renderer}, {n} stereo frames at {args.width}x{args.height}, {args.repeats} rounds")
-    ratios = []
+    ratios, generator_s, bare_s = [], [], []
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(args.repeats):
             out = Path(tmp) / f"bench{i}"
@@ -74,9 +79,14 @@ def main() -> None:
             t_gen = time.perf_counter() - t0
             t_bare = bare_render(cfg, out, renderer)
             ratios.append(t_gen / t_bare)
+            generator_s.append(t_gen)
+            bare_s.append(t_bare)
             print(f"round {i}: bare rendering {t_bare:6.2f} s ({n / t_bare:5.1f} frames/s), "
                   f"generator {t_gen:6.2f} s ({n / t_gen:5.1f} frames/s), ratio {ratios[-1]:.2f}")
     print(f"median ratio generator / bare rendering = {statistics.median(ratios):.2f}  (target <= 1.15)")
+    write_record(args.out, {"renderer": renderer, "frames": n, "width": args.width, "height": args.height,
+                            "repeats": args.repeats, "generator_s": generator_s, "bare_s": bare_s,
+                            "ratios": ratios, "median_ratio_generator_bare": statistics.median(ratios)})
 
 
 if __name__ == "__main__":

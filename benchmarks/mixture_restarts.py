@@ -7,7 +7,8 @@ The ablation fits the paper's mixture a few thousand times, each with 50 restart
 `bodyx_eval.classifiers._mixture.em_restarts` runs scikit-learn's EM step for step for
 all restarts at once instead of calling `GaussianMixture(n_init=1)` 50 times. This
 measures both on the same cells in the same process, alternating rounds (the machine is
-noisy), and prints the wall times, their ratio and whether the two pick the same fit.
+noisy), and prints the wall times, their ratio and whether the two pick the same fit;
+the record goes to reports/bench/mixture_restarts.json.
 """
 from __future__ import annotations
 
@@ -26,6 +27,7 @@ sys.path.insert(0, str(ROOT))
 
 from bodyx_eval.cells import CellTable  # noqa: E402
 from bodyx_eval.classifiers._mixture import _proper, em_restarts, sigma_floor  # noqa: E402
+from _record import default_out, relative, write_record  # noqa: E402
 
 N_INIT, MAX_ITER, TOL = 50, 500, 1e-4
 
@@ -69,6 +71,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--table", type=Path, help="a cached cell table; its four paper attributes are used")
     parser.add_argument("--rounds", type=int, default=5)
+    parser.add_argument("--out", type=Path, default=default_out(__file__))
     args = parser.parse_args()
     if args.table:
         table = CellTable.load(args.table)
@@ -93,6 +96,15 @@ def main() -> None:
     print(f"  batched restarts      : {fast * 1000:8.1f} ms   best proper log-likelihood "
           f"{times['batched restarts best']:.4f}")
     print(f"  ratio batched / scikit-learn: {fast / base:.3f}  (speed-up x{base / fast:.1f})")
+    write_record(args.out, {
+        "table": relative(args.table) if args.table else "synthetic_z(0)", "cells": X.shape[0],
+        "attributes": X.shape[1], "restarts": N_INIT, "rounds": args.rounds, "threads": 1,
+        "sklearn_s": times["scikit-learn, 50 fits"], "batched_s": times["batched restarts"],
+        "ratio_batched_sklearn": fast / base, "speedup": base / fast,
+        "sklearn_best_loglik": times["scikit-learn, 50 fits best"],
+        "batched_best_loglik": times["batched restarts best"],
+        "same_best_fit": bool(np.isclose(times["scikit-learn, 50 fits best"], times["batched restarts best"])),
+    })
 
 
 if __name__ == "__main__":

@@ -8,14 +8,14 @@ In one run, on fresh stores (nothing cached):
 
 A CPU can feed at most min(workers, cores / cores-per-task) tasks at once, so the target
 is: Dask wall time <= 1.10 x serial sum / that number. Also printed: the per-task
-scheduling overhead of the cluster itself, from `--trivial` no-op tasks.
+scheduling overhead of the cluster itself, from `--trivial` no-op tasks. The record goes to
+reports/bench/sweep_overhead.json.
 
     python benchmarks/sweep_overhead.py [--workers 2] [--seeds 2] [--trivial 500]
 """
 from __future__ import annotations
 
 import argparse
-import os
 import resource
 import tempfile
 import time
@@ -25,6 +25,8 @@ from bodyx_sweep.runner import cluster_client, plan_sweep, run_dask
 from bodyx_sweep.spec import parse_spec
 from bodyx_sweep.tasks import build_table, generate_dataset, score_table
 from generate.run import resolve_renderer
+
+from _record import default_out, nproc, write_record
 
 
 def spec(seeds: int):
@@ -72,6 +74,7 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--seeds", type=int, default=2)
     ap.add_argument("--trivial", type=int, default=500, help="no-op tasks to time the scheduler's own overhead")
+    ap.add_argument("--out", type=Path, default=default_out(__file__))
     args = ap.parse_args()
     sweep = spec(args.seeds)
     renderer = resolve_renderer("auto")
@@ -91,16 +94,25 @@ def main() -> None:
             per_trivial = (time.perf_counter() - t) / args.trivial
     serial_sum = sum(times)
     cores_per_task = cpu / serial_wall
-    feedable = min(args.workers, (os.cpu_count() or 1) / cores_per_task)
+    cores = nproc()
+    feedable = min(args.workers, cores / cores_per_task)
     target = serial_sum / feedable
     ratio = dask_wall / target
     print(f"tasks: {len(times)} ({len(plan.datasets)} generate, {len(plan.tables)} table, {len(plan.scores)} score)")
     print(f"serial: sum of tasks {serial_sum:.1f} s (wall {serial_wall:.1f} s), {cores_per_task:.2f} cores busy per task")
     print(f"dask:   wall {dask_wall:.1f} s on {args.workers} workers (cluster start {startup:.1f} s, not counted)")
-    print(f"workers the CPU can feed: min({args.workers}, {os.cpu_count()} cores / {cores_per_task:.2f}) = {feedable:.2f}")
+    print(f"workers the CPU can feed: min({args.workers}, {cores} cores / {cores_per_task:.2f}) = {feedable:.2f}")
     print(f"ratio: dask wall / (serial sum / {feedable:.2f}) = {ratio:.3f} (target <= 1.10)")
     print(f"overhead per task: {(dask_wall - target) / len(times) * 1000:.0f} ms over the fed ideal; "
           f"scheduler alone {per_trivial * 1000:.2f} ms per no-op task ({args.trivial} tasks)")
+    write_record(args.out, {
+        "workers": args.workers, "seeds": args.seeds, "trivial": args.trivial, "renderer": renderer,
+        "tasks": len(times), "generate_tasks": len(plan.datasets), "table_tasks": len(plan.tables),
+        "score_tasks": len(plan.scores), "serial_task_s": times, "serial_sum_s": serial_sum,
+        "serial_wall_s": serial_wall, "cores_per_task": cores_per_task, "feedable_workers": feedable,
+        "dask_wall_s": dask_wall, "cluster_start_s": startup, "ratio_dask_fed_ideal": ratio,
+        "overhead_per_task_ms": (dask_wall - target) / len(times) * 1000, "noop_task_ms": per_trivial * 1000,
+    })
 
 
 if __name__ == "__main__":
