@@ -11,12 +11,14 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from sklearn.metrics import matthews_corrcoef, roc_auc_score
 
 import bodyx_eval.cells
-from bodyx_eval.ablation import AGGREGATE, AblationSettings, attribute_subsets, dataset_label, evaluate_table
+from bodyx_eval.ablation import AGGREGATE, AblationSettings, attribute_subsets, dataset_label
 from bodyx_eval.ablation import plan_table as plan_dataset
 from bodyx_eval.cells import CellTable, cell_table_key
 from bodyx_eval.classifiers import classifier_names, get_classifier
+from bodyx_eval.classifiers.protocol import score_cells
 from bodyx_eval.cli import main
 from bodyx_eval.dataset import Dataset
 from bodyx_eval.errors import BodyxError
@@ -37,6 +39,23 @@ FIGURES = ({f"hist-disparity-{p}" for p in ("zero", "exclude", "random")}
            | {"scatter-disparity-luminance", "correction-image", "truth", "extracted-disparity",
               "extracted-luminance", "extracted-disparity+luminance",
               "extracted-disparity+luminance+chroma+edge"})
+
+
+def confusion_metrics(is_body: np.ndarray, predicted: np.ndarray, score: np.ndarray) -> dict[str, float]:
+    """The metrics that follow from the confusion counts, by their textbook formulas (NaN
+    where a denominator is 0; balanced accuracy over the classes present), MCC and AUROC
+    by scikit-learn: independent of bodyx_eval.metrics."""
+    tp, fp = int((predicted & is_body).sum()), int((predicted & ~is_body).sum())
+    fn, tn = int((~predicted & is_body).sum()), int((~predicted & ~is_body).sum())
+    def ratio(num: int, den: int) -> float:
+        return num / den if den else float("nan")
+
+    recall, fpr = ratio(tp, tp + fn), ratio(fp, fp + tn)
+    both = 0 < is_body.sum() < len(is_body)
+    return {"recall": recall, "fpr": fpr, "precision": ratio(tp, tp + fp), "iou": ratio(tp, tp + fp + fn),
+            "balanced_accuracy": float(np.nanmean([recall, 1 - fpr])),   # the classes present
+            "mcc": matthews_corrcoef(is_body, predicted),
+            "auroc": roc_auc_score(is_body, score) if both else float("nan")}
 
 
 def test_every_nonempty_subset_once_smallest_first():
@@ -83,6 +102,7 @@ def test_ablate_writes_every_file(ablated, two_datasets):
         assert f"| {key} |" in claims
 
 
+@pytest.mark.filterwarnings("ignore:A single label was found")   # MCC on all-world pure cells
 def test_csv_has_every_row_and_matches_the_cached_tables(ablated):
     frame = pd.read_csv(ablated / "ablation.csv", keep_default_na=True)
     per_dataset = frame[frame["dataset"] != AGGREGATE]
@@ -91,15 +111,27 @@ def test_csv_has_every_row_and_matches_the_cached_tables(ablated):
     run = json.loads((ablated / "run.json").read_text())
     table = CellTable.load(ablated / run["datasets"][0]["table"])
     assert table.attributes == PAPER4 and table.q > 0
-    settings = AblationSettings(attributes=tuple(PAPER4), classifiers=("paper", "lda-oracle"),
-                                quantizer=SETTINGS.quantizer, normalizations=tuple(NORMS))
-    recomputed = evaluate_table(table, settings, scene="tiny")
-    for row in recomputed:
-        key = ("attributes", "classifier", "failure_policy", "normalization")
-        written = per_dataset[(per_dataset["dataset"] == "tiny")
-                              & np.logical_and.reduce([per_dataset[k] == row[k] for k in key])].iloc[0]
-        for m in (*METRICS, *(f"{m}_pure" for m in METRICS)):
-            np.testing.assert_allclose(written[m], row[m], equal_nan=True, err_msg=f"{row} {m}")
+    # A second route to the `paper` rows, not through evaluate_table or cell_metrics: the
+    # classifier alone on the subset's columns, then the confusion counts by hand (pure
+    # cells: body share >= 0.9 or <= 0.1) and scikit-learn's AUROC.
+    pure = (table.body_share >= 0.9) | (table.body_share <= 0.1)
+    for policy in ("zero", "random"):   # (`exclude` leaves cells without a value)
+        z_all = table.normalized(policy, "minmax", seed=SETTINGS.seed, min_valid=SETTINGS.min_valid)
+        for subset in attribute_subsets(PAPER4):
+            scores = score_cells("paper", z_all[:, [PAPER4.index(a) for a in subset]], table.is_body,
+                                 table.cell_coords, random_state=SETTINGS.seed)
+            written = per_dataset[(per_dataset["dataset"] == "tiny") & (per_dataset["classifier"] == "paper")
+                                  & (per_dataset["attributes"] == "+".join(subset))
+                                  & (per_dataset["failure_policy"] == policy)
+                                  & (per_dataset["normalization"] == "minmax")].iloc[0]
+            for suffix, cells in (("", np.ones(table.q, bool)), ("_pure", pure)):
+                expected = confusion_metrics(table.is_body[cells], scores.predicted[cells], scores.score[cells])
+                for m, value in expected.items():
+                    np.testing.assert_allclose(written[m + suffix], value, equal_nan=True,
+                                               err_msg=f"{subset} {policy} {m}{suffix}")
+    # every row, every classifier: balanced accuracy is the mean of recall and 1 - FPR
+    both = per_dataset[["recall", "fpr", "balanced_accuracy"]].dropna()
+    np.testing.assert_allclose(both["balanced_accuracy"], (both["recall"] + 1 - both["fpr"]) / 2)
     assert set(per_dataset["scene"]) == {"tiny"}
     # the two datasets are the same data, so the aggregate is their common value
     agg = frame[(frame["dataset"] == AGGREGATE) & (frame["classifier"] == "paper")
