@@ -77,6 +77,7 @@ bench: setup
 	$(PY) benchmarks/mixture_restarts.py
 	$(PY) benchmarks/sweep_overhead.py
 	$(PY) benchmarks/dense_throughput.py
+	$(PY) benchmarks/kill_resume.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info
