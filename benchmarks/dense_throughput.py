@@ -32,15 +32,23 @@ sys.path.insert(0, str(ROOT))
 from bodyx_eval.attributes import CentreRegion, get_attribute  # noqa: E402
 from bodyx_eval.cells import build_cell_table  # noqa: E402
 from bodyx_eval.dataset import Dataset  # noqa: E402
-from bodyx_eval.dense.table import build_dense_table  # noqa: E402
+from bodyx_eval.dense.table import DenseTable, build_dense_table  # noqa: E402
+from bodyx_eval.table_settings import CellTableSettings, DenseTableSettings  # noqa: E402
 
 PAPER = ["disparity", "luminance", "chroma", "edge"]
+# the builder and its kind of settings: each pass on the paper's four, every cell kept
+PASSES = {"centre": (build_cell_table, CellTableSettings), "dense": (build_dense_table, DenseTableSettings)}
 
 
-def timed(build, ds: Dataset, frames: int) -> float:
+def timed(kind: str, ds: Dataset, frames: int) -> float:
+    build, settings = PASSES[kind]
     start = time.perf_counter()
-    build(ds, PAPER, max_frames=frames, min_visits=1, progress=False)
+    build(ds, settings(PAPER, max_frames=frames, min_visits=1), progress=False)
     return time.perf_counter() - start
+
+
+def dense_pass(ds: Dataset, frames: int) -> DenseTable:
+    return build_dense_table(ds, DenseTableSettings(PAPER, max_frames=frames, min_visits=1), progress=False)
 
 
 def stereo_alone(ds: Dataset, frames: int) -> float:
@@ -64,9 +72,9 @@ def memory_child(path: str, frames: int, trace: bool) -> None:
     if trace:
         import tracemalloc
 
-        build_dense_table(ds, PAPER, min_visits=1, progress=False, max_frames=8)   # first-use imports
+        dense_pass(ds, 8)   # first-use imports
         tracemalloc.start()
-        table = build_dense_table(ds, PAPER, min_visits=1, progress=False, max_frames=frames)
+        table = dense_pass(ds, frames)
         print(json.dumps({"python_peak": tracemalloc.get_traced_memory()[1], "frames": table.n_frames}))
         return
     proc = psutil.Process()
@@ -82,7 +90,7 @@ def memory_child(path: str, frames: int, trace: bool) -> None:
 
     sampler = threading.Thread(target=sample, daemon=True)
     sampler.start()
-    table = build_dense_table(ds, PAPER, min_visits=1, progress=False, max_frames=frames)
+    table = dense_pass(ds, frames)
     done.set()
     sampler.join()
     print(json.dumps({"baseline": baseline, "peak": max(peak, proc.memory_info().rss), "frames": table.n_frames,
@@ -111,11 +119,11 @@ def main() -> None:
     if 2 * frames > ds.n_frames:
         raise SystemExit(f"{args.dataset}: {ds.n_frames} frames; the memory part needs 2 x {frames}")
     print(f"dense vs centre pass on {args.dataset} ({ds.cameras['width']}x{ds.cameras['height']}, {frames} frames)")
-    timed(build_cell_table, ds, 16)   # warm the file cache and first-use imports
+    timed("centre", ds, 16)   # warm the file cache and first-use imports
     centre, dense = [], []
     for _ in range(2):
-        centre.append(timed(build_cell_table, ds, frames))
-        dense.append(timed(build_dense_table, ds, frames))
+        centre.append(timed("centre", ds, frames))
+        dense.append(timed("dense", ds, frames))
     ratio = min(dense) / min(centre)
     print(f"  centre-only pass: {frames / min(centre):7.1f} frames/s (runs: {', '.join(f'{x:.1f} s' for x in centre)})")
     print(f"  dense pass:       {frames / min(dense):7.1f} frames/s (runs: {', '.join(f'{x:.1f} s' for x in dense)})")

@@ -32,6 +32,7 @@ sys.path.insert(0, str(ROOT))
 from bodyx_eval.attributes import ATTRIBUTES, CentreRegion, get_attribute  # noqa: E402
 from bodyx_eval.cells import build_cell_table  # noqa: E402
 from bodyx_eval.dataset import Dataset  # noqa: E402
+from bodyx_eval.table_settings import CellTableSettings  # noqa: E402
 
 PASS_COLUMNS = ["left_rgb", "right_rgb", "left_mask"]
 PAPER = ["disparity", "luminance", "chroma", "edge"]
@@ -45,7 +46,7 @@ def decode_fps(ds: Dataset, frames: int) -> float:
 
 def pass_fps(ds: Dataset, attributes: list[str], frames: int) -> float:
     start = time.perf_counter()
-    table = build_cell_table(ds, attributes, max_frames=frames, min_visits=1, progress=False)
+    table = build_cell_table(ds, CellTableSettings(attributes, max_frames=frames, min_visits=1), progress=False)
     return table.n_frames / (time.perf_counter() - start)
 
 
@@ -106,9 +107,9 @@ def memory_child(path: str, attributes: list[str], trace: bool) -> None:
     if trace:
         import tracemalloc
 
-        build_cell_table(ds, attributes, min_visits=1, progress=False, max_frames=8)  # first-use imports
+        build_cell_table(ds, CellTableSettings(attributes, max_frames=8, min_visits=1), progress=False)  # imports
         tracemalloc.start()
-        table = build_cell_table(ds, attributes, min_visits=1, progress=False)
+        table = build_cell_table(ds, CellTableSettings(attributes, min_visits=1), progress=False)
         print(json.dumps({"python_peak": tracemalloc.get_traced_memory()[1], "frames": table.n_frames}))
         return
     baseline = proc.memory_info().rss
@@ -124,7 +125,7 @@ def memory_child(path: str, attributes: list[str], trace: bool) -> None:
 
     sampler = threading.Thread(target=sample, daemon=True)
     sampler.start()
-    table = build_cell_table(ds, attributes, min_visits=1, progress=False)
+    table = build_cell_table(ds, CellTableSettings(attributes, min_visits=1), progress=False)
     done.set()
     sampler.join()
     peak = max(peak, proc.memory_info().rss)

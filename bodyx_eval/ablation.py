@@ -36,7 +36,7 @@ import numpy as np
 from sklearn.exceptions import ConvergenceWarning
 
 import bodyx_eval
-from bodyx_eval.attributes import ATTRIBUTES, PAPER_ATTRIBUTES
+from bodyx_eval.attributes import PAPER_ATTRIBUTES
 from bodyx_eval.cells import CellTable, build_cell_table, cell_table_key, code_version, evaluation_code_version
 from bodyx_eval.classifiers import classifier_names, get_classifier
 from bodyx_eval.classifiers._base import DegenerateInputWarning
@@ -46,7 +46,7 @@ from bodyx_eval.errors import BodyxError
 from bodyx_eval.groundtruth import pure_cells
 from bodyx_eval.metrics import METRICS, cell_metrics, mean_and_ci, texture_of_cells
 from bodyx_eval.pool import map_datasets
-from bodyx_eval.quantizer import get_quantizer
+from bodyx_eval.table_settings import CellTableSettings
 from bodyx_eval.variance import DEFAULT_MIN_VALID, FAILURE_POLICIES, NORMALIZATIONS
 
 T = TypeVar("T")
@@ -71,14 +71,12 @@ SEPARATION = ("world_change", "separation")
 
 @dataclass(frozen=True)
 class AblationSettings:
-    """What a run computes; everything that changes a cell table is in `table_build`."""
+    """What a run computes; everything that changes a cell table is in `table` (the cache
+    key hashes it, run.json records it whole)."""
 
-    attributes: tuple[str, ...] = DEFAULT_ATTRIBUTES
+    table: CellTableSettings = field(default_factory=lambda: CellTableSettings(DEFAULT_ATTRIBUTES))
     classifiers: tuple[str, ...] = ()          # empty = every registered classifier
-    quantizer: str | dict[str, Any] = "grid"
     seed: int = 0                               # classifiers' random_state, CV folds, `random` draws
-    max_frames: int | None = None
-    build: dict[str, Any] = field(default_factory=dict)   # extra build_cell_table arguments
     prefer_format: str = "parquet"              # shard format read when an episode has several
     failure_policies: tuple[str, ...] = FAILURE_POLICIES
     normalizations: tuple[str, ...] = NORMALIZATIONS   # the first is the primary one
@@ -88,7 +86,7 @@ class AblationSettings:
     def __post_init__(self) -> None:
         if not self.classifiers:
             object.__setattr__(self, "classifiers", tuple(classifier_names()))
-        check_names(self.attributes, self.classifiers)
+        check_classifiers(self.classifiers)
         for what, given, valid in (("--failure-policy", self.failure_policies, FAILURE_POLICIES),
                                    ("--normalization", self.normalizations, NORMALIZATIONS)):
             bad = [g for g in given if g not in valid]
@@ -97,21 +95,15 @@ class AblationSettings:
         if self.min_valid < 1:
             raise BodyxError(f"--min-valid must be >= 1, got {self.min_valid}")
         for subset in self.subsets:
-            missing = [a for a in subset if a not in self.attributes]
+            missing = [a for a in subset if a not in self.table.attributes]
             if not subset or missing:
                 raise BodyxError(f"attribute subset {subset_label(subset) or '(empty)'}: every attribute must be "
-                                 f"one of the table's attributes ({', '.join(self.attributes)})")
-        get_quantizer(self.quantizer)   # a bad quantizer spec fails here, before any work
+                                 f"one of the table's attributes ({', '.join(self.table.attributes)})")
         if get_frame_source(self.prefer_format) is None:
             raise BodyxError(f"--format: no reader for shard format {self.prefer_format!r}")
 
-    def table_build(self) -> dict[str, Any]:
-        """Everything `build_cell_table` is given, i.e. what a cache key must cover."""
-        return {"attributes": list(self.attributes), "quantizer": self.quantizer,
-                "max_frames": self.max_frames, "build": self.build}
-
     def scored_subsets(self) -> list[tuple[str, ...]]:
-        return [tuple(s) for s in self.subsets] or attribute_subsets(self.attributes)
+        return [tuple(s) for s in self.subsets] or attribute_subsets(self.table.attributes)
 
     def evaluations(self) -> list[tuple[str, str, tuple[str, ...]]]:
         """(failure policy, normalization, classifiers) to run on every subset."""
@@ -140,33 +132,12 @@ class AblationResult:
         return self.scenes[self.datasets[0]]
 
 
-def build_options(centre: int | None = None, first_episodes: int | None = None) -> dict[str, Any]:
-    """`AblationSettings.build` for the evaluator options a user sets (the CLI's --centre and
-    --episodes, a sweep's evaluator axes): only what is set enters the table's cache key,
-    so a run with the defaults keeps the cache of a run that named none."""
-    build: dict[str, Any] = {}
-    if centre is not None:
-        if not 2 <= centre <= 64 or centre % 2:
-            raise BodyxError(f"centre region: expected an even number of pixels in 2..64, got {centre}")
-        build["centre"] = int(centre)
-    if first_episodes is not None:
-        if first_episodes < 1:
-            raise BodyxError(f"episodes: expected the number of first episodes to use (>= 1), got {first_episodes}")
-        build["episodes"] = list(range(int(first_episodes)))
-    return build
-
-
-def check_names(attributes: Sequence[str], classifiers: Sequence[str]) -> None:
-    """Unknown or repeated names are one BodyxError listing the valid ones."""
-    if not attributes:
-        raise BodyxError("--attributes: at least one attribute is needed")
-    unknown = [a for a in attributes if a not in ATTRIBUTES]
-    if unknown:
-        raise BodyxError(f"unknown attribute(s) {', '.join(unknown)}; valid: {', '.join(sorted(ATTRIBUTES))}")
-    for what, names in (("attribute", attributes), ("classifier", classifiers)):
-        repeated = sorted({n for n in names if list(names).count(n) > 1})
-        if repeated:
-            raise BodyxError(f"{what}(s) given twice: {', '.join(repeated)}")
+def check_classifiers(classifiers: Sequence[str]) -> None:
+    """Unknown or repeated names are one BodyxError listing the valid ones (the
+    attributes are checked by the table's settings)."""
+    repeated = sorted({n for n in classifiers if list(classifiers).count(n) > 1})
+    if repeated:
+        raise BodyxError(f"classifier(s) given twice: {', '.join(repeated)}")
     for name in classifiers:
         get_classifier(name)
 
@@ -357,10 +328,10 @@ def plan_table(dataset_dir: Path, out: Path, settings: AblationSettings) -> Tabl
     opened without checksums (the worker checks them before reading frames)."""
     ds = Dataset.open(dataset_dir, verify_checksums=False, prefer_format=settings.prefer_format)
     formats = tuple(sorted({str(s["format"]) for s in ds.shards}))
-    key = cell_table_key(ds.manifest, formats, settings.table_build())
-    episodes = settings.build.get("episodes")
+    key = cell_table_key(ds.manifest, formats, settings.table)
+    episodes = settings.table.episodes
     frames = sum(int(s["rows"]) for s in ds.shards if episodes is None or int(s["episode"]) in set(episodes))
-    frames = frames if settings.max_frames is None else min(frames, settings.max_frames)
+    frames = frames if settings.table.max_frames is None else min(frames, settings.table.max_frames)
     scene = str((ds.manifest.get("config") or {}).get("preset") or dataset_label(dataset_dir))
     return TablePlan(Path(dataset_dir), out / CACHE_DIR / f"{dataset_label(dataset_dir)}-{key}.npz", formats, frames,
                     key, scene)
@@ -389,9 +360,7 @@ def load_or_build_table(plan: TablePlan, settings: AblationSettings,
     table = load_cached(plan.table_path, lambda path: CellTable.load(path, expect_key=plan.key))
     if table is not None:
         return table
-    table = build_cell_table(ds, list(settings.attributes), quantizer=settings.quantizer,
-                             max_frames=settings.max_frames, on_frames=on_frames, key=plan.key,
-                             **settings.build)
+    table = build_cell_table(ds, settings.table, on_frames=on_frames, key=plan.key)
     plan.table_path.parent.mkdir(parents=True, exist_ok=True)
     table.save(plan.table_path)
     return table

@@ -29,22 +29,19 @@ import os
 import sys
 import zipfile
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
 from tqdm import tqdm
 
-from bodyx_eval.attributes import Attribute, CentreRegion, get_attribute
+from bodyx_eval.attributes import Attribute, CentreRegion
 from bodyx_eval.dataset import Dataset
 from bodyx_eval.errors import BodyxError
-from bodyx_eval.groundtruth import (
-    CELL_THRESHOLD,
-    VISIT_THRESHOLD,
-    GroundTruthAccumulator,
-)
+from bodyx_eval.groundtruth import GroundTruthAccumulator
 from bodyx_eval.quantizer import Quantizer, get_quantizer
+from bodyx_eval.table_settings import CellTableSettings, TableSettings
 from bodyx_eval.variance import (
     DEFAULT_FLOOR_RATIO,
     DEFAULT_MIN_VALID,
@@ -58,7 +55,6 @@ TABLE_FORMAT = "bodyx.celltable/2"
 # of it changes evaluation_code_version() and so every cache key.
 TABLE_CODE = ("attributes", "cells.py", "variance.py", "groundtruth.py", "quantizer.py", "dataset.py",
               "dataset_mcap.py", "dense/table.py")
-DEFAULT_MIN_VISITS = 5
 PROGRESS_EVERY = 16  # frames between `on_frames` calls: a few calls a second, cheap across processes
 
 # The CellTable fields stored as arrays in the .npz (the rest travel as JSON metadata).
@@ -277,50 +273,25 @@ class CellTable:
         return table
 
 
-def build_cell_table(
-    dataset: Dataset | str | Path,
-    attributes: Sequence[str | Attribute],
-    quantizer: str | dict[str, Any] | Quantizer = "grid",
-    centre: int = 8,
-    min_visits: int = DEFAULT_MIN_VISITS,
-    patch: int = 16,
-    progress: bool = True,
-    attribute_params: dict[str, dict[str, Any]] | None = None,
-    episodes: Sequence[int] | None = None,
-    max_frames: int | None = None,
-    floor_ratio: float = DEFAULT_FLOOR_RATIO,
-    visit_threshold: float = VISIT_THRESHOLD,
-    cell_threshold: float = CELL_THRESHOLD,
-    on_frames: Callable[[int], None] | None = None,
-    key: str = "",
-) -> CellTable:
+def build_cell_table(dataset: Dataset | str | Path, settings: CellTableSettings, *, progress: bool = True,
+                     on_frames: Callable[[int], None] | None = None, key: str = "") -> CellTable:
     """Quantize postures, then stream the frames once into a CellTable.
 
-    `attributes`: registry names (parameters via `attribute_params[name]`) or instances.
-    `centre`: side of the centre region the attributes and the truth use (px);
-    `patch`: side of the mean patch kept for the mosaic (px). Cells with fewer than
-    `min_visits` visits are dropped and counted (`excluded_cells`, `excluded_visits`).
-    Progress: `on_frames(n)` is called with the frames read since its last call (every
-    `PROGRESS_EVERY` frames and at the end), so a caller can feed one bar from several
-    processes; without it, `progress` shows this pass's own bar. `key`: the cache
-    identity to record (`cell_table_key`; the ablation passes it).
+    The attributes and the truth use the centre region of side `settings.centre`; the
+    mean patch kept for the mosaic has side `settings.mean_patch`. Cells with fewer than
+    `settings.min_visits` visits are dropped and counted (`excluded_cells`,
+    `excluded_visits`). Progress: `on_frames(n)` is called with the frames read since its
+    last call (every `PROGRESS_EVERY` frames and at the end), so a caller can feed one bar
+    from several processes; without it, `progress` shows this pass's own bar. `key`: the
+    cache identity to record (`cell_table_key`; the ablation passes it).
     """
-    ds = dataset if isinstance(dataset, Dataset) else Dataset.open(dataset)
-    attrs = _instantiate(attributes, attribute_params or {})
-    if min_visits < 1:
-        raise BodyxError(f"min_visits must be >= 1, got {min_visits}")
-    cells = PostureCells.learn(ds, quantizer, episodes, max_frames)
-    width, height = int(ds.cameras["width"]), int(ds.cameras["height"])
-    region = CentreRegion.centred(width, height, centre)
-    patch_region = CentreRegion.centred(width, height, patch)
-    for attr in attrs:
-        attr.prepare(ds.cameras, region)
-
+    run = TablePass.open(dataset, settings, settings.centre)
+    ds, attrs, cells, region = run.ds, run.attributes, run.cells, run.region
+    patch_region = CentreRegion.centred(run.width, run.height, settings.mean_patch)
     moments = AttributeMoments(cells.n, [attr.dim for attr in attrs])
-    truth = GroundTruthAccumulator(cells.n, ds.parts, visit_threshold)
+    truth = GroundTruthAccumulator(cells.n, ds.parts, settings.visit_threshold)
     patch_sum = np.zeros((cells.n, patch_region.height, patch_region.width, 3), dtype=np.float64)
-    columns = sorted({"left_rgb", "left_mask", *(c for a in attrs for c in a.columns)})
-    for cell, frame, where in cells.visits(ds, columns, moments, episodes, progress, on_frames):
+    for cell, frame, where in run.visits(moments, progress, on_frames):
         rows = np.array([cell])
         for k, attr in enumerate(attrs):
             value, failed = attr.evaluate(frame, region)
@@ -329,48 +300,92 @@ def build_cell_table(
         truth.update(cell, frame["left_mask"], region, where)
         patch_sum[cell] += patch_region.crop(frame["left_rgb"])
 
-    keep = cells.kept(truth.visits, min_visits)
+    keep = cells.kept(truth.visits, settings.min_visits)
     counts = truth.visits
     return CellTable(
-        dataset=str(ds.root),
-        attributes=[a.name for a in attrs],
-        quantizer=cells.quantizer.config(),
-        grid_shape=cells.quantizer.grid_shape,
+        **run.table_fields(moments, truth, keep, patch_sum, key),
         cell_ids=cells.ids[keep].astype(np.int64),
-        counts=counts[keep],
         cell_coords=cells.quantizer.cell_coords(cells.ids[keep]),
         cell_centres=cells.quantizer.cell_centres(cells.ids[keep]),
-        valid_counts=moments.valid_counts[keep],
-        valid_variance=moments.variance()[keep],
-        within_variance=moments.within()[keep],
-        episode_counts=moments.episode_counts[keep],
-        body_share=truth.body_share()[keep],
-        is_body=truth.is_body(cell_threshold)[keep],
-        dominant_part=truth.dominant_part(cell_threshold)[keep],
-        part_share=truth.part_share()[keep],
-        mean_patch=np.clip(np.rint(patch_sum[keep] / counts[keep, None, None, None]), 0, 255).astype(np.uint8),
         mean_attribute=dict(zip([a.name for a in attrs], moments.means(keep))),
         excluded_cells=int((~keep).sum()),
         excluded_visits=int(counts[~keep].sum()),
-        parts=ds.parts,
-        varying_joints=list(cells.quantizer.varying_joints or []),
-        n_frames=cells.n_frames,
-        shard_formats=sorted({str(s["format"]) for s in ds.shards}),
-        failing=[a.name for a in attrs if a.can_fail],
-        failure_ranges={a.name: [float(v) for v in a.failure_range()] for a in attrs if a.can_fail},
-        key=key,
-        params={
-            "centre": centre,
-            "patch": patch,
-            "min_visits": min_visits,
-            "floor_ratio": floor_ratio,
-            "visit_threshold": visit_threshold,
-            "cell_threshold": cell_threshold,
-            "episodes": None if episodes is None else [int(e) for e in episodes],
-            "max_frames": max_frames,
-            "attribute_params": {a.name: a.params for a in attrs},
-        },
     )
+
+
+@dataclass
+class TablePass:
+    """What every table builder starts from, made the same way for each: the dataset, its
+    attributes prepared for the region they measure (the centre region, or one patch), and
+    the posture cells learnt from the joints column alone; then the one streaming pass
+    over the frames and the table fields every builder fills alike."""
+
+    ds: Dataset
+    settings: TableSettings
+    attributes: list[Attribute]
+    cells: PostureCells
+    region: CentreRegion
+
+    @classmethod
+    def open(cls, dataset: Dataset | str | Path, settings: TableSettings, side: int) -> "TablePass":
+        """The dataset opened (unless given open), the attributes made and prepared for the
+        centred region of `side` px, the posture cells learnt."""
+        ds = dataset if isinstance(dataset, Dataset) else Dataset.open(dataset)
+        attrs = settings.make_attributes()
+        cells = PostureCells.learn(ds, settings.quantizer, settings.episodes, settings.max_frames)
+        region = CentreRegion.centred(int(ds.cameras["width"]), int(ds.cameras["height"]), side)
+        for attr in attrs:
+            attr.prepare(ds.cameras, region)
+        return cls(ds, settings, attrs, cells, region)
+
+    @property
+    def width(self) -> int:
+        return int(self.ds.cameras["width"])
+
+    @property
+    def height(self) -> int:
+        return int(self.ds.cameras["height"])
+
+    def visits(self, moments: AttributeMoments, progress: bool,
+               on_frames: Callable[[int], None] | None) -> Iterator[tuple[int, dict[str, Any], str]]:
+        """`PostureCells.visits` over the columns the attributes and the truth read."""
+        columns = sorted({"left_rgb", "left_mask", *(c for a in self.attributes for c in a.columns)})
+        return self.cells.visits(self.ds, columns, moments, self.settings.episodes, progress, on_frames)
+
+    def table_fields(self, moments: AttributeMoments, truth: GroundTruthAccumulator, keep: np.ndarray,
+                     patch_sum: np.ndarray, key: str) -> dict[str, Any]:
+        """The CellTable fields that do not depend on what a row is (a centre cell, a dense
+        key), over the rows `keep`. `params`: the settings whole, with every attribute's
+        parameters resolved (defaults included), so a table says how it was made; in the
+        shape the file holds them (JSON: tuples as lists), so a loaded table equals the
+        built one."""
+        attrs, quantizer, counts = self.attributes, self.cells.quantizer, truth.visits
+        threshold = self.settings.cell_threshold
+        return dict(
+            dataset=str(self.ds.root),
+            attributes=[a.name for a in attrs],
+            quantizer=quantizer.config(),
+            grid_shape=quantizer.grid_shape,
+            counts=counts[keep],
+            valid_counts=moments.valid_counts[keep],
+            valid_variance=moments.variance()[keep],
+            within_variance=moments.within()[keep],
+            episode_counts=moments.episode_counts[keep],
+            body_share=truth.body_share()[keep],
+            is_body=truth.is_body(threshold)[keep],
+            dominant_part=truth.dominant_part(threshold)[keep],
+            part_share=truth.part_share()[keep],
+            mean_patch=np.clip(np.rint(patch_sum[keep] / counts[keep, None, None, None]), 0, 255).astype(np.uint8),
+            parts=self.ds.parts,
+            varying_joints=list(quantizer.varying_joints or []),
+            n_frames=self.cells.n_frames,
+            shard_formats=sorted({str(s["format"]) for s in self.ds.shards}),
+            failing=[a.name for a in attrs if a.can_fail],
+            failure_ranges={a.name: [float(v) for v in a.failure_range()] for a in attrs if a.can_fail},
+            key=key,
+            params=json.loads(json.dumps({**asdict(self.settings),
+                                          "attribute_params": {a.name: a.params for a in attrs}})),
+        )
 
 
 @dataclass
@@ -462,34 +477,22 @@ def code_version(names: Sequence[str], prefix: str = "") -> str:
     return digest.hexdigest()[:16]
 
 
-def cell_table_key(manifest: dict[str, Any], shard_formats: Sequence[str], build: dict[str, Any]) -> str:
-    """The identity of a cell table (16 hex digits): the data (every shard's path and
-    sha256, the resolved generator config and seed), the shard formats read, the build
-    settings and the evaluation code. Nothing that varies between two runs over the same
-    data enters it (not the manifest's wall-clock totals), so a dataset finished with
-    --resume keeps its cache."""
+def cell_table_key(manifest: dict[str, Any], shard_formats: Sequence[str], settings: TableSettings) -> str:
+    """The identity of a table (16 hex digits): the data (every shard's path and sha256,
+    the resolved generator config and seed), the shard formats read, the settings (every
+    field: `asdict`, so a field added later is covered without more code; the two kinds
+    have different fields, so a centre and a dense table never share a key) and the
+    evaluation code. Nothing that varies between two runs over the same data enters it
+    (not the manifest's wall-clock totals), so a dataset finished with --resume keeps its
+    cache."""
     ident = {
         "shards": sorted((str(s["path"]), str(s["sha256"])) for s in manifest["shards"]
                          if str(s.get("format", "parquet")) in set(shard_formats)),
         "config": manifest.get("config"), "seed": manifest.get("seed"),
-        "shard_formats": sorted(shard_formats), "build": build,
+        "shard_formats": sorted(shard_formats), "build": asdict(settings),
         "format": TABLE_FORMAT, "code": evaluation_code_version(),
     }
     return hashlib.sha256(json.dumps(ident, sort_keys=True, default=str).encode()).hexdigest()[:16]
-
-
-def _instantiate(attributes: Sequence[str | Attribute], params: dict[str, dict[str, Any]]) -> list[Attribute]:
-    if not attributes:
-        raise BodyxError("build_cell_table: at least one attribute is needed")
-    unused = sorted(set(params) - {a for a in attributes if isinstance(a, str)})
-    if unused:
-        raise BodyxError(f"attribute_params given for attribute(s) not requested: {', '.join(unused)}")
-    attrs = [a if isinstance(a, Attribute) else get_attribute(a, **params.get(a, {})) for a in attributes]
-    names = [a.name for a in attrs]
-    duplicated = sorted({x for x in names if names.count(x) > 1})
-    if duplicated:
-        raise BodyxError(f"attribute(s) requested twice: {', '.join(duplicated)}")
-    return attrs
 
 
 def _check_shape(frame: dict[str, Any], width: int, height: int, where: str) -> None:

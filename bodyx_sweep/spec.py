@@ -26,9 +26,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from bodyx_eval.ablation import DEFAULT_ATTRIBUTES, AblationSettings, build_options
+from bodyx_eval.ablation import DEFAULT_ATTRIBUTES, AblationSettings
 from bodyx_eval.attributes import PAPER_ATTRIBUTES
 from bodyx_eval.errors import BodyxError
+from bodyx_eval.table_settings import DEFAULT_CENTRE, CellTableSettings, first_episodes
 from bodyx_eval.variance import FAILURE_POLICIES, NORMALIZATIONS
 from generate.config import PRESETS, ConfigError, GeneratorConfig, build_config, flatten
 
@@ -115,12 +116,14 @@ class SweepSpec:
         """The evaluator settings of one point, as `bodyx-eval ablate` would build them."""
         e, build = self.evaluator, dict(point.table_build)
         bins = build.get("grid_bins")
+        table = CellTableSettings(
+            attributes=tuple(e["attributes"]), quantizer="grid" if bins is None else {"name": "grid", "bins": bins},
+            centre=build.get("centre", DEFAULT_CENTRE), episodes=first_episodes(build.get("episodes")),
+        )
         return AblationSettings(
-            attributes=tuple(e["attributes"]), classifiers=tuple(e["classifiers"]),
-            quantizer="grid" if bins is None else {"name": "grid", "bins": bins},
-            seed=e["seed"], min_valid=e["min_valid"], subsets=tuple(tuple(s) for s in e["subsets"]),
+            table=table, classifiers=tuple(e["classifiers"]), seed=e["seed"], min_valid=e["min_valid"],
+            subsets=tuple(tuple(s) for s in e["subsets"]),
             failure_policies=(point.failure_policy,), normalizations=(point.normalization,),
-            build=build_options(centre=build.get("centre"), first_episodes=build.get("episodes")),
         )
 
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -21,11 +22,12 @@ from bodyx_eval.cli import main
 from bodyx_eval.dataset import Dataset
 from bodyx_eval.errors import BodyxError
 from bodyx_eval.metrics import METRICS
+from bodyx_eval.table_settings import CellTableSettings
 
 PAPER4 = ["disparity", "luminance", "chroma", "edge"]
 # what the `ablated` fixture runs: the paper's four, every failure policy, two normalizations
 NORMS = ["minmax", "rank"]
-SETTINGS = AblationSettings(attributes=tuple(PAPER4), quantizer={"name": "grid", "bins": [4, 3]},
+SETTINGS = AblationSettings(table=CellTableSettings(PAPER4, quantizer={"name": "grid", "bins": [4, 3]}),
                             normalizations=tuple(NORMS))
 ROWS_PER_DATASET = sum(
     1 for _, _, classifiers in SETTINGS.evaluations() for subset in attribute_subsets(PAPER4)
@@ -91,8 +93,7 @@ def test_csv_has_every_row_and_matches_the_cached_tables(ablated):
     run = json.loads((ablated / "run.json").read_text())
     table = CellTable.load(ablated / run["datasets"][0]["table"])
     assert table.attributes == PAPER4 and table.q > 0
-    settings = AblationSettings(attributes=tuple(PAPER4), classifiers=("paper", "lda-oracle"),
-                                quantizer=SETTINGS.quantizer, normalizations=tuple(NORMS))
+    settings = AblationSettings(table=SETTINGS.table, classifiers=("paper", "lda-oracle"), normalizations=tuple(NORMS))
     recomputed = evaluate_table(table, settings, scene="tiny")
     for row in recomputed:
         key = ("attributes", "classifier", "failure_policy", "normalization")
@@ -131,7 +132,7 @@ def test_ceilings_are_marked_as_using_labels_and_compared_with(ablated):
 
 def test_cache_key_ignores_wall_clock_totals_but_not_data_or_code(tiny_dataset, tmp_path, monkeypatch):
     manifest = Dataset.open(tiny_dataset, verify_checksums=False).manifest
-    build = SETTINGS.table_build()
+    build = SETTINGS.table
     key = cell_table_key(manifest, ["parquet"], build)
     resumed = json.loads(json.dumps(manifest))
     resumed["totals"]["seconds"] = 12345.0          # a --resume rerun rewrites the manifest's totals
@@ -139,7 +140,7 @@ def test_cache_key_ignores_wall_clock_totals_but_not_data_or_code(tiny_dataset, 
     changed = json.loads(json.dumps(manifest))
     changed["shards"][0]["sha256"] = "0" * 64       # other data
     assert cell_table_key(changed, ["parquet"], build) != key
-    assert cell_table_key(manifest, ["parquet"], {**build, "max_frames": 10}) != key
+    assert cell_table_key(manifest, ["parquet"], replace(build, max_frames=10)) != key
     monkeypatch.setattr(bodyx_eval.cells, "evaluation_code_version", lambda: "another-version")
     assert cell_table_key(manifest, ["parquet"], build) != key   # an attribute / quantizer / truth changed
 

@@ -14,6 +14,7 @@ from bodyx_eval.cells import PROGRESS_EVERY, CellTable, build_cell_table
 from bodyx_eval.dataset import Dataset
 from bodyx_eval.errors import BodyxError
 from bodyx_eval.quantizer import get_quantizer
+from bodyx_eval.table_settings import CellTableSettings
 
 ATTRS = ["disparity", "luminance", "chroma", "edge", "lbp", "match_failure"]
 QUANT = {"name": "grid", "bins": 3}
@@ -21,7 +22,7 @@ QUANT = {"name": "grid", "bins": 3}
 
 @pytest.fixture(scope="module")
 def table(tiny_dataset) -> CellTable:
-    return build_cell_table(tiny_dataset, ATTRS, quantizer=QUANT, min_visits=3, progress=False)
+    return build_cell_table(tiny_dataset, CellTableSettings(ATTRS, quantizer=QUANT, min_visits=3), progress=False)
 
 
 @pytest.fixture(scope="module")
@@ -118,12 +119,14 @@ def test_ground_truth_is_the_share_of_mostly_robot_visits(table, batch):
 def test_cells_below_min_visits_are_excluded_and_counted(tiny_dataset, batch):
     _, counts = np.unique(batch["cells"], return_counts=True)
     threshold = int(np.median(counts)) + 1
-    t = build_cell_table(tiny_dataset, ["chroma"], quantizer=QUANT, min_visits=threshold, progress=False)
+    t = build_cell_table(tiny_dataset, CellTableSettings(["chroma"], quantizer=QUANT, min_visits=threshold),
+                         progress=False)
     assert t.q == (counts >= threshold).sum()
     assert t.excluded_cells == (counts < threshold).sum()
     assert t.excluded_visits == counts[counts < threshold].sum()
     with pytest.raises(BodyxError, match="no posture cell"):
-        build_cell_table(tiny_dataset, ["chroma"], quantizer=QUANT, min_visits=10_000, progress=False)
+        build_cell_table(tiny_dataset, CellTableSettings(["chroma"], quantizer=QUANT, min_visits=10_000),
+                         progress=False)
 
 
 def test_save_load_round_trip(table, tmp_path):
@@ -163,7 +166,8 @@ def test_subset_picks_z_columns_and_failed_share_needs_disparity(table, tiny_dat
     np.testing.assert_array_equal(table.subset(["edge", "disparity"]), table.normalized()[:, [3, 0]])
     with pytest.raises(BodyxError, match="no attribute"):
         table.subset(["depth"])
-    without = build_cell_table(tiny_dataset, ["luminance"], quantizer=QUANT, min_visits=3, progress=False)
+    without = build_cell_table(tiny_dataset, CellTableSettings(["luminance"], quantizer=QUANT, min_visits=3),
+                               progress=False)
     assert np.isnan(without.failed_match_share).all()
     np.testing.assert_allclose(without.normalized()[:, 0], table.subset(["luminance"])[:, 0])
 
@@ -174,14 +178,14 @@ def test_joint_names_do_not_change_the_result(table, tiny_dataset, tmp_path):
     for j, joint in enumerate(manifest["robot"]["joints"][::-1]):
         joint["name"] = f"j{j}"  # the head joints now carry arm-like names and vice versa
     (renamed / "manifest.json").write_text(json.dumps(manifest))
-    other = build_cell_table(renamed, ATTRS, quantizer=QUANT, min_visits=3, progress=False)
+    other = build_cell_table(renamed, CellTableSettings(ATTRS, quantizer=QUANT, min_visits=3), progress=False)
     np.testing.assert_array_equal(other.cell_ids, table.cell_ids)
     np.testing.assert_array_equal(other.valid_variance, table.valid_variance)
 
 
 def test_progress_goes_to_the_callback_in_steps_and_adds_up(tiny_dataset, capsys):
     calls: list[int] = []
-    t = build_cell_table(tiny_dataset, ["luminance"], quantizer=QUANT, min_visits=1, max_frames=37,
+    t = build_cell_table(tiny_dataset, CellTableSettings(["luminance"], quantizer=QUANT, min_visits=1, max_frames=37),
                          on_frames=calls.append)
     assert t.n_frames == sum(calls) == 37
     assert calls == [PROGRESS_EVERY] * (37 // PROGRESS_EVERY) + [37 % PROGRESS_EVERY]
@@ -191,9 +195,9 @@ def test_progress_goes_to_the_callback_in_steps_and_adds_up(tiny_dataset, capsys
 
 def test_bad_attribute_requests_are_refused(tiny_dataset):
     with pytest.raises(BodyxError, match="twice"):
-        build_cell_table(tiny_dataset, ["chroma", "chroma"], progress=False)
+        CellTableSettings(["chroma", "chroma"])
     with pytest.raises(BodyxError, match="not requested"):
-        build_cell_table(tiny_dataset, ["chroma"], attribute_params={"disparity": {}}, progress=False)
+        CellTableSettings(["chroma"], attribute_params={"disparity": {}})
 
 
 def test_world_change_is_the_between_episode_share_beyond_chance(table, batch):

@@ -19,6 +19,7 @@ from bodyx_eval.dense.masks import PixelTruth, best_key_decisions, cell_masks, k
 from bodyx_eval.dense.report import seed_ceiling_check
 from bodyx_eval.dense.table import DenseTable, build_dense_table
 from bodyx_eval.errors import BodyxError
+from bodyx_eval.table_settings import CellTableSettings, DenseTableSettings
 
 ATTRS = ["disparity", "luminance", "chroma", "edge"]
 QUANT = {"name": "grid", "bins": 3}
@@ -26,7 +27,7 @@ QUANT = {"name": "grid", "bins": 3}
 
 @pytest.fixture(scope="module")
 def dense(tiny_dataset) -> DenseTable:
-    return build_dense_table(tiny_dataset, ATTRS, quantizer=QUANT, min_visits=3, progress=False)
+    return build_dense_table(tiny_dataset, DenseTableSettings(ATTRS, quantizer=QUANT, min_visits=3), progress=False)
 
 
 @pytest.fixture(scope="module")
@@ -165,7 +166,7 @@ def test_save_load_round_trip(dense, tmp_path):
 
 
 def test_dense_rows_put_the_three_methods_side_by_side(dense, tiny_dataset):
-    centre = build_cell_table(tiny_dataset, ATTRS, quantizer=QUANT, min_visits=3, progress=False)
+    centre = build_cell_table(tiny_dataset, CellTableSettings(ATTRS, quantizer=QUANT, min_visits=3), progress=False)
     settings = DenseSettings(classifiers=("paper", "lda-oracle", "chance"), subsets=(("luminance",), tuple(ATTRS)))
     rows = dense_rows(dense, centre, settings)
     assert {(r["method"], r["classifier"], r["attributes"]) for r in rows} == {

@@ -414,9 +414,11 @@ def _single_format_copy(dataset: Path, fmt: str, parent: Path) -> Path:
 
 def test_the_ablation_of_an_mcap_dataset_equals_the_parquet_one(both_formats, tmp_path):
     from bodyx_eval.ablation import AblationSettings, run_ablation
+    from bodyx_eval.table_settings import CellTableSettings
 
-    settings = AblationSettings(quantizer={"name": "grid", "bins": [4, 3]}, normalizations=("minmax", "rank"),
-                                attributes=("disparity", "luminance", "chroma", "edge", "match_failure"))
+    table = CellTableSettings(("disparity", "luminance", "chroma", "edge", "match_failure"),
+                              quantizer={"name": "grid", "bins": [4, 3]})
+    settings = AblationSettings(table=table, normalizations=("minmax", "rank"))
     results = {}
     for fmt in ("parquet", "mcap"):
         copy = _single_format_copy(both_formats, fmt, tmp_path / fmt)

@@ -32,6 +32,7 @@ from bodyx_eval.report import write_report
 from bodyx_eval.report.claims import CLAIMS_V1, CLAIMS_V2, Condition, Term, claims_markdown, judge, verdict
 from bodyx_eval.report.figures import EMPTY_CELL, cell_origins, mosaic
 from bodyx_eval.report.tables import present_subsets, pure_perfect
+from bodyx_eval.table_settings import CellTableSettings
 
 PAPER4 = ("disparity", "luminance", "chroma", "edge")
 NX, NY, PATCH = 16, 10, 4
@@ -105,7 +106,7 @@ def synthetic_result(tmp_path, seeds=(0, 1, 2), story=True, classifiers=(), cont
                      normalizations=("minmax", "rank")) -> AblationResult:
     """Datasets of the scene `synthetic` (telling `story`), then, with `control_seeds`,
     datasets of a scene `control` with nothing to separate."""
-    settings = AblationSettings(attributes=PAPER4, classifiers=classifiers, normalizations=normalizations)
+    settings = AblationSettings(table=CellTableSettings(PAPER4), classifiers=classifiers, normalizations=normalizations)
     paths, rows, names, scenes = [], [], [], {}
     for scene, seed_list, kind in (("synthetic", seeds, story), ("control", control_seeds, None)):
         for s in seed_list:
@@ -214,7 +215,7 @@ def test_v2_c3_needs_complementarity_not_just_recall(tmp_path):
 
 
 def test_claim_needing_a_missing_attribute_is_undetermined(tmp_path):
-    settings = AblationSettings(attributes=("disparity", "luminance"), classifiers=("paper",))
+    settings = AblationSettings(table=CellTableSettings(("disparity", "luminance")), classifiers=("paper",))
     table = synthetic_table(0)
     rows = evaluate_table(table, settings, scene="s")
     result = AblationResult(settings, ["s0"], [table.save(tmp_path / "t.npz")], rows, aggregate(rows),
@@ -314,7 +315,7 @@ def test_present_subsets_put_the_papers_sets_first(tmp_path):
 def test_degenerate_table_gives_clear_rows_not_a_crash(tmp_path):
     table = synthetic_table(0)
     table.valid_variance[:, 0] = 1.0  # an attribute whose cells all have the same variance
-    settings = AblationSettings(attributes=("disparity",), classifiers=("paper", "otsu", "hebbian"),
+    settings = AblationSettings(table=CellTableSettings(("disparity",)), classifiers=("paper", "otsu", "hebbian"),
                                 failure_policies=("zero",), normalizations=("minmax",))
     rows = evaluate_table(table, settings)
     paper = next(r for r in rows if r["classifier"] == "paper")
@@ -330,4 +331,4 @@ def test_a_table_with_one_cell_is_a_clear_error():
                  "within_variance", "episode_counts", "body_share", "is_body", "dominant_part", "part_share", "mean_patch"):
         setattr(table, name, getattr(table, name)[keep])
     with pytest.raises(BodyxError, match="only 1 posture cell.*at least 2"):
-        evaluate_table(table, AblationSettings(attributes=("disparity",), classifiers=("paper",)))
+        evaluate_table(table, AblationSettings(table=CellTableSettings(("disparity",)), classifiers=("paper",)))

@@ -16,13 +16,14 @@ import rerun.blueprint as rrb
 import rerun.chunk as rc
 import rerun.encodings as rre
 
-from bodyx_eval.ablation import AblationSettings, run_ablation
+from bodyx_eval.ablation import DEFAULT_ATTRIBUTES, AblationSettings, run_ablation
 from bodyx_eval.cells import CellTable
 from bodyx_eval.classifiers.protocol import score_cells
 from bodyx_eval.cli import main
 from bodyx_eval.dataset import Dataset, sha256_file
 from bodyx_eval.report import write_report
 from bodyx_eval.report.figures import mosaic
+from bodyx_eval.table_settings import CellTableSettings
 from bodyx_eval.view import build_recording, frames, posture
 from bodyx_eval.view import evaluation as ev
 
@@ -90,7 +91,8 @@ def rgba(packed: int) -> tuple[int, int, int, int]:
 def report_dir(tiny_dataset, tmp_path_factory) -> Path:
     """A real ablation report of the tiny dataset (paper classifier, a 4 x 3 grid)."""
     out = tmp_path_factory.mktemp("report") / "tiny-report"
-    settings = AblationSettings(classifiers=("paper",), quantizer={"name": "grid", "bins": [4, 3]})
+    settings = AblationSettings(table=CellTableSettings(DEFAULT_ATTRIBUTES, quantizer={"name": "grid", "bins": [4, 3]}),
+                                classifiers=("paper",))
     write_report(run_ablation([tiny_dataset], out, settings, workers=1), out, figures="none")
     return out
 

@@ -7,16 +7,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from bodyx_eval.attributes import PAPER_ATTRIBUTES
 from bodyx_eval.dataset import Dataset
 from bodyx_eval.dense.evaluate import DenseSettings
 from bodyx_eval.dense.report import write_dense_report
 from bodyx_eval.dense.run import run_dense
 from bodyx_eval.errors import BodyxError
+from bodyx_eval.table_settings import DenseTableSettings
 from bodyx_eval.view import build_recording
 from bodyx_eval.view import dense as dv
 from test_view import read_blueprint, read_rrd, root_container, views_under
 
-SETTINGS = DenseSettings(classifiers=("paper", "chance"), quantizer={"name": "grid", "bins": [4, 3]},
+SETTINGS = DenseSettings(classifiers=("paper", "chance"),
+                         table=DenseTableSettings(PAPER_ATTRIBUTES, quantizer={"name": "grid", "bins": [4, 3]}),
                          subsets=(("disparity", "luminance", "chroma", "edge"),))
 
 

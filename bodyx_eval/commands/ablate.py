@@ -3,7 +3,6 @@ classifier × every dataset, written as tables, claims and figures."""
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -11,15 +10,16 @@ from bodyx_eval.ablation import (
     DEFAULT_ATTRIBUTES,
     AblationSettings,
     attribute_subsets,
-    build_options,
     dataset_dirs_and_labels,
     run_ablation,
 )
 from bodyx_eval.attributes import ATTRIBUTES
 from bodyx_eval.classifiers import classifier_names
+from bodyx_eval.commands import table_options
 from bodyx_eval.errors import BodyxError
 from bodyx_eval.report import write_report
 from bodyx_eval.report.io import check_report_dir
+from bodyx_eval.table_settings import DEFAULT_CENTRE, CellTableSettings, first_episodes
 from bodyx_eval.variance import DEFAULT_MIN_VALID, FAILURE_POLICIES, NORMALIZATIONS
 
 
@@ -35,9 +35,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         f"{' '.join(DEFAULT_ATTRIBUTES)}); valid: {', '.join(sorted(ATTRIBUTES))}")
     p.add_argument("--classifiers", nargs="+", default=None, metavar="NAME",
                    help=f"classifiers (default: all): {', '.join(classifier_names())}")
-    p.add_argument("--quantizer", default="grid",
-                   help="posture quantizer: a name (grid, kmeans) or a JSON object, "
-                        "e.g. '{\"name\": \"grid\", \"bins\": [16, 10]}'")
+    table_options.register(p, quantizer_help="posture quantizer: a name (grid, kmeans) or a JSON object, "
+                                             "e.g. '{\"name\": \"grid\", \"bins\": [16, 10]}'")
     p.add_argument("--failure-policy", nargs="+", default=list(FAILURE_POLICIES), choices=FAILURE_POLICIES,
                    dest="failure_policies", metavar="POLICY",
                    help=f"what a failed measurement (stereo match) contributes to the variance; each is "
@@ -53,8 +52,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--max-frames", type=int, default=None, help="use only the first N frames of each dataset")
     p.add_argument("--episodes", type=int, default=None, metavar="K", dest="first_episodes",
                    help="use only the first K episodes (world changes) of each dataset")
-    p.add_argument("--centre", type=int, default=None, metavar="PX",
-                   help="side of the centre region the attributes and the truth use (default 8, the paper's)")
+    p.add_argument("--centre", type=int, default=DEFAULT_CENTRE, metavar="PX",
+                   help=f"side of the centre region the attributes and the truth use (default {DEFAULT_CENTRE}, "
+                        f"the paper's)")
     p.add_argument("--workers", type=int, default=None, help="parallel datasets (default: one per core)")
     p.add_argument("--format", choices=("parquet", "mcap"), default="parquet", dest="shard_format",
                    help="shard format to read where a dataset has both (default: parquet); "
@@ -65,33 +65,23 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def _quantizer(text: str) -> str | dict:
-    if not text.lstrip().startswith("{"):
-        return text
-    try:
-        spec = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise BodyxError(f"--quantizer: not valid JSON ({exc})") from None
-    if not isinstance(spec, dict):
-        raise BodyxError("--quantizer: expected a name or a JSON object")
-    return spec
-
-
 def run(args: argparse.Namespace) -> int:
     if args.workers is not None and args.workers < 1:
         raise BodyxError(f"--workers must be >= 1, got {args.workers}")
     if args.max_frames is not None and args.max_frames < 1:
         raise BodyxError(f"--max-frames must be >= 1, got {args.max_frames}")
+    table = CellTableSettings(
+        attributes=tuple(args.attributes), quantizer=table_options.quantizer_spec(args.quantizer),
+        max_frames=args.max_frames, centre=args.centre, episodes=first_episodes(args.first_episodes),
+    )
     settings = AblationSettings(
-        attributes=tuple(args.attributes), classifiers=tuple(args.classifiers or ()),
-        quantizer=_quantizer(args.quantizer), seed=args.seed, max_frames=args.max_frames,
-        prefer_format=args.shard_format, failure_policies=tuple(args.failure_policies),
-        normalizations=tuple(args.normalizations), min_valid=args.min_valid,
-        build=build_options(centre=args.centre, first_episodes=args.first_episodes),
+        table=table, classifiers=tuple(args.classifiers or ()), seed=args.seed, prefer_format=args.shard_format,
+        failure_policies=tuple(args.failure_policies), normalizations=tuple(args.normalizations),
+        min_valid=args.min_valid,
     )
     dataset_dirs_and_labels(args.datasets, "ablate")   # every manifest checked before --out is touched
     check_report_dir(args.out)
-    n_subsets = len(attribute_subsets(settings.attributes))
+    n_subsets = len(attribute_subsets(settings.table.attributes))
     print(f"ablate: {len(args.datasets)} dataset(s) x {n_subsets} attribute subsets x "
           f"{len(settings.classifiers)} classifiers x {len(settings.failure_policies)} failure policies x "
           f"{len(settings.normalizations)} normalizations -> {args.out}", file=sys.stderr)

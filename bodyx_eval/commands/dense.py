@@ -8,10 +8,11 @@ from pathlib import Path
 
 from bodyx_eval.ablation import dataset_dirs_and_labels
 from bodyx_eval.attributes import PAPER_ATTRIBUTES
-from bodyx_eval.commands.ablate import _quantizer
+from bodyx_eval.commands import table_options
 from bodyx_eval.dense.evaluate import DENSE_CLASSIFIERS, DenseSettings
 from bodyx_eval.errors import BodyxError
 from bodyx_eval.report.io import check_report_dir
+from bodyx_eval.table_settings import DenseTableSettings
 from bodyx_eval.variance import FAILURE_POLICIES, NORMALIZATIONS
 
 
@@ -32,7 +33,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         f"any of {', '.join(FAILURE_POLICIES)})")
     p.add_argument("--normalization", default=NORMALIZATIONS[0], choices=NORMALIZATIONS,
                    help=f"log-variance scaling (default {NORMALIZATIONS[0]})")
-    p.add_argument("--quantizer", default="grid", help="posture quantizer, as for `ablate`")
+    table_options.register(p, quantizer_help="posture quantizer, as for `ablate`")
     p.add_argument("--max-fit", type=int, default=20_000, metavar="N",
                    help="fit each classifier on at most N rows (seeded sample), score all (default 20000)")
     p.add_argument("--seed", type=int, default=0, help="classifiers' random_state, CV folds, 'random' draws")
@@ -50,11 +51,13 @@ def run(args: argparse.Namespace) -> int:
     for what, value in (("--workers", args.workers), ("--max-frames", args.max_frames), ("--max-fit", args.max_fit)):
         if value is not None and value < 1:
             raise BodyxError(f"{what} must be >= 1, got {value}")
+    table = DenseTableSettings(
+        attributes=tuple(PAPER_ATTRIBUTES), quantizer=table_options.quantizer_spec(args.quantizer),
+        max_frames=args.max_frames, patch=args.patch, stride=args.stride,
+    )
     settings = DenseSettings(
-        attributes=tuple(PAPER_ATTRIBUTES), classifiers=tuple(args.classifiers),
-        failure_policies=tuple(args.failure_policies), normalization=args.normalization, patch=args.patch,
-        stride=args.stride, quantizer=_quantizer(args.quantizer), seed=args.seed, max_frames=args.max_frames,
-        max_fit=args.max_fit,
+        table=table, classifiers=tuple(args.classifiers), failure_policies=tuple(args.failure_policies),
+        normalization=args.normalization, seed=args.seed, max_fit=args.max_fit,
     )
     dataset_dirs_and_labels(args.datasets, "dense")   # every manifest checked before --out is touched
     check_report_dir(args.out)

@@ -35,6 +35,7 @@ from bodyx_eval.dense.masks import PixelTruth, best_key_decisions, cell_masks, c
 from bodyx_eval.dense.table import DenseTable
 from bodyx_eval.errors import BodyxError
 from bodyx_eval.metrics import cell_metrics, mean_and_ci, texture_of_cells
+from bodyx_eval.table_settings import DEFAULT_CENTRE, CellTableSettings, DenseTableSettings, TableSettings
 from bodyx_eval.variance import DEFAULT_MIN_VALID, FAILURE_POLICIES, NORMALIZATIONS, normalize
 
 METHODS = ("dense", "dense-per-row", "centre")
@@ -60,29 +61,26 @@ per-row forests were most of a dense run's time (150 fits per subset)."""
 
 @dataclass(frozen=True)
 class DenseSettings:
-    """What a dense run computes; `table_build` is what a dense table's cache key covers."""
+    """What a dense run computes: `table` decides the dense table (its cache key hashes
+    it, dense.json records it whole); the centre baseline's table is `centre_table()`."""
 
-    attributes: tuple[str, ...] = tuple(PAPER_ATTRIBUTES)
+    table: DenseTableSettings = field(default_factory=lambda: DenseTableSettings(PAPER_ATTRIBUTES))
     subsets: tuple[tuple[str, ...], ...] = PAPER_SETS
     classifiers: tuple[str, ...] = DENSE_CLASSIFIERS
     failure_policies: tuple[str, ...] = (FAILURE_POLICIES[0],)   # the primary; the others on request
     normalization: str = "minmax"
-    patch: int = 8
-    stride: int = 8
-    centre: int = 8
-    quantizer: str | dict[str, Any] = "grid"
+    centre: int = DEFAULT_CENTRE   # the baseline's centre region, and the pixels `iou_centre` scores
     seed: int = 0
     min_valid: int = DEFAULT_MIN_VALID
-    max_frames: int | None = None
     max_fit: int | None = 20_000   # rows a classifier is fitted on (classifiers.protocol.score_cells)
     classifier_params: dict[str, dict[str, Any]] = field(default_factory=lambda: dict(DENSE_CLASSIFIER_PARAMS))
 
     def __post_init__(self) -> None:
         for subset in self.subsets:
-            missing = [a for a in subset if a not in self.attributes]
+            missing = [a for a in subset if a not in self.table.attributes]
             if not subset or missing:
                 raise BodyxError(f"dense: attribute subset {subset_label(subset) or '(empty)'} needs attributes "
-                                 f"outside --attributes ({', '.join(self.attributes)})")
+                                 f"outside --attributes ({', '.join(self.table.attributes)})")
         bad = [p for p in self.failure_policies if p not in FAILURE_POLICIES]
         if not self.failure_policies or bad:
             raise BodyxError(f"--failure-policy: expected one or more of {', '.join(FAILURE_POLICIES)}, "
@@ -91,25 +89,28 @@ class DenseSettings:
             raise BodyxError(f"--normalization: expected one of {', '.join(NORMALIZATIONS)}, got {self.normalization}")
         for name in self.classifiers:
             get_classifier(name)
-        for what, value in (("--patch", self.patch), ("--stride", self.stride), ("--centre", self.centre)):
-            if value < 1:
-                raise BodyxError(f"{what}: expected a positive number of pixels, got {value}")
+        self.centre_table()   # a bad centre is one line naming it, before any work
+
+    def centre_table(self) -> CellTableSettings:
+        """The centre baseline's table: the dense table's shared choices (attributes and
+        their parameters, quantizer, frames, truth) at the centre region `centre`, so it
+        holds the same posture cells as the dense table."""
+        shared = {f.name: getattr(self.table, f.name) for f in fields(TableSettings)}
+        return CellTableSettings(**shared, centre=self.centre)
 
     @classmethod
     def from_record(cls, record: dict[str, Any]) -> "DenseSettings":
         """The settings a report recorded (`asdict` in dense.json: tuples became lists)."""
         known = {f.name for f in fields(cls)}
         values = {k: v for k, v in record.items() if k in known}
-        for name in ("attributes", "classifiers", "failure_policies"):
+        for name in ("classifiers", "failure_policies"):
             if name in values:
                 values[name] = tuple(values[name])
         if "subsets" in values:
             values["subsets"] = tuple(tuple(s) for s in values["subsets"])
+        if "table" in values:
+            values["table"] = DenseTableSettings(**values["table"])
         return cls(**values)
-
-    def table_build(self) -> dict[str, Any]:
-        return {"dense": {"patch": self.patch, "stride": self.stride}, "attributes": list(self.attributes),
-                "quantizer": self.quantizer, "max_frames": self.max_frames}
 
 
 def dense_rows(dense: DenseTable, centre: CellTable, settings: DenseSettings, scene: str = "") -> list[dict[str, Any]]:
@@ -123,7 +124,7 @@ def dense_rows(dense: DenseTable, centre: CellTable, settings: DenseSettings, sc
     cell_texture = texture_of_cells(centre.dominant_part, centre.parts)
     common = {"scene": scene, "dataset": dataset_label(dense), "n_cells": dense.n_cells, "n_keys": dense.q,
               "n_body_keys": int(dense.is_body.sum()), "normalization": settings.normalization,
-              "patch": settings.patch, "stride": settings.stride}
+              "patch": settings.table.patch, "stride": settings.table.stride}
     rows: list[dict[str, Any]] = []
     bounds = _key_bounds(dense, centre, truth, settings.centre)
     memo: dict[tuple, tuple[CellScores, list[str]]] = {}

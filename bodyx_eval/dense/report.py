@@ -94,8 +94,8 @@ def dense_markdown(result: DenseResult) -> str:
     lines = [
         "# Dense body image: every patch of every frame, scored per pixel",
         "",
-        f"{n} dataset(s) ({', '.join(result.datasets)}), scene `{scene}`; patches {s.patch}×{s.patch} px every "
-        f"{s.stride} px, keyed by (posture cell, patch); normalization `{s.normalization}`; classifiers fitted on at "
+        f"{n} dataset(s) ({', '.join(result.datasets)}), scene `{scene}`; patches {s.table.patch}×{s.table.patch} px every "
+        f"{s.table.stride} px, keyed by (posture cell, patch); normalization `{s.normalization}`; classifiers fitted on at "
         f"most {s.max_fit} rows each (estimator parameters set: "
         f"{', '.join(f'{k} {v}' for k, v in s.classifier_params.items()) or 'none'}); the centre-only baseline judges "
         f"one {s.centre}×{s.centre} region per cell.",

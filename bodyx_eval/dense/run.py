@@ -19,7 +19,6 @@ from bodyx_eval.ablation import (
     CACHE_DIR,
     AblationSettings,
     TablePlan,
-    build_options,
     dataset_dirs_and_labels,
     dataset_label,
     load_cached,
@@ -68,15 +67,13 @@ class DenseResult:
 
 def centre_settings(settings: DenseSettings) -> AblationSettings:
     """The ablation settings whose cell table is the centre-only baseline of a dense run."""
-    return AblationSettings(attributes=settings.attributes, classifiers=("chance",), quantizer=settings.quantizer,
-                            seed=settings.seed, max_frames=settings.max_frames,
-                            build=build_options(centre=settings.centre if settings.centre != 8 else None))
+    return AblationSettings(table=settings.centre_table(), classifiers=("chance",), seed=settings.seed)
 
 
 def plan_dense(dataset_dir: Path, out: Path, settings: DenseSettings) -> DensePlan:
     centre = plan_table(dataset_dir, out, centre_settings(settings))
     ds = Dataset.open(dataset_dir, verify_checksums=False)
-    key = cell_table_key(ds.manifest, centre.shard_formats, settings.table_build())
+    key = cell_table_key(ds.manifest, centre.shard_formats, settings.table)
     ident = {"dense": key, "centre": centre.key, "settings": asdict(settings), "code": scoring_code_version()}
     rows = hashlib.sha256(json.dumps(ident, sort_keys=True, default=str).encode()).hexdigest()[:16]
     body = hashlib.sha256((rows + code_version(["dense/body3d.py"])).encode()).hexdigest()[:16]
@@ -92,9 +89,8 @@ def load_or_build_dense(plan: DensePlan, settings: DenseSettings,
     table = load_cached(plan.dense_path, lambda path: DenseTable.load(path, expect_key=plan.dense_key))
     if table is not None:
         return table
-    table = build_dense_table(Dataset.open(plan.centre.dataset), list(settings.attributes),
-                              quantizer=settings.quantizer, patch=settings.patch, stride=settings.stride,
-                              max_frames=settings.max_frames, on_frames=on_frames, key=plan.dense_key)
+    table = build_dense_table(Dataset.open(plan.centre.dataset), settings.table, on_frames=on_frames,
+                              key=plan.dense_key)
     plan.dense_path.parent.mkdir(parents=True, exist_ok=True)
     table.save(plan.dense_path)
     return table

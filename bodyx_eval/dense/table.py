@@ -17,20 +17,20 @@ over these counts, so scoring needs no second pass over the frames (bodyx_eval.d
 """
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
 
-from bodyx_eval.attributes import Attribute, CentreRegion, PatchGrid
-from bodyx_eval.cells import _ARRAYS, DEFAULT_MIN_VISITS, CellTable, PostureCells, _instantiate
+from bodyx_eval.attributes import PatchGrid
+from bodyx_eval.cells import _ARRAYS, CellTable, TablePass
 from bodyx_eval.dataset import Dataset
 from bodyx_eval.errors import BodyxError
-from bodyx_eval.groundtruth import CELL_THRESHOLD, VISIT_THRESHOLD, GroundTruthAccumulator
-from bodyx_eval.quantizer import Quantizer
-from bodyx_eval.variance import DEFAULT_FLOOR_RATIO, DEFAULT_MIN_VALID, AttributeMoments
+from bodyx_eval.groundtruth import GroundTruthAccumulator
+from bodyx_eval.table_settings import DenseTableSettings
+from bodyx_eval.variance import DEFAULT_MIN_VALID, AttributeMoments
 
 DENSE_FORMAT = "bodyx.densetable/1"
 
@@ -82,51 +82,31 @@ class DenseTable(CellTable):
         return {"grid": {k: int(v) for k, v in meta["grid"].items()}}
 
 
-def build_dense_table(
-    dataset: Dataset | str | Path,
-    attributes: Sequence[str | Attribute],
-    quantizer: str | dict[str, Any] | Quantizer = "grid",
-    patch: int = 8,
-    stride: int = 8,
-    min_visits: int = DEFAULT_MIN_VISITS,
-    progress: bool = True,
-    attribute_params: dict[str, dict[str, Any]] | None = None,
-    episodes: Sequence[int] | None = None,
-    max_frames: int | None = None,
-    floor_ratio: float = DEFAULT_FLOOR_RATIO,
-    visit_threshold: float = VISIT_THRESHOLD,
-    cell_threshold: float = CELL_THRESHOLD,
-    on_frames: Callable[[int], None] | None = None,
-    key: str = "",
-) -> DenseTable:
+def build_dense_table(dataset: Dataset | str | Path, settings: DenseTableSettings, *, progress: bool = True,
+                      on_frames: Callable[[int], None] | None = None, key: str = "") -> DenseTable:
     """Quantize postures, then stream the frames once into a DenseTable.
 
-    Patches of side `patch` every `stride` px (PatchGrid, aligned on the centre region).
-    The attributes are prepared with the centre region of side `patch` (so an attribute
-    whose length depends on the region, e.g. luminance, has one length for every patch,
-    and disparity its usual range). Per key, the truth is the centre table's rule applied
-    to the key's patch (bodyx_eval.groundtruth). Cells with fewer than `min_visits` visits
-    are dropped, with all their keys. Progress as in `build_cell_table`."""
-    ds = dataset if isinstance(dataset, Dataset) else Dataset.open(dataset)
-    attrs = _instantiate(attributes, attribute_params or {})
-    if min_visits < 1:
-        raise BodyxError(f"min_visits must be >= 1, got {min_visits}")
-    cells = PostureCells.learn(ds, quantizer, episodes, max_frames)
-    width, height = int(ds.cameras["width"]), int(ds.cameras["height"])
-    grid = PatchGrid(width, height, patch, stride)
-    for attr in attrs:
-        attr.prepare(ds.cameras, CentreRegion.centred(width, height, patch))
+    Patches of side `settings.patch` every `settings.stride` px (PatchGrid, aligned on the
+    centre region). The attributes are prepared with the centre region of side `patch`
+    (so an attribute whose length depends on the region, e.g. luminance, has one length
+    for every patch, and disparity its usual range). Per key, the truth is the centre
+    table's rule applied to the key's patch (bodyx_eval.groundtruth). Cells with fewer
+    than `min_visits` visits are dropped, with all their keys. Progress and `key` as in
+    `build_cell_table`."""
+    run = TablePass.open(dataset, settings, settings.patch)
+    ds, attrs, cells = run.ds, run.attributes, run.cells
+    width, height, patch = run.width, run.height, settings.patch
+    grid = PatchGrid(width, height, patch, settings.stride)
     support = np.stack([attr.grid_support(grid) for attr in attrs], axis=1)   # (P, D)
 
     n_keys = cells.n * grid.n
     moments = AttributeMoments(n_keys, [attr.dim for attr in attrs])
-    truth = GroundTruthAccumulator(n_keys, ds.parts, visit_threshold)
+    truth = GroundTruthAccumulator(n_keys, ds.parts, settings.visit_threshold)
     n_values = truth.n_values
     part_visits = np.zeros((cells.n, max(n_values - 1, 0), height, width), dtype=np.uint16)
     patch_sum = np.zeros((n_keys, patch, patch, 3), dtype=np.float32)
     patch_of_pixel = np.repeat(np.arange(grid.n), patch * patch)
-    columns = sorted({"left_rgb", "left_mask", *(c for a in attrs for c in a.columns)})
-    for cell, frame, where in cells.visits(ds, columns, moments, episodes, progress, on_frames):
+    for cell, frame, where in run.visits(moments, progress, on_frames):
         keys = cell * grid.n + np.arange(grid.n)
         for k, attr in enumerate(attrs):
             values, failed = attr.measure_grid(frame, grid)
@@ -142,48 +122,21 @@ def build_dense_table(
             part_visits[cell, k - 1] += mask == k
         patch_sum[cell * grid.n:(cell + 1) * grid.n] += grid.windows(frame["left_rgb"])
 
-    keep_cells = cells.kept(truth.visits[::grid.n], min_visits)
+    keep_cells = cells.kept(truth.visits[::grid.n], settings.min_visits)
     keep = np.repeat(keep_cells, grid.n)
     counts = truth.visits
     key_ids = (cells.ids[:, None] * grid.n + np.arange(grid.n)[None, :]).ravel()
-    posture_coords = np.repeat(cells.quantizer.cell_coords(cells.ids[keep_cells]), grid.n, axis=0)
-    failing = [a.name for a in attrs if a.can_fail]
+    fields = run.table_fields(moments, truth, keep, patch_sum, key)
     means = dict(zip([a.name for a in attrs], moments.means(keep)))
     return DenseTable(
-        dataset=str(ds.root),
-        attributes=[a.name for a in attrs],
-        quantizer=cells.quantizer.config(),
-        grid_shape=cells.quantizer.grid_shape,
+        **fields,
         cell_ids=key_ids[keep].astype(np.int64),
-        counts=counts[keep],
-        cell_coords=posture_coords,
+        cell_coords=np.repeat(cells.quantizer.cell_coords(cells.ids[keep_cells]), grid.n, axis=0),
         cell_centres=np.repeat(cells.quantizer.cell_centres(cells.ids[keep_cells]), grid.n, axis=0),
-        valid_counts=moments.valid_counts[keep],
-        valid_variance=moments.variance()[keep],
-        within_variance=moments.within()[keep],
-        episode_counts=moments.episode_counts[keep],
-        body_share=truth.body_share()[keep],
-        is_body=truth.is_body(cell_threshold)[keep],
-        dominant_part=truth.dominant_part(cell_threshold)[keep],
-        part_share=truth.part_share()[keep],
-        mean_patch=np.clip(np.rint(patch_sum[keep] / counts[keep, None, None, None]), 0, 255).astype(np.uint8),
-        mean_attribute={name: means[name] for name in failing},
+        mean_attribute={name: means[name] for name in fields["failing"]},
         excluded_cells=int((~keep_cells).sum()),
         excluded_visits=int(counts[::grid.n][~keep_cells].sum()),
-        parts=ds.parts,
-        varying_joints=list(cells.quantizer.varying_joints or []),
-        n_frames=cells.n_frames,
-        shard_formats=sorted({str(s["format"]) for s in ds.shards}),
-        failing=failing,
-        failure_ranges={a.name: [float(v) for v in a.failure_range()] for a in attrs if a.can_fail},
-        key=key,
-        params={
-            "patch": patch, "stride": stride, "min_visits": min_visits, "floor_ratio": floor_ratio,
-            "visit_threshold": visit_threshold, "cell_threshold": cell_threshold,
-            "episodes": None if episodes is None else [int(e) for e in episodes],
-            "max_frames": max_frames, "attribute_params": {a.name: a.params for a in attrs},
-        },
-        grid={"width": width, "height": height, "size": patch, "stride": stride},
+        grid={"width": width, "height": height, "size": patch, "stride": settings.stride},
         patch=np.tile(np.arange(grid.n), int(keep_cells.sum())).astype(np.int64),
         cell=np.repeat(np.arange(int(keep_cells.sum())), grid.n).astype(np.int64),
         supported=np.tile(support, (int(keep_cells.sum()), 1)),

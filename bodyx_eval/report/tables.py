@@ -209,7 +209,8 @@ def markdown(result: AblationResult, tables: Sequence[CellTable], figures: dict[
         f"# Ablation: {out.name}",
         "",
         (f"Scenes: {', '.join(f'`{sc}` (n = {_n(result, sc)} datasets)' for sc in scenes)}; the claims are "
-         f"judged on `{ref}`. Attributes {', '.join(s.attributes)}; quantizer `{json.dumps(s.quantizer)}`; "
+         f"judged on `{ref}`. Attributes {', '.join(s.table.attributes)}; "
+         f"quantizer `{json.dumps(s.table.quantizer)}`; "
          f"failure policies {', '.join(f'`{p}`' for p in s.failure_policies)} (`exclude`: fewer than "
          f"{s.min_valid} valid visits = no value, such cells are not judged body); normalizations "
          f"{', '.join(f'`{x}`' for x in s.normalizations)} (the first is primary); seed {s.seed}; evaluation "

@@ -1,0 +1,32 @@
+"""The command-line options that decide a table, shared by `ablate` and `dense`: the
+posture quantizer, a name or a JSON value on one argument.
+Parsed in `run` rather than by argparse's `type=`, so a bad value is the CLI's one
+error line (exit 2) like every other input error, not argparse's usage dump."""
+from __future__ import annotations
+
+import argparse
+import json
+from typing import Any
+
+from bodyx_eval.errors import BodyxError
+
+
+def register(p: argparse.ArgumentParser, quantizer_help: str) -> None:
+    p.add_argument("--quantizer", default="grid", help=quantizer_help)
+
+
+def quantizer_spec(text: str) -> str | dict[str, Any]:
+    """--quantizer: a registry name, or a JSON object when it starts with `{`."""
+    return json_object("--quantizer", text) if text.lstrip().startswith("{") else text
+
+
+def json_object(option: str, text: str) -> dict[str, Any]:
+    """`text` parsed as a JSON object; anything else is one BodyxError line naming `option`.
+    What the object may hold is checked by the settings it goes into."""
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise BodyxError(f"{option}: not valid JSON ({exc})") from None
+    if not isinstance(value, dict):
+        raise BodyxError(f"{option}: expected a JSON object, got {text.strip()[:60]}")
+    return value
