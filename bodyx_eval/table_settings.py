@@ -17,6 +17,7 @@ frame is read.
 """
 from __future__ import annotations
 
+import math
 import numbers
 import types
 import typing
@@ -183,9 +184,10 @@ def _members(hint: Any) -> tuple[Any, ...]:
 
 def _has_type(value: Any, hint: Any) -> bool:
     """Whether a parameter value (from JSON: bool, int, float, str, None, list, dict) fits
-    an annotation; an int fits a float (JSON writes 2.0 as 2), a bool never fits a number."""
+    an annotation; an int fits a float (JSON writes 2.0 as 2), a bool never fits a number,
+    and NaN or infinity (JSON's NaN, Infinity) no float parameter."""
     for member in _members(hint):
-        if member is float and _is_real(value):
+        if member is float and _is_real(value) and math.isfinite(value):
             return True
         if member is int and _is_int(value):
             return True

@@ -31,9 +31,10 @@ GENERATE_OPTIONS = ["--preset", "--seed", "--episodes", "--frames-per-episode", 
 EVAL_COMMANDS = {
     "verify": ["--deep", "--no-progress"],
     "ablate": ["--attributes", "--classifiers", "--quantizer", "--failure-policy", "--normalization", "--seed",
-               "--max-frames", "--workers", "--format", "--centre", "--min-valid", "--figures", "--first-episodes"],
+               "--max-frames", "--workers", "--format", "--centre", "--min-valid", "--figures", "--first-episodes",
+               "--attribute-params"],
     "dense": ["--patch", "--stride", "--classifiers", "--failure-policy", "--normalization", "--quantizer",
-              "--max-fit", "--seed", "--max-frames", "--workers"],
+              "--max-fit", "--seed", "--max-frames", "--workers", "--attribute-params"],
     "view": ["--max-frames", "--episodes", "--voxel", "--results"],
 }
 FLAGS = {"--deep", "--no-progress", "--rebuild", "--no-figures", "--quiet", "--resume"}

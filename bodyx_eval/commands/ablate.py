@@ -72,6 +72,7 @@ def run(args: argparse.Namespace) -> int:
         raise BodyxError(f"--max-frames must be >= 1, got {args.max_frames}")
     table = CellTableSettings(
         attributes=tuple(args.attributes), quantizer=table_options.quantizer_spec(args.quantizer),
+        attribute_params=table_options.json_object("--attribute-params", args.attribute_params),
         max_frames=args.max_frames, centre=args.centre, episodes=first_episodes(args.first_episodes),
     )
     settings = AblationSettings(

@@ -53,6 +53,7 @@ def run(args: argparse.Namespace) -> int:
             raise BodyxError(f"{what} must be >= 1, got {value}")
     table = DenseTableSettings(
         attributes=tuple(PAPER_ATTRIBUTES), quantizer=table_options.quantizer_spec(args.quantizer),
+        attribute_params=table_options.json_object("--attribute-params", args.attribute_params),
         max_frames=args.max_frames, patch=args.patch, stride=args.stride,
     )
     settings = DenseSettings(

@@ -1,5 +1,5 @@
 """The command-line options that decide a table, shared by `ablate` and `dense`: the
-posture quantizer, a name or a JSON value on one argument.
+posture quantizer and the attributes' parameters, each a JSON value on one argument.
 Parsed in `run` rather than by argparse's `type=`, so a bad value is the CLI's one
 error line (exit 2) like every other input error, not argparse's usage dump."""
 from __future__ import annotations
@@ -13,6 +13,9 @@ from bodyx_eval.errors import BodyxError
 
 def register(p: argparse.ArgumentParser, quantizer_help: str) -> None:
     p.add_argument("--quantizer", default="grid", help=quantizer_help)
+    p.add_argument("--attribute-params", default="{}", metavar="JSON",
+                   help="attributes' parameters, a JSON object of attribute -> object of parameters, "
+                        "e.g. '{\"disparity\": {\"matcher\": \"bm\", \"num_disparities\": 64}}' (default: none)")
 
 
 def quantizer_spec(text: str) -> str | dict[str, Any]:

@@ -31,6 +31,7 @@ from bodyx_eval.dense.run import DenseResult
 from bodyx_eval.dense.table import DenseTable
 from bodyx_eval.metrics import mean_and_ci
 from bodyx_eval.report.io import save_figure, write_csv, write_text
+from bodyx_eval.report.tables import attribute_params_note
 
 UNSUPERVISED = "paper"
 METHOD_COLOURS = {"dense": "#1f77b4", "dense-per-row": "#17becf", "centre": "#7f7f7f"}
@@ -94,8 +95,9 @@ def dense_markdown(result: DenseResult) -> str:
     lines = [
         "# Dense body image: every patch of every frame, scored per pixel",
         "",
-        f"{n} dataset(s) ({', '.join(result.datasets)}), scene `{scene}`; patches {s.table.patch}×{s.table.patch} px every "
-        f"{s.table.stride} px, keyed by (posture cell, patch); normalization `{s.normalization}`; classifiers fitted on at "
+        f"{n} dataset(s) ({', '.join(result.datasets)}), scene `{scene}`{attribute_params_note(s.table)}; "
+        f"patches {s.table.patch}×{s.table.patch} px every {s.table.stride} px, keyed by (posture cell, patch); "
+        f"normalization `{s.normalization}`; classifiers fitted on at "
         f"most {s.max_fit} rows each (estimator parameters set: "
         f"{', '.join(f'{k} {v}' for k, v in s.classifier_params.items()) or 'none'}); the centre-only baseline judges "
         f"one {s.centre}×{s.centre} region per cell.",

@@ -18,6 +18,7 @@ from bodyx_eval.classifiers._mixture import SEPARATION_BIC, SEPARATION_STABILITY
 from bodyx_eval.groundtruth import PURE_BODY, PURE_WORLD, pure_cells
 from bodyx_eval.metrics import METRICS, cell_metrics, mean_and_ci, texture_of_cells
 from bodyx_eval.report.io import write_csv, write_text
+from bodyx_eval.table_settings import TableSettings
 
 HEADERS = {
     "recall_fine": "fine recall", "recall_coarse": "coarse recall", "precision": "precision",
@@ -197,6 +198,12 @@ def decomposition_table(result: AblationResult, tables: Sequence[CellTable]) -> 
                       "pure world cells"], rows)]
 
 
+def attribute_params_note(table: TableSettings) -> str:
+    """The attributes' parameters a run set, as one more clause of a report's first
+    paragraph ("" when none: a run with the defaults reads as before)."""
+    return f"; attribute parameters `{json.dumps(table.attribute_params)}`" if table.attribute_params else ""
+
+
 def markdown(result: AblationResult, tables: Sequence[CellTable], figures: dict[str, list[Path]],
              out: Path, summary: Sequence[Path] = ()) -> str:
     lookup = _Lookup(result)
@@ -209,7 +216,7 @@ def markdown(result: AblationResult, tables: Sequence[CellTable], figures: dict[
         f"# Ablation: {out.name}",
         "",
         (f"Scenes: {', '.join(f'`{sc}` (n = {_n(result, sc)} datasets)' for sc in scenes)}; the claims are "
-         f"judged on `{ref}`. Attributes {', '.join(s.table.attributes)}; "
+         f"judged on `{ref}`. Attributes {', '.join(s.table.attributes)}{attribute_params_note(s.table)}; "
          f"quantizer `{json.dumps(s.table.quantizer)}`; "
          f"failure policies {', '.join(f'`{p}`' for p in s.failure_policies)} (`exclude`: fewer than "
          f"{s.min_valid} valid visits = no value, such cells are not judged body); normalizations "
