@@ -5,7 +5,7 @@ part: decoding frames, stereo matching); each subset is a choice of columns of i
 since each attribute is normalized on its own, and each failure policy and
 normalization is derived from the table's statistics without another pass. Tables are
 built in a process pool (one dataset per worker) and cached as .npz under the output
-directory, keyed by `cell_table_key` (the shards' sha256, the resolved config, the build
+directory, keyed by `cell_table_key` (the shards' sha256, the resolved config, the table
 settings and the evaluation code), so an interrupted run resumes where it stopped and a
 rerun with other classifiers recomputes nothing. Evaluating on a table is cheap and runs
 in the same worker right after the table is ready. Workers report frames read through a

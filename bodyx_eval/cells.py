@@ -15,8 +15,9 @@ of the variance. Every failure policy and normalization (bodyx_eval.variance) is
 from them without another pass, and z for a subset of attributes is a subset of z's
 columns, because each attribute is normalized on its own.
 
-A table is identified by `cell_table_key`: the shards' sha256, the resolved generator
-config, the build settings and `evaluation_code_version()` (a hash of the code that
+A table is a function of the data and of its settings (bodyx_eval.table_settings), and
+is identified by `cell_table_key`: the shards' sha256, the resolved generator config,
+every field of the settings and `evaluation_code_version()` (a hash of the code that
 computes a table), so a resumed dataset keeps its cache while a changed attribute, quantizer
 or ground truth never reuses a stale one.
 """
