@@ -240,6 +240,8 @@ def load_toml(path: Path) -> dict[str, Any]:
         raise ConfigError(f"config file '{path}': not UTF-8 text; expected a TOML file") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"config file '{path}': not valid TOML ({exc})") from None
+    except ValueError as exc:   # a path no file can have, e.g. with a NUL byte
+        raise ConfigError(f"config file {str(path)!r}: not a usable path ({exc})") from None
 
 
 def build_config(

@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 
 from conftest import ROOT, run_generate
+from generate.config import ConfigError, load_toml
 
 
 def shard_hashes(root: Path) -> dict[str, str]:
@@ -193,3 +194,9 @@ def test_moving_arm_and_static_world(tmp_path):
     poses = [pq.read_table(out / "frames" / f"episode-{e:06d}.parquet", columns=["base_pose"])["base_pose"]
              .to_pylist()[0] for e in (0, 1)]
     assert poses[0] == poses[1]
+
+
+def test_a_config_path_no_file_can_have_is_one_line():
+    """A NUL byte in `--config` (found by the fuzz test; argv cannot carry one, an API call can)."""
+    with pytest.raises(ConfigError, match="not a usable path"):
+        load_toml(Path("a\x00b.toml"))
