@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
 from bodyx_eval.ablation import (
     DEFAULT_ATTRIBUTES,
@@ -25,12 +24,9 @@ from bodyx_eval.variance import DEFAULT_MIN_VALID, FAILURE_POLICIES, NORMALIZATI
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser(
-        "ablate", help="every attribute subset x classifier x dataset -> ablation.csv/.md, claims.md, figures",
-        description=__doc__.splitlines()[0] + " " + __doc__.splitlines()[1],
-    )
-    p.add_argument("datasets", nargs="+", metavar="DIR", help="dataset directories (e.g. one per seed)")
-    p.add_argument("--out", required=True, type=Path, help="report directory, e.g. reports/paper")
+    p = table_options.add_report_command(
+        subparsers, "ablate", "every attribute subset x classifier x dataset -> ablation.csv/.md, claims.md, figures",
+        __doc__, "reports/paper")
     p.add_argument("--attributes", nargs="+", default=list(DEFAULT_ATTRIBUTES), metavar="NAME",
                    help=f"attributes to combine (default: the paper's four and match_failure: "
                         f"{' '.join(DEFAULT_ATTRIBUTES)}); valid: {', '.join(sorted(ATTRIBUTES))}")

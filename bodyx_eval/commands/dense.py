@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
 from bodyx_eval.ablation import dataset_dirs_and_labels
 from bodyx_eval.attributes import PAPER_ATTRIBUTES
@@ -17,12 +16,9 @@ from bodyx_eval.variance import FAILURE_POLICIES, NORMALIZATIONS
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser(
-        "dense", help="dense body image: classify every patch, score masks by IoU -> dense.csv/.md, figures",
-        description=__doc__.splitlines()[0] + " " + __doc__.splitlines()[1],
-    )
-    p.add_argument("datasets", nargs="+", metavar="DIR", help="dataset directories (e.g. one per seed)")
-    p.add_argument("--out", required=True, type=Path, help="report directory, e.g. reports/paper/dense")
+    p = table_options.add_report_command(
+        subparsers, "dense", "dense body image: classify every patch, score masks by IoU -> dense.csv/.md, figures",
+        __doc__, "reports/paper/dense")
     p.add_argument("--patch", type=int, default=8, metavar="PX", help="patch side (default 8, the paper's centre)")
     p.add_argument("--stride", type=int, default=8, metavar="PX", help="patch spacing (default 8: tiles)")
     p.add_argument("--classifiers", nargs="+", default=list(DENSE_CLASSIFIERS), metavar="NAME",

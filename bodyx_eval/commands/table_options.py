@@ -1,14 +1,25 @@
-"""The command-line options that decide a table, shared by `ablate` and `dense`: the
-posture quantizer and the attributes' parameters, each a JSON value on one argument.
+"""The command-line options shared by `ablate` and `dense`: the datasets and the report
+directory, and what decides a table: the posture quantizer and the attributes'
+parameters, each a JSON value on one argument.
 Parsed in `run` rather than by argparse's `type=`, so a bad value is the CLI's one
 error line (exit 2) like every other input error, not argparse's usage dump."""
 from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
 from typing import Any
 
 from bodyx_eval.errors import BodyxError
+
+
+def add_report_command(subparsers: argparse._SubParsersAction, name: str, summary: str, doc: str,
+                       out_example: str) -> argparse.ArgumentParser:
+    """A subcommand that reads dataset directories and writes one report directory."""
+    p = subparsers.add_parser(name, help=summary, description=" ".join(doc.splitlines()[:2]))
+    p.add_argument("datasets", nargs="+", metavar="DIR", help="dataset directories (e.g. one per seed)")
+    p.add_argument("--out", required=True, type=Path, help=f"report directory, e.g. {out_example}")
+    return p
 
 
 def register(p: argparse.ArgumentParser, quantizer_help: str) -> None:
