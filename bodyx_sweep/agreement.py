@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -56,10 +57,9 @@ def compare(points: pd.DataFrame, axis: str, a: str, b: str) -> pd.DataFrame:
 def verdict_table(spec_path: Path, rows: pd.DataFrame, axis: str, a: str, b: str) -> pd.DataFrame:
     """The claims' verdicts of the two points side by side, one row per (version, claim, policy)."""
     spec = load_spec(spec_path)
-    by_value = {}
-    for pr in point_results(spec, rows):
-        value = dict(pr.point.values)[axis]
-        by_value[str(value)] = pr.verdicts
+    by_value: dict[str, dict] = {}
+    for pr in point_results(spec, rows):   # one point per value x evaluator choice (e.g. failure policy)
+        by_value.setdefault(str(dict(pr.point.values)[axis]), {}).update(pr.verdicts)
     if a not in by_value or b not in by_value:
         raise BodyxError(f"{spec_path}: the sweep has no scored point with {axis} = {a} and one with {b}")
     return pd.DataFrame([{"version": k[0], "claim": k[1], "failure_policy": k[2], a: by_value[a][k],
@@ -74,8 +74,7 @@ def agreement_figure(comparison: pd.DataFrame, a: str, b: str) -> Figure:
         c = comparison[comparison["metric"] == metric]
         for ok, colour in ((True, "#4c72b0"), (False, "#c44e52")):
             s = c[c["overlap"] == ok]
-            ax.errorbar(s["a_mean"], s["b_mean"], xerr=[s["a_mean"] - s["a_low"], s["a_high"] - s["a_mean"]],
-                        yerr=[s["b_mean"] - s["b_low"], s["b_high"] - s["b_mean"]], fmt="o", ms=3, lw=0.8,
+            ax.errorbar(s["a_mean"], s["b_mean"], xerr=_errors(s, "a"), yerr=_errors(s, "b"), fmt="o", ms=3, lw=0.8,
                         color=colour, label="intervals overlap" if ok else "intervals apart")
         ax.plot([0, 1], [0, 1], color="grey", lw=0.8, ls="--")
         ax.set(xlim=(0, 1), ylim=(0, 1), xlabel=a, ylabel=b, title=labels[metric], aspect="equal")
@@ -104,6 +103,9 @@ def report(sweep_dir: Path, axis: str, a: str, b: str) -> bool:
         f"the two 95 % intervals over seeds overlap. n = {', '.join(map(str, n_seeds))} seeds per point.", "",
         f"**Verdict: {'they agree' if agree else 'they do not agree'}**: {int(comparison['overlap'].sum())} of "
         f"{len(comparison)} intervals overlap.", "",
+        f"How much the rule can see: the mean interval half-width is {_half_width(comparison, 'a'):.2f} at "
+        f"`{a}` and {_half_width(comparison, 'b'):.2f} at `{b}`; the largest difference of means is "
+        f"{_largest(comparison)}.", "",
         f"Claims' verdicts (information, not the rule): the same in {same} of {len(verdicts)} "
         f"(version, claim, failure policy) cells.", "",
         "![agreement](agreement.png)", "",
@@ -111,8 +113,8 @@ def report(sweep_dir: Path, axis: str, a: str, b: str) -> bool:
     if len(apart):
         lines += ["## Intervals that do not overlap", "",
                   f"| attributes | failure policy | metric | {a} | {b} |", "|---|---|---|---|---|"]
-        lines += [f"| {r.attributes} | {r.failure_policy} | {r.metric} | {_ci(r, 'a')} | {_ci(r, 'b')} |"
-                  for r in apart.itertuples()]
+        lines += [f"| {r['attributes']} | {r['failure_policy']} | {r['metric']} | {_ci(r, 'a')} | {_ci(r, 'b')} |"
+                  for _, r in apart.iterrows()]
         lines.append("")
     lines += ["## Claims' verdicts", "", f"| version | claim | failure policy | {a} | {b} |", "|---|---|---|---|---|"]
     lines += [f"| {r['version']} | {r['claim']} | {r['failure_policy']} | {r[a]} | {r[b]} |"
@@ -123,8 +125,27 @@ def report(sweep_dir: Path, axis: str, a: str, b: str) -> bool:
     return agree
 
 
-def _ci(row: object, tag: str) -> str:
-    mean, low, high = (getattr(row, f"{tag}_{k}") for k in ("mean", "low", "high"))
+def _errors(rows: pd.DataFrame, tag: str) -> list[pd.Series]:
+    """Matplotlib's (below, above) error lengths of the intervals."""
+    mean = rows[f"{tag}_mean"]
+    return [(mean - rows[f"{tag}_low"]).clip(lower=0), (rows[f"{tag}_high"] - mean).clip(lower=0)]
+
+
+def _half_width(comparison: pd.DataFrame, tag: str) -> float:
+    return float(((comparison[f"{tag}_high"] - comparison[f"{tag}_low"]) / 2).mean())
+
+
+def _largest(comparison: pd.DataFrame) -> str:
+    gap = (comparison["b_mean"] - comparison["a_mean"]).abs()
+    if gap.isna().all():
+        return "undefined"
+    r = comparison.loc[gap.idxmax()]
+    return (f"{gap.max():.2f} ({r['metric']}, attributes {r['attributes']}, failure policy {r['failure_policy']}: "
+            f"{_ci(r, 'a')} vs {_ci(r, 'b')})")
+
+
+def _ci(row: Any, tag: str) -> str:
+    mean, low, high = (row[f"{tag}_{k}"] for k in ("mean", "low", "high"))
     return "undefined" if np.isnan(mean) else f"{mean:.2f} [{low:.2f}, {high:.2f}]"
 
 

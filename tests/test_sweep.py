@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -304,5 +305,7 @@ def test_agreement_report_of_a_real_sweep(serial, tmp_path):
     apart = (table["a_high"] < table["b_low"]) | (table["b_high"] < table["a_low"])
     assert (table["overlap"] == ~apart).all() and agree == bool(table["overlap"].all())
     text = (copy / "agreement.md").read_text()
+    verdict_rows = [ln for ln in text.splitlines() if re.match(r"\| v\d+ \|", ln)]
+    assert {ln.split(" | ")[2] for ln in verdict_rows} == {"zero", "exclude"}   # every point's verdicts
     assert ("they agree" if agree else "they do not agree") in text and (copy / "agreement.png").stat().st_size
     assert main_agreement([str(copy), "--axis", "robot.gaze_jitter_px", "--a", "0", "--b", "9"]) == 2
