@@ -25,6 +25,7 @@ or ground truth never reuses a stale one.
 from __future__ import annotations
 
 import hashlib
+import inspect
 import json
 import sys
 import zipfile
@@ -36,8 +37,9 @@ from typing import Any, ClassVar
 import numpy as np
 from tqdm import tqdm
 
+import bodyx
 from bodyx.files import atomic_path
-from bodyx_eval.attributes import Attribute, CentreRegion
+from bodyx_eval.attributes import ATTRIBUTES, Attribute, CentreRegion
 from bodyx_eval.dataset import Dataset
 from bodyx_eval.errors import BodyxError
 from bodyx_eval.groundtruth import GroundTruthAccumulator
@@ -52,6 +54,8 @@ from bodyx_eval.variance import (
 )
 
 TABLE_FORMAT = "bodyx.celltable/2"
+PACKAGE = Path(__file__).resolve().parent
+CORE = Path(bodyx.__file__).resolve().parent
 # The code that decides a table's contents (paths relative to the package): changing any
 # of it changes evaluation_code_version() and so every cache key.
 TABLE_CODE = ("attributes", "cells.py", "table_settings.py", "variance.py", "groundtruth.py", "quantizer.py",
@@ -459,15 +463,15 @@ class PostureCells:
 
 def evaluation_code_version() -> str:
     """sha256 (16 hex digits) of the source of every module that decides what a cell table
-    holds (TABLE_CODE): attributes, quantizer, ground truth, the pass, the readers. A
-    package version number would not change when an attribute does; this does."""
-    return code_version(TABLE_CODE)
+    holds (TABLE_CODE): attributes, quantizer, ground truth, the pass, the readers, and the
+    shared core they rest on (`bodyx/`: the contract, the registry that records parameters).
+    A package version number would not change when an attribute does; this does."""
+    return code_version(TABLE_CODE, prefix=code_version((".",), root=CORE))
 
 
-def code_version(names: Sequence[str], prefix: str = "") -> str:
-    """sha256 (16 hex digits) of `prefix` and the source of the package's modules and
-    sub-packages `names` (paths relative to the package), in a fixed order."""
-    root = Path(__file__).resolve().parent
+def code_version(names: Sequence[str], prefix: str = "", root: Path = PACKAGE) -> str:
+    """sha256 (16 hex digits) of `prefix` and the source of the modules and sub-packages
+    `names` (paths relative to `root`, by default this package), in a fixed order."""
     files = sorted(f for name in names
                    for f in ((root / name).rglob("*.py") if (root / name).is_dir() else [root / name]))
     digest = hashlib.sha256(prefix.encode())
@@ -476,12 +480,24 @@ def code_version(names: Sequence[str], prefix: str = "") -> str:
     return digest.hexdigest()[:16]
 
 
+def plugin_code_version(settings: TableSettings) -> str:
+    """sha256 (16 hex digits) of the source files of the table's attributes and quantizer
+    that live outside this package (out-of-tree plugins): their code decides the table as
+    much as TABLE_CODE does, so a changed plugin must not reuse a cached table."""
+    classes = [ATTRIBUTES.get(name) for name in settings.attributes] + [type(get_quantizer(settings.quantizer))]
+    files = sorted({Path(inspect.getfile(c)).resolve() for c in classes} - set(PACKAGE.rglob("*.py")))
+    digest = hashlib.sha256()
+    for f in files:
+        digest.update(f.as_posix().encode() + b"\0" + f.read_bytes() + b"\0")
+    return digest.hexdigest()[:16]
+
+
 def cell_table_key(manifest: dict[str, Any], shard_formats: Sequence[str], settings: TableSettings) -> str:
     """The identity of a table (16 hex digits): the data (every shard's path and sha256,
     the resolved generator config and seed), the shard formats read, the settings (every
     field: `asdict`, so a field added later is covered without more code; the two kinds
     have different fields, so a centre and a dense table never share a key) and the
-    evaluation code. Nothing that varies between two runs over the same data enters it
+    evaluation code, a plugin's included. Nothing that varies between two runs over the same data enters it
     (not the manifest's wall-clock totals), so a dataset finished with --resume keeps its
     cache."""
     ident = {
@@ -489,7 +505,7 @@ def cell_table_key(manifest: dict[str, Any], shard_formats: Sequence[str], setti
                          if str(s.get("format", "parquet")) in set(shard_formats)),
         "config": manifest.get("config"), "seed": manifest.get("seed"),
         "shard_formats": sorted(shard_formats), "build": asdict(settings),
-        "format": TABLE_FORMAT, "code": evaluation_code_version(),
+        "format": TABLE_FORMAT, "code": evaluation_code_version(), "plugins": plugin_code_version(settings),
     }
     return hashlib.sha256(json.dumps(ident, sort_keys=True, default=str).encode()).hexdigest()[:16]
 

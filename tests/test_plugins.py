@@ -1,7 +1,8 @@
 """Out-of-tree plugins for real: a tiny distribution declaring an attribute and a
 classifier as entry points is built and installed with pip, and `bodyx-eval ablate`
 (a subprocess that sees it only through its site directory) evaluates them by name like
-built-ins; a plugin that cannot be imported is one line naming it and its distribution."""
+built-ins, and an edited plugin gets new tables; a plugin that cannot be imported is one
+line naming it and its distribution."""
 from __future__ import annotations
 
 import json
@@ -95,10 +96,10 @@ def test_an_installed_plugins_attribute_and_classifier_are_evaluated_by_name(tin
                                           "bodyx.classifiers": {"tiny-below-mean": "tinyplug:BELOW_MEAN"}},
                    PLUGIN)
     out = tmp_path / "report"
-    proc = bodyx_eval(site, "ablate", str(tiny_dataset), "--out", str(out), "--quantizer", TINY_GRID,
-                      "--attributes", "tiny_brightness", "luminance", "--classifiers", "paper", "tiny-below-mean",
-                      "--failure-policy", "zero", "--normalization", "minmax", "--figures", "none",
-                      "--workers", "1")
+    args = ["ablate", str(tiny_dataset), "--out", str(out), "--quantizer", TINY_GRID,
+            "--attributes", "tiny_brightness", "luminance", "--classifiers", "paper", "tiny-below-mean",
+            "--failure-policy", "zero", "--normalization", "minmax", "--figures", "none", "--workers", "1"]
+    proc = bodyx_eval(site, *args)
     assert proc.returncode == 0, proc.stderr[-3000:]
     frame = pd.read_csv(out / "ablation.csv")
     plugin_rows = frame[frame["classifier"] == "tiny-below-mean"]
@@ -108,6 +109,13 @@ def test_an_installed_plugins_attribute_and_classifier_are_evaluated_by_name(tin
     run = json.loads((out / "run.json").read_text())
     table = CellTable.load(out / run["datasets"][0]["table"])
     assert table.params["attribute_params"]["tiny_brightness"] == {"gain": 1.0}   # read back from __init__
+
+    # the plugin's code is part of its tables' identity: an edited plugin is not served a stale cache
+    source = site / "tinyplug" / "__init__.py"
+    source.write_text(source.read_text().replace("self.gain * grey", "2 * self.gain * grey"))
+    assert bodyx_eval(site, *args).returncode == 0   # the same run, the same settings
+    again = json.loads((out / "run.json").read_text())["datasets"][0]["table"]
+    assert again != run["datasets"][0]["table"] and (out / again).is_file()
 
 
 def test_a_plugin_that_cannot_be_imported_is_one_line_naming_it_and_its_distribution(tiny_dataset, tmp_path):
