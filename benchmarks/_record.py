@@ -2,7 +2,7 @@
 
 The README quotes only numbers that a committed file holds, so each record says how it was
 made (the command line, when, on how many CPUs) beside what it measured, and is written
-atomically (a temp file, then os.replace): a benchmark killed while writing leaves the
+atomically (bodyx.files.atomic_path): a benchmark killed while writing leaves the
 previous record, never half of one.
 """
 from __future__ import annotations
@@ -15,6 +15,9 @@ from pathlib import Path
 from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+from bodyx.files import atomic_path  # noqa: E402
+
 BENCH = ROOT / "reports" / "bench"
 
 
@@ -42,9 +45,7 @@ def write_record(out: Path, results: dict[str, Any]) -> Path:
         "utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
         "nproc": nproc(),
     }
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(out.name + ".tmp")
-    tmp.write_text(json.dumps(record, indent=2) + "\n")
-    os.replace(tmp, out)
+    with atomic_path(out) as tmp:
+        tmp.write_text(json.dumps(record, indent=2) + "\n")
     print(f"  wrote {relative(out)}")
     return out

@@ -7,7 +7,10 @@
    pass (`build_cell_table`, the paper's four attributes at the centre region) against
    the dense pass (`build_dense_table`: the same attributes on every 8x8 patch, one
    stereo match of the whole image per frame). Alternated twice, the best of each kept
-   (the machine is shared). Target: dense <= 3x the centre pass.
+   (the machine is shared). Target: dense <= 3x the centre pass. Measured for each
+   matcher the disparity attribute offers (SGBM, the default, and OpenCV's block
+   matcher BM), both passes with the same one: the whole-image match is the part of
+   the dense pass the centre pass, matching a small region, does not pay.
 2. Memory: the dense pass on the first N and the first 2N frames, each in a fresh
    process: peak resident memory (sampled every 2 ms) and the Python/numpy heap peak
    (tracemalloc, a separate run). The pass streams: memory grows with posture cells x
@@ -37,14 +40,16 @@ from bodyx_eval.table_settings import CellTableSettings, DenseTableSettings  # n
 from _record import default_out, relative, write_record  # noqa: E402
 
 PAPER = ["disparity", "luminance", "chroma", "edge"]
+MATCHERS = ("sgbm", "bm")   # the disparity attribute's `matcher` choices
 # the builder and its kind of settings: each pass on the paper's four, every cell kept
 PASSES = {"centre": (build_cell_table, CellTableSettings), "dense": (build_dense_table, DenseTableSettings)}
 
 
-def timed(kind: str, ds: Dataset, frames: int) -> float:
+def timed(kind: str, ds: Dataset, frames: int, matcher: str = "sgbm") -> float:
     build, settings = PASSES[kind]
     start = time.perf_counter()
-    build(ds, settings(PAPER, max_frames=frames, min_visits=1), progress=False)
+    build(ds, settings(PAPER, {"disparity": {"matcher": matcher}}, max_frames=frames, min_visits=1),
+          progress=False)
     return time.perf_counter() - start
 
 
@@ -52,10 +57,9 @@ def dense_pass(ds: Dataset, frames: int) -> DenseTable:
     return build_dense_table(ds, DenseTableSettings(PAPER, max_frames=frames, min_visits=1), progress=False)
 
 
-def stereo_alone(ds: Dataset, frames: int) -> float:
-    """Seconds per frame of the whole-image SGBM match alone (images decoded beforehand):
-    the part of the dense pass the centre pass, matching a small region, does not pay."""
-    matcher = get_attribute("disparity")
+def stereo_alone(ds: Dataset, frames: int, matcher: str = "sgbm") -> float:
+    """Seconds per frame of the whole-image match alone (images decoded beforehand)."""
+    matcher = get_attribute("disparity", matcher=matcher)
     width, height = int(ds.cameras["width"]), int(ds.cameras["height"])
     matcher.prepare(ds.cameras, CentreRegion.centred(width, height, 8))
     decoded = list(ds.iter_frames(["left_rgb", "right_rgb"], max_frames=min(frames, 200)))
@@ -121,17 +125,21 @@ def main() -> None:
         raise SystemExit(f"{args.dataset}: {ds.n_frames} frames; the memory part needs 2 x {frames}")
     print(f"dense vs centre pass on {args.dataset} ({ds.cameras['width']}x{ds.cameras['height']}, {frames} frames)")
     timed("centre", ds, 16)   # warm the file cache and first-use imports
-    centre, dense = [], []
-    for _ in range(2):
-        centre.append(timed("centre", ds, frames))
-        dense.append(timed("dense", ds, frames))
-    ratio = min(dense) / min(centre)
-    print(f"  centre-only pass: {frames / min(centre):7.1f} frames/s (runs: {', '.join(f'{x:.1f} s' for x in centre)})")
-    print(f"  dense pass:       {frames / min(dense):7.1f} frames/s (runs: {', '.join(f'{x:.1f} s' for x in dense)})")
-    print(f"  ratio dense / centre: {ratio:.2f} (target <= 3)")
-    sgbm = min(stereo_alone(ds, frames) for _ in range(2))
-    print(f"  of which the whole-image SGBM match alone: {1000 * sgbm:.1f} ms/frame = "
-          f"{sgbm * frames / min(centre):.2f} x the whole centre pass")
+    throughput = {}
+    for matcher in MATCHERS:
+        centre, dense = [], []
+        for _ in range(2):
+            centre.append(timed("centre", ds, frames, matcher))
+            dense.append(timed("dense", ds, frames, matcher))
+        match = min(stereo_alone(ds, frames, matcher) for _ in range(2))
+        throughput[matcher] = {"centre_s": centre, "dense_s": dense, "ratio_dense_centre": min(dense) / min(centre),
+                               "match_ms_per_frame": 1000 * match,
+                               "match_over_centre_pass": match * frames / min(centre)}
+        print(f"  {matcher}: centre-only pass {frames / min(centre):6.1f} frames/s, dense pass "
+              f"{frames / min(dense):6.1f} frames/s (runs: centre {', '.join(f'{x:.1f}' for x in centre)} s, "
+              f"dense {', '.join(f'{x:.1f}' for x in dense)} s)")
+        print(f"  {matcher}: ratio dense / centre {min(dense) / min(centre):.2f} (target <= 3); the whole-image "
+              f"match alone {1000 * match:.1f} ms/frame = {match * frames / min(centre):.2f} x the whole centre pass")
     mib = 2.0**20
     memory = {}
     for label, n in (("N", frames), ("2N", 2 * frames)):
@@ -144,9 +152,8 @@ def main() -> None:
     live = memory["2N"]["python_peak"] / memory["N"]["python_peak"]
     print(f"  frames x2 -> peak RSS x{growth:.3f}, Python/numpy peak x{live:.3f} (target < 1.2)")
     write_record(args.out, {
-        "dataset": relative(args.dataset), "frames": frames, "centre_s": centre, "dense_s": dense,
-        "ratio_dense_centre": ratio, "sgbm_ms_per_frame": 1000 * sgbm,
-        "sgbm_over_centre_pass": sgbm * frames / min(centre), "memory": memory,
+        "dataset": relative(args.dataset), "frames": frames, "throughput": throughput,
+        "ratio_dense_centre": throughput["sgbm"]["ratio_dense_centre"], "memory": memory,
         "peak_rss_growth_2x": growth, "python_peak_growth_2x": live})
 
 
