@@ -37,7 +37,15 @@ from sklearn.exceptions import ConvergenceWarning
 
 import bodyx_eval
 from bodyx_eval.attributes import PAPER_ATTRIBUTES
-from bodyx_eval.cells import CellTable, build_cell_table, cell_table_key, code_version, evaluation_code_version
+from bodyx_eval.cells import (
+    CellTable,
+    build_cell_table,
+    cell_table_key,
+    code_version,
+    evaluation_code_version,
+    out_of_tree_sources,
+    sources_digest,
+)
 from bodyx_eval.classifiers import classifier_names, get_classifier
 from bodyx_eval.classifiers._base import DegenerateInputWarning
 from bodyx_eval.classifiers.protocol import CellScores, score_cells
@@ -414,11 +422,22 @@ def dataset_dirs_and_labels(dataset_dirs: Sequence[str | Path], command: str) ->
 SCORING_CODE = ("ablation.py", "classifiers", "metrics.py", "groundtruth.py", "dense/evaluate.py", "dense/masks.py")
 
 
-def scoring_code_version() -> str:
+def scoring_code_version(classifiers: Sequence[str] = ()) -> str:
     """sha256 (16 hex digits) of what turns a cell table into rows: the table code
-    (`evaluation_code_version`) and the classifiers, metrics and this module. A cached
-    row set (a sweep's score task) is reused only under the same code."""
-    return code_version(SCORING_CODE, prefix=evaluation_code_version())
+    (`evaluation_code_version`), the classifiers, metrics and this module, and the source of
+    any of `classifiers` that is an out-of-tree plugin (its factory and its estimator's
+    class). A cached row set (a sweep's score task, a dense run's rows) is reused only under
+    the same code, so an edited plugin classifier is scored again. With built-ins only the
+    version is the in-package one alone."""
+    plugins = out_of_tree_sources([o for name in classifiers if name in classifier_names()
+                                   for o in _classifier_code(name)])
+    return code_version(SCORING_CODE, prefix=evaluation_code_version() + (sources_digest(plugins) if plugins else ""))
+
+
+def _classifier_code(name: str) -> tuple[Any, Any]:
+    """What decides a classifier: its spec's factory and the class of what it builds."""
+    spec = get_classifier(name)
+    return spec.factory, type(spec.factory(0))
 
 
 def settings_record(result: AblationResult, out: Path) -> dict[str, Any]:

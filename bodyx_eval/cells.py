@@ -480,16 +480,27 @@ def code_version(names: Sequence[str], prefix: str = "", root: Path = PACKAGE) -
     return digest.hexdigest()[:16]
 
 
+def out_of_tree_sources(objects: Sequence[Any]) -> list[Path]:
+    """The source files of `objects` (classes, functions) that live outside this package:
+    out-of-tree plugins, whose code the in-package versions (TABLE_CODE, SCORING_CODE) do
+    not cover."""
+    return sorted({Path(inspect.getfile(o)).resolve() for o in objects} - set(PACKAGE.rglob("*.py")))
+
+
+def sources_digest(files: Sequence[Path]) -> str:
+    """sha256 (16 hex digits) of the files' paths and contents, in the order given."""
+    digest = hashlib.sha256()
+    for f in files:
+        digest.update(f.as_posix().encode() + b"\0" + f.read_bytes() + b"\0")
+    return digest.hexdigest()[:16]
+
+
 def plugin_code_version(settings: TableSettings) -> str:
     """sha256 (16 hex digits) of the source files of the table's attributes and quantizer
     that live outside this package (out-of-tree plugins): their code decides the table as
     much as TABLE_CODE does, so a changed plugin must not reuse a cached table."""
     classes = [ATTRIBUTES.get(name) for name in settings.attributes] + [type(get_quantizer(settings.quantizer))]
-    files = sorted({Path(inspect.getfile(c)).resolve() for c in classes} - set(PACKAGE.rglob("*.py")))
-    digest = hashlib.sha256()
-    for f in files:
-        digest.update(f.as_posix().encode() + b"\0" + f.read_bytes() + b"\0")
-    return digest.hexdigest()[:16]
+    return sources_digest(out_of_tree_sources(classes))
 
 
 def cell_table_key(manifest: dict[str, Any], shard_formats: Sequence[str], settings: TableSettings) -> str:

@@ -74,7 +74,7 @@ def build_table(dataset: str, settings: AblationSettings, store: str) -> TableRe
 
 
 def score_key(table: TableRef, settings: AblationSettings) -> str:
-    ident = {"table": table.key, "settings": asdict(settings), "code": scoring_code_version()}
+    ident = {"table": table.key, "settings": asdict(settings), "code": scoring_code_version(settings.classifiers)}
     return hashlib.sha256(json.dumps(ident, sort_keys=True, default=str).encode()).hexdigest()[:20]
 
 

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import pandas as pd
 
+from bodyx_eval.ablation import scoring_code_version
 from bodyx_eval.cells import CellTable
 from conftest import ROOT
 
@@ -116,6 +117,36 @@ def test_an_installed_plugins_attribute_and_classifier_are_evaluated_by_name(tin
     assert bodyx_eval(site, *args).returncode == 0   # the same run, the same settings
     again = json.loads((out / "run.json").read_text())["datasets"][0]["table"]
     assert again != run["datasets"][0]["table"] and (out / again).is_file()
+
+
+def test_an_edited_plugin_classifier_is_scored_again_over_the_cached_tables(tiny_dataset, tmp_path):
+    """A dense run caches its scored rows under the code that scored them; a plugin
+    classifier's code is part of that code, so editing it rescores (new rows) while the
+    tables, which it does not touch, are reused."""
+    site = install(tmp_path, "clfplug", {"bodyx.classifiers": {"tiny-below-mean": "clfplug:BELOW_MEAN"}},
+                   PLUGIN)
+    out = tmp_path / "dense"
+    args = ["dense", str(tiny_dataset), "--out", str(out), "--quantizer", '{"name": "grid", "bins": 3}',
+            "--classifiers", "paper", "tiny-below-mean", "--workers", "1", "--no-figures"]
+    proc = bodyx_eval(site, *args)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    cache = out / "cache"
+    def table_files() -> list[str]:   # the centre and dense tables (a 3-D body follows its rows)
+        return sorted(p.name for p in cache.glob("*.npz") if not p.name.endswith(".body3d.npz"))
+
+    tables = table_files()
+    rows = sorted(p.name for p in cache.glob("*.rows.parquet"))
+    assert len(rows) == 1 and any(t.endswith(".dense.npz") for t in tables)
+
+    source = site / "clfplug" / "__init__.py"
+    source.write_text(source.read_text().replace("return self.threshold_ - X.mean(axis=1)",
+                                                 "return 2 * (self.threshold_ - X.mean(axis=1))"))
+    proc = bodyx_eval(site, *args)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    again = sorted(p.name for p in cache.glob("*.rows.parquet"))
+    assert len(again) == 2 and rows[0] in again   # scored again under a new key
+    assert table_files() == tables   # the tables were reused
+    assert scoring_code_version(("paper", "chance")) == scoring_code_version()   # built-ins add nothing
 
 
 def test_a_plugin_that_cannot_be_imported_is_one_line_naming_it_and_its_distribution(tiny_dataset, tmp_path):
