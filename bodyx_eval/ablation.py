@@ -429,8 +429,7 @@ def scoring_code_version(classifiers: Sequence[str] = ()) -> str:
     class). A cached row set (a sweep's score task, a dense run's rows) is reused only under
     the same code, so an edited plugin classifier is scored again. With built-ins only the
     version is the in-package one alone."""
-    plugins = out_of_tree_sources([o for name in classifiers if name in classifier_names()
-                                   for o in _classifier_code(name)])
+    plugins = out_of_tree_sources([o for name in classifiers for o in _classifier_code(name)])
     return code_version(SCORING_CODE, prefix=evaluation_code_version() + (sources_digest(plugins) if plugins else ""))
 
 

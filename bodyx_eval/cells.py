@@ -484,7 +484,8 @@ def out_of_tree_sources(objects: Sequence[Any]) -> list[Path]:
     """The source files of `objects` (classes, functions) that live outside this package:
     out-of-tree plugins, whose code the in-package versions (TABLE_CODE, SCORING_CODE) do
     not cover."""
-    return sorted({Path(inspect.getfile(o)).resolve() for o in objects} - set(PACKAGE.rglob("*.py")))
+    files = {Path(inspect.getfile(o)).resolve() for o in objects}
+    return sorted(files - set(PACKAGE.rglob("*.py"))) if files else []
 
 
 def sources_digest(files: Sequence[Path]) -> str:
@@ -508,9 +509,9 @@ def cell_table_key(manifest: dict[str, Any], shard_formats: Sequence[str], setti
     the resolved generator config and seed), the shard formats read, the settings (every
     field: `asdict`, so a field added later is covered without more code; the two kinds
     have different fields, so a centre and a dense table never share a key) and the
-    evaluation code, a plugin's included. Nothing that varies between two runs over the same data enters it
-    (not the manifest's wall-clock totals), so a dataset finished with --resume keeps its
-    cache."""
+    evaluation code, a plugin's included. Nothing that varies between two runs over the
+    same data enters it (not the manifest's wall-clock totals), so a dataset finished with
+    --resume keeps its cache."""
     ident = {
         "shards": sorted((str(s["path"]), str(s["sha256"])) for s in manifest["shards"]
                          if str(s.get("format", "parquet")) in set(shard_formats)),

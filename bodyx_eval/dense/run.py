@@ -74,7 +74,8 @@ def plan_dense(dataset_dir: Path, out: Path, settings: DenseSettings) -> DensePl
     centre = plan_table(dataset_dir, out, centre_settings(settings))
     ds = Dataset.open(dataset_dir, verify_checksums=False)
     key = cell_table_key(ds.manifest, centre.shard_formats, settings.table)
-    ident = {"dense": key, "centre": centre.key, "settings": asdict(settings), "code": scoring_code_version(settings.classifiers)}
+    ident = {"dense": key, "centre": centre.key, "settings": asdict(settings),
+             "code": scoring_code_version(settings.classifiers)}
     rows = hashlib.sha256(json.dumps(ident, sort_keys=True, default=str).encode()).hexdigest()[:16]
     body = hashlib.sha256((rows + code_version(["dense/body3d.py"])).encode()).hexdigest()[:16]
     label = dataset_label(dataset_dir)
