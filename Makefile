@@ -59,11 +59,13 @@ reference: setup
 
 # The regime reports (README, "Where each claim holds"); resumable, datasets shared through
 # the content-addressed store datasets/store.
-SWEEPS ?= world-change sample-efficiency gaze-jitter coarse-block fine-element
+SWEEPS ?= resolution world-change sample-efficiency sample-efficiency-48 gaze-jitter coarse-block fine-element
 sweeps: setup
 	@for s in $(SWEEPS); do \
-	  $(VENV)/bin/bodyx-sweep sweeps/$$s.toml --out reports/sweeps/$$s || exit $$?; \
+	  $(VENV)/bin/bodyx-sweep sweeps/$$s.toml --out reports/sweeps/$$s && \
+	  $(PY) -m bodyx_sweep.variance_split sweeps/$$s.toml --out reports/sweeps/$$s --quiet || exit $$?; \
 	done
+	$(PY) -m bodyx_sweep.agreement reports/sweeps/resolution
 
 test: setup
 	$(PY) -m pytest -q -m "not slow"

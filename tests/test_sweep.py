@@ -24,6 +24,8 @@ from bodyx_sweep.cli import main as sweep_main
 from bodyx_sweep.runner import plan_sweep
 from bodyx_sweep.spec import SpecError, load_spec, parse_spec
 from bodyx_sweep.store import adopt, dataset_key, is_complete
+from bodyx_sweep.variance_split import main as main_split
+from bodyx_sweep.variance_split import source
 from tests.conftest import ROOT, run_generate
 
 SPEC = """
@@ -309,3 +311,28 @@ def test_agreement_report_of_a_real_sweep(serial, tmp_path):
     assert {ln.split(" | ")[2] for ln in verdict_rows} == {"zero", "exclude"}   # every point's verdicts
     assert ("they agree" if agree else "they do not agree") in text and (copy / "agreement.png").stat().st_size
     assert main_agreement([str(copy), "--axis", "robot.gaze_jitter_px", "--a", "0", "--b", "9"]) == 2
+
+
+def test_variance_split_of_a_real_sweep(serial, spec_file, tmp_path, capsys):
+    """Without gaze jitter every visit to a lattice cell within one episode sees the same
+    image up to sensor noise, so nearly all of a cell's variance lies between episodes;
+    with jitter the gaze moves over the texture and much more lies within one."""
+    _, store = serial
+    assert main_split([str(spec_file), "--out", str(tmp_path), "--datasets", str(store), "--quiet"]) == 0
+    seeds = pd.read_csv(tmp_path / "variance-split.csv")
+    assert len(seeds) == 2 * N_SEEDS * 3                                  # jitter values x seeds x kinds
+    world = seeds[seeds["kind"] == "world"].set_index(["robot.gaze_jitter_px", "seed"])
+    assert (world["cells"] > 0).all()
+    still, moving = world.loc[0], world.loc[6]
+    assert (seeds[seeds["robot.gaze_jitter_px"] == 0]["between_share"] > 0.9).all()
+    assert (moving["within"] > 10 * still["within"]).all() and (moving["between_share"] < still["between_share"]).all()
+    text = (tmp_path / "variance-split.md").read_text()
+    assert "| 0 | 4x3 | world | 2 |" in text and (tmp_path / "figures" / "variance-split.png").stat().st_size
+    assert main_split([str(spec_file), "--out", str(tmp_path), "--datasets", str(store), "--attribute", "nope"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("variance_split: error: --attribute nope: not in the sweep's tables")
+
+
+def test_variance_source_rule():
+    assert source(0.6, 0.9) == "between episodes" and source(0.1, 0.4) == "within an episode"
+    assert source(0.4, 0.6) == "mixed" and source(float("nan"), float("nan")) == "mixed"

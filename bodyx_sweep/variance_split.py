@@ -1,0 +1,200 @@
+"""Where an attribute's observing variance comes from, at each point of a sweep.
+
+A claim's verdict says whether the invariance cue separates body from world; it does not
+say why it fails. The cell tables already split each cell's observing variance sigma^2
+into the part within one episode (the gaze moving inside the posture cell, sensor noise)
+and the part between episodes (the world changing: another room, another light, another
+exposure gain). This reads that split on the pure cells of each kind (fine part, coarse
+part, world) for every generator point and table setting of a sweep, from the tables the
+sweep cached in the dataset store (building any that are missing), so it needs no new
+rendering and no rescoring.
+
+The source of a kind's variance at a point, a rule fixed before any number was looked at:
+*between episodes* when the 95 % interval over seeds of the median between-episode share
+lies above one half, *within an episode* when it lies below one half, *mixed* otherwise
+(or with fewer than two seeds). The cue needs the body's variance small and the world's
+large; a body part whose variance lies between episodes is one the world change reaches
+(the light, the camera's per-episode exposure), one whose variance lies within an episode
+is one the gaze moves over.
+
+    python -m bodyx_sweep.variance_split sweeps/coarse-block.toml --out reports/sweeps/coarse-block
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from matplotlib.figure import Figure
+from tqdm import tqdm
+
+from bodyx_eval.cells import CellTable
+from bodyx_eval.errors import BodyxError
+from bodyx_eval.groundtruth import pure_cells
+from bodyx_eval.metrics import mean_and_ci, texture_of_cells
+from bodyx_eval.report.io import save_figure, write_csv, write_text
+from bodyx_sweep.cli import DEFAULT_STORE
+from bodyx_sweep.runner import plan_sweep
+from bodyx_sweep.spec import Point, SweepSpec, cell_value, load_spec
+from bodyx_sweep.store import dataset_path
+from bodyx_sweep.tasks import build_table
+from generate.config import RENDERERS, ConfigError
+from generate.run import resolve_renderer
+
+KINDS = ("fine", "coarse", "world")
+TABLE_AXES = ("grid_bins", "centre", "episodes")   # the evaluator axes that change a cell table
+COLOURS = {"within": "#4c72b0", "between": "#dd8452"}
+
+
+def split_of_table(table: CellTable, attribute: str) -> list[dict[str, Any]]:
+    """Per kind of pure cell: how many, and the medians over them of the within-episode
+    variance, the between-episode variance (sigma^2 - within) and the between-episode share."""
+    if attribute not in table.attributes:
+        raise BodyxError(f"--attribute {attribute}: not in the sweep's tables (they have {', '.join(table.attributes)})")
+    k = table.attributes.index(attribute)
+    texture = texture_of_cells(table.dominant_part, table.parts)
+    pure = pure_cells(table.body_share)
+    masks = {"fine": pure & table.is_body & (texture == "fine"),
+             "coarse": pure & table.is_body & (texture == "coarse"),
+             "world": pure & ~table.is_body}
+    within = table.within_variance[:, k]
+    between = np.clip(table.valid_variance[:, k] - within, 0.0, None)
+    share = table.between_share()[:, k]
+    rows = []
+    for kind in KINDS:
+        m = masks[kind] & np.isfinite(table.valid_variance[:, k])
+        rows.append({"kind": kind, "cells": int(m.sum()),
+                     **{name: float(np.nanmedian(v[m])) if m.any() else float("nan")
+                        for name, v in (("within", within), ("between", between), ("between_share", share))}})
+    return rows
+
+
+def table_axes(spec: SweepSpec) -> list[str]:
+    """The axes that change a cell table (generator axes and grid bins, centre, episodes)."""
+    return [a.name for a in spec.axes if a.kind == "generate" or a.name in TABLE_AXES]
+
+
+def per_seed(spec: SweepSpec, store: Path, renderer: str, attribute: str, progress: bool = True) -> pd.DataFrame:
+    """One row per (table point, seed, kind) over the datasets already in the store."""
+    plan = plan_sweep(spec, store, renderer, only_existing=True)
+    names = table_axes(spec)
+    seen: dict[tuple, Point] = {}
+    for point, seed in plan.scores:
+        seen.setdefault((point.generator, point.table_build, seed), point)
+    rows = []
+    for (gen, _, seed), point in tqdm(seen.items(), desc="tables", unit="table", file=sys.stderr,
+                                      disable=not progress):
+        dataset = dataset_path(store, gen.config(seed, renderer))
+        ref = build_table(str(dataset), spec.settings(point), str(store))
+        values = {k: cell_value(v) for k, v in point.values if k in names}
+        for row in split_of_table(CellTable.load(ref.path, expect_key=ref.key), attribute):
+            rows.append({**values, "seed": seed, **row})
+    if not rows:
+        raise BodyxError(f"{spec.path}: none of its datasets is in the store '{store}'; run the sweep first")
+    return pd.DataFrame(rows)
+
+
+def source(low: float, high: float) -> str:
+    """The rule of the module docstring, on the interval of the between-episode share."""
+    if np.isnan(low) or np.isnan(high):
+        return "mixed"
+    return "between episodes" if low > 0.5 else "within an episode" if high < 0.5 else "mixed"
+
+
+def aggregate(seeds: pd.DataFrame, names: list[str]) -> pd.DataFrame:
+    """Mean and 95 % t interval over seeds of each median, per table point and kind."""
+    out = []
+    for key, group in seeds.groupby([*names, "kind"], sort=False, dropna=False):
+        row = dict(zip([*names, "kind"], key if isinstance(key, tuple) else (key,)))
+        row["n"] = int(group["seed"].nunique())
+        row["cells"] = float(group["cells"].mean())
+        for metric in ("within", "between", "between_share"):
+            mean, low, high, _ = mean_and_ci(group[metric])
+            row.update({metric: mean, f"{metric}_ci_low": low, f"{metric}_ci_high": high})
+        row["source"] = source(row["between_share_ci_low"], row["between_share_ci_high"])
+        out.append(row)
+    return pd.DataFrame(out)
+
+
+def split_figure(points: pd.DataFrame, axis: str, attribute: str) -> Figure:
+    """Per kind: within- and between-episode variance vs the axis, with interval bands."""
+    fig = Figure(figsize=(12, 3.8))
+    axes = fig.subplots(1, len(KINDS), squeeze=False, sharey=True)[0]
+    labels = [str(v) for v in dict.fromkeys(points[axis])]
+    for ax, kind in zip(axes, KINDS):
+        part = points[points["kind"] == kind].set_index(points[points["kind"] == kind][axis].astype(str)).reindex(labels)
+        x = np.arange(len(labels))
+        for metric, colour in COLOURS.items():
+            ax.plot(x, part[metric], marker="o", color=colour, label=f"{metric} an episode" if metric == "within"
+                    else "between episodes")
+            ax.fill_between(x, part[f"{metric}_ci_low"].clip(lower=1e-9), part[f"{metric}_ci_high"], color=colour,
+                            alpha=0.15, linewidth=0)
+        ax.set(xticks=x, xticklabels=labels, xlabel=axis, yscale="log", title=f"pure {kind} cells" if kind != "world"
+               else "pure world cells")
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel(f"{attribute}: median variance per cell")
+    axes[0].legend(fontsize=8)
+    fig.suptitle(f"{attribute}: observing variance within one episode and between episodes (mean over seeds, 95 % interval)")
+    fig.tight_layout()
+    return fig
+
+
+def _fmt(row: pd.Series, metric: str, digits: int) -> str:
+    if np.isnan(row[f"{metric}_ci_low"]):
+        return f"{row[metric]:.{digits}f}"
+    return f"{row[metric]:.{digits}f} [{row[f'{metric}_ci_low']:.{digits}f}, {row[f'{metric}_ci_high']:.{digits}f}]"
+
+
+def report(spec: SweepSpec, seeds: pd.DataFrame, out: Path, attribute: str) -> list[Path]:
+    """variance-split.csv (per seed), variance-split.md and its figure, in the sweep's report directory."""
+    names = table_axes(spec)
+    points = aggregate(seeds, names)
+    swept = [a.name for a in spec.swept if a.name in names]
+    n = sorted(set(points["n"]))
+    lines = [f"# `{attribute}`: where its observing variance comes from", "",
+             f"Made by `python -m bodyx_sweep.variance_split {spec.path} --attribute {attribute}` from the "
+             f"sweep's cell tables (`bodyx_sweep/variance_split.py`). Per pure cell, sigma^2 splits into the part "
+             f"within one episode (gaze inside the posture cell, noise) and the part between episodes (the world "
+             f"changing); each value is the median over the pure cells of that kind, then the mean over seeds with "
+             f"its 95 % t interval; n = {', '.join(map(str, n))} seeds. Source: *between episodes* when the share's "
+             f"interval lies above 0.5, *within an episode* when below, *mixed* otherwise (fixed before the "
+             f"numbers).", ""]
+    written = [write_csv(out / "variance-split.csv", seeds)]
+    if swept:
+        written.append(save_figure(split_figure(points, swept[0], attribute), out / "figures" / "variance-split.png"))
+        lines += ["![variance split](figures/variance-split.png)", ""]
+    lines += [f"| {' | '.join(names)} | kind | n | cells | within | between | between share | source |",
+              "|" + "---|" * (len(names) + 7)]
+    for _, r in points.iterrows():
+        lines.append(f"| {' | '.join(str(r[k]) for k in names)} | {r['kind']} | {r['n']} | {r['cells']:.0f} | "
+                     f"{_fmt(r, 'within', 0)} | {_fmt(r, 'between', 0)} | {_fmt(r, 'between_share', 2)} | "
+                     f"{r['source']} |")
+    written.append(write_text(out / "variance-split.md", "\n".join(lines) + "\n"))
+    return written
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m bodyx_sweep.variance_split", description=__doc__.splitlines()[0])
+    p.add_argument("spec", type=Path, help="the sweep's spec, e.g. sweeps/coarse-block.toml")
+    p.add_argument("--out", required=True, type=Path, help="the sweep's report directory")
+    p.add_argument("--datasets", type=Path, default=DEFAULT_STORE, help=f"the dataset store (default {DEFAULT_STORE})")
+    p.add_argument("--attribute", default="luminance", help="an attribute of the sweep's tables (default luminance)")
+    p.add_argument("--renderer", choices=RENDERERS, default="auto", help="the renderer the sweep used")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    args = p.parse_args(argv)
+    try:
+        spec = load_spec(args.spec)
+        seeds = per_seed(spec, args.datasets, resolve_renderer(args.renderer), args.attribute, not args.quiet)
+        written = report(spec, seeds, args.out, args.attribute)
+    except (BodyxError, ConfigError) as exc:
+        print(f"variance_split: error: {exc}", file=sys.stderr)
+        return 2
+    print(f"variance_split: wrote {', '.join(map(str, written))}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
