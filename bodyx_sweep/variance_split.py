@@ -124,16 +124,18 @@ def split_figure(points: pd.DataFrame, axis: str, attribute: str) -> Figure:
     fig = Figure(figsize=(12, 3.8))
     axes = fig.subplots(1, len(KINDS), squeeze=False, sharey=True)[0]
     labels = [str(v) for v in dict.fromkeys(points[axis])]
+    means = points[list(COLOURS)].to_numpy(dtype=float)
+    floor = 0.1 * np.nanmin(np.where(means > 0, means, np.nan))   # a t band's negative end, on a log axis
+    top = 1.5 * np.nanmax(points[[f"{m}_ci_high" for m in COLOURS]].to_numpy(dtype=float))
     for ax, kind in zip(axes, KINDS):
         part = points[points["kind"] == kind].set_index(points[points["kind"] == kind][axis].astype(str)).reindex(labels)
         x = np.arange(len(labels))
         for metric, colour in COLOURS.items():
-            ax.plot(x, part[metric], marker="o", color=colour, label=f"{metric} an episode" if metric == "within"
-                    else "between episodes")
-            ax.fill_between(x, part[f"{metric}_ci_low"].clip(lower=1e-9), part[f"{metric}_ci_high"], color=colour,
+            ax.plot(x, part[metric], marker="o", color=colour,
+                    label="within an episode" if metric == "within" else "between episodes")
+            ax.fill_between(x, part[f"{metric}_ci_low"].clip(lower=floor), part[f"{metric}_ci_high"], color=colour,
                             alpha=0.15, linewidth=0)
-        ax.set(xticks=x, xticklabels=labels, xlabel=axis, yscale="log", title=f"pure {kind} cells" if kind != "world"
-               else "pure world cells")
+        ax.set(xticks=x, xticklabels=labels, xlabel=axis, yscale="log", ylim=(floor, top), title=f"pure {kind} cells")
         ax.grid(alpha=0.3)
     axes[0].set_ylabel(f"{attribute}: median variance per cell")
     axes[0].legend(fontsize=8)
