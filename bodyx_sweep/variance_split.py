@@ -151,7 +151,8 @@ def _fmt(row: pd.Series, metric: str, digits: int) -> str:
 
 
 def report(spec: SweepSpec, seeds: pd.DataFrame, out: Path, attribute: str) -> list[Path]:
-    """variance-split.csv (per seed), variance-split.md and its figure, in the sweep's report directory."""
+    """variance-split-ATTRIBUTE.csv (per seed), .md and its figure, in the sweep's report directory
+    (named by the attribute, so the splits of several attributes sit side by side)."""
     names = table_axes(spec)
     points = aggregate(seeds, names)
     swept = [a.name for a in spec.swept if a.name in names]
@@ -164,17 +165,18 @@ def report(spec: SweepSpec, seeds: pd.DataFrame, out: Path, attribute: str) -> l
              f"its 95 % t interval; n = {', '.join(map(str, n))} seeds. Source: *between episodes* when the share's "
              f"interval lies above 0.5, *within an episode* when below, *mixed* otherwise (fixed before the "
              f"numbers).", ""]
-    written = [write_csv(out / "variance-split.csv", seeds)]
+    name = f"variance-split-{attribute}"
+    written = [write_csv(out / f"{name}.csv", seeds)]
     if swept:
-        written.append(save_figure(split_figure(points, swept[0], attribute), out / "figures" / "variance-split.png"))
-        lines += ["![variance split](figures/variance-split.png)", ""]
+        written.append(save_figure(split_figure(points, swept[0], attribute), out / "figures" / f"{name}.png"))
+        lines += [f"![variance split](figures/{name}.png)", ""]
     lines += [f"| {' | '.join(names)} | kind | n | cells | within | between | between share | source |",
               "|" + "---|" * (len(names) + 7)]
     for _, r in points.iterrows():
         lines.append(f"| {' | '.join(str(r[k]) for k in names)} | {r['kind']} | {r['n']} | {r['cells']:.0f} | "
                      f"{_fmt(r, 'within', 0)} | {_fmt(r, 'between', 0)} | {_fmt(r, 'between_share', 2)} | "
                      f"{r['source']} |")
-    written.append(write_text(out / "variance-split.md", "\n".join(lines) + "\n"))
+    written.append(write_text(out / f"{name}.md", "\n".join(lines) + "\n"))
     return written
 
 

@@ -319,15 +319,15 @@ def test_variance_split_of_a_real_sweep(serial, spec_file, tmp_path, capsys):
     with jitter the gaze moves over the texture and much more lies within one."""
     _, store = serial
     assert main_split([str(spec_file), "--out", str(tmp_path), "--datasets", str(store), "--quiet"]) == 0
-    seeds = pd.read_csv(tmp_path / "variance-split.csv")
+    seeds = pd.read_csv(tmp_path / "variance-split-luminance.csv")
     assert len(seeds) == 2 * N_SEEDS * 3                                  # jitter values x seeds x kinds
     world = seeds[seeds["kind"] == "world"].set_index(["robot.gaze_jitter_px", "seed"])
     assert (world["cells"] > 0).all()
     still, moving = world.loc[0], world.loc[6]
     assert (seeds[seeds["robot.gaze_jitter_px"] == 0]["between_share"] > 0.9).all()
     assert (moving["within"] > 10 * still["within"]).all() and (moving["between_share"] < still["between_share"]).all()
-    text = (tmp_path / "variance-split.md").read_text()
-    assert "| 0 | 4x3 | world | 2 |" in text and (tmp_path / "figures" / "variance-split.png").stat().st_size
+    text = (tmp_path / "variance-split-luminance.md").read_text()
+    assert "| 0 | 4x3 | world | 2 |" in text and (tmp_path / "figures" / "variance-split-luminance.png").stat().st_size
     assert main_split([str(spec_file), "--out", str(tmp_path), "--datasets", str(store), "--attribute", "nope"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-1].startswith("variance_split: error: --attribute nope: not in the sweep's tables")
