@@ -51,7 +51,10 @@ COLOURS = {"within": "#4c72b0", "between": "#dd8452"}
 
 def split_of_table(table: CellTable, attribute: str) -> list[dict[str, Any]]:
     """Per kind of pure cell: how many, and the medians over them of the within-episode
-    variance, the between-episode variance (sigma^2 - within) and the between-episode share."""
+    variance, the between-episode variance (sigma^2 - within), the between-episode share
+    (all over the valid visits) and the share of visits whose measurement failed (stereo
+    matching; 0 for an attribute that cannot fail), which a failure policy turns into
+    variance of its own."""
     if attribute not in table.attributes:
         raise BodyxError(f"--attribute {attribute}: not in the sweep's tables (they have {', '.join(table.attributes)})")
     k = table.attributes.index(attribute)
@@ -63,12 +66,14 @@ def split_of_table(table: CellTable, attribute: str) -> list[dict[str, Any]]:
     within = table.within_variance[:, k]
     between = np.clip(table.valid_variance[:, k] - within, 0.0, None)
     share = table.between_share()[:, k]
+    failed = 1.0 - table.valid_counts[:, k] / table.counts
     rows = []
     for kind in KINDS:
         m = masks[kind] & np.isfinite(table.valid_variance[:, k])
         rows.append({"kind": kind, "cells": int(m.sum()),
                      **{name: float(np.nanmedian(v[m])) if m.any() else float("nan")
-                        for name, v in (("within", within), ("between", between), ("between_share", share))}})
+                        for name, v in (("within", within), ("between", between), ("between_share", share),
+                                        ("failed", failed))}})
     return rows
 
 
@@ -111,7 +116,7 @@ def aggregate(seeds: pd.DataFrame, names: list[str]) -> pd.DataFrame:
         row = dict(zip([*names, "kind"], key if isinstance(key, tuple) else (key,)))
         row["n"] = int(group["seed"].nunique())
         row["cells"] = float(group["cells"].mean())
-        for metric in ("within", "between", "between_share"):
+        for metric in ("within", "between", "between_share", "failed"):
             mean, low, high, _ = mean_and_ci(group[metric])
             row.update({metric: mean, f"{metric}_ci_low": low, f"{metric}_ci_high": high})
         row["source"] = source(row["between_share_ci_low"], row["between_share_ci_high"])
@@ -144,10 +149,12 @@ def split_figure(points: pd.DataFrame, axis: str, attribute: str) -> Figure:
     return fig
 
 
-def _fmt(row: pd.Series, metric: str, digits: int) -> str:
+def _fmt(row: pd.Series, metric: str, spec: str) -> str:
+    """Mean [low, high]; variances in significant digits (luminance's run to 10^4, disparity's
+    are fractions of a px^2), shares in fixed point."""
     if np.isnan(row[f"{metric}_ci_low"]):
-        return f"{row[metric]:.{digits}f}"
-    return f"{row[metric]:.{digits}f} [{row[f'{metric}_ci_low']:.{digits}f}, {row[f'{metric}_ci_high']:.{digits}f}]"
+        return f"{row[metric]:{spec}}"
+    return f"{row[metric]:{spec}} [{row[f'{metric}_ci_low']:{spec}}, {row[f'{metric}_ci_high']:{spec}}]"
 
 
 def report(spec: SweepSpec, seeds: pd.DataFrame, out: Path, attribute: str) -> list[Path]:
@@ -162,7 +169,9 @@ def report(spec: SweepSpec, seeds: pd.DataFrame, out: Path, attribute: str) -> l
              f"sweep's cell tables (`bodyx_sweep/variance_split.py`). Per pure cell, sigma^2 splits into the part "
              f"within one episode (gaze inside the posture cell, noise) and the part between episodes (the world "
              f"changing); each value is the median over the pure cells of that kind, then the mean over seeds with "
-             f"its 95 % t interval; n = {', '.join(map(str, n))} seeds. Source: *between episodes* when the share's "
+             f"its 95 % t interval; n = {', '.join(map(str, n))} seeds. *Failed visits*: the median share of a "
+             f"cell's visits whose measurement failed (not in the split, which is over valid visits). "
+             f"Source: *between episodes* when the share's "
              f"interval lies above 0.5, *within an episode* when below, *mixed* otherwise (fixed before the "
              f"numbers).", ""]
     name = f"variance-split-{attribute}"
@@ -170,12 +179,12 @@ def report(spec: SweepSpec, seeds: pd.DataFrame, out: Path, attribute: str) -> l
     if swept:
         written.append(save_figure(split_figure(points, swept[0], attribute), out / "figures" / f"{name}.png"))
         lines += [f"![variance split](figures/{name}.png)", ""]
-    lines += [f"| {' | '.join(names)} | kind | n | cells | within | between | between share | source |",
-              "|" + "---|" * (len(names) + 7)]
+    lines += [f"| {' | '.join(names)} | kind | n | cells | within | between | between share | source | "
+              "failed visits |", "|" + "---|" * (len(names) + 8)]
     for _, r in points.iterrows():
         lines.append(f"| {' | '.join(str(r[k]) for k in names)} | {r['kind']} | {r['n']} | {r['cells']:.0f} | "
-                     f"{_fmt(r, 'within', 0)} | {_fmt(r, 'between', 0)} | {_fmt(r, 'between_share', 2)} | "
-                     f"{r['source']} |")
+                     f"{_fmt(r, 'within', '.3g')} | {_fmt(r, 'between', '.3g')} | {_fmt(r, 'between_share', '.2f')} | "
+                     f"{r['source']} | {_fmt(r, 'failed', '.2f')} |")
     written.append(write_text(out / f"{name}.md", "\n".join(lines) + "\n"))
     return written
 

@@ -321,6 +321,7 @@ def test_variance_split_of_a_real_sweep(serial, spec_file, tmp_path, capsys):
     assert main_split([str(spec_file), "--out", str(tmp_path), "--datasets", str(store), "--quiet"]) == 0
     seeds = pd.read_csv(tmp_path / "variance-split-luminance.csv")
     assert len(seeds) == 2 * N_SEEDS * 3                                  # jitter values x seeds x kinds
+    assert (seeds["failed"] == 0).all()                                   # luminance cannot fail
     world = seeds[seeds["kind"] == "world"].set_index(["robot.gaze_jitter_px", "seed"])
     assert (world["cells"] > 0).all()
     still, moving = world.loc[0], world.loc[6]
