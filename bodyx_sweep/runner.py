@@ -28,7 +28,7 @@ import pandas as pd
 from tqdm import tqdm
 
 from bodyx_sweep.spec import GeneratorPoint, Point, SweepSpec
-from bodyx_sweep.store import dataset_path, is_complete
+from bodyx_sweep.store import dataset_path, episodes_rendered, is_complete
 from bodyx_sweep.tasks import TableRef, build_table, generate_dataset, generate_on_worker, rows_with_axes, score_table
 
 PRIORITY_RESULTS = 10   # table and score tasks run before further rendering
@@ -52,11 +52,14 @@ class SweepPlan:
         return len(self.datasets) + len(self.tables) + len(self.scores)
 
     def frames_to_render(self) -> int:
+        """The frames still to draw (the render bar's total): a partly rendered dataset
+        resumes at its first unfinished episode."""
         total = 0
         for gen, seed in self.datasets:
             cfg = gen.config(seed, self.renderer)
-            if not is_complete(dataset_path(self.store, cfg)):
-                total += cfg.episodes * cfg.frames_per_episode
+            path = dataset_path(self.store, cfg)
+            if not is_complete(path):
+                total += (cfg.episodes - episodes_rendered(path)) * cfg.frames_per_episode
         return total
 
 

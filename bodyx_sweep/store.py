@@ -21,7 +21,7 @@ from pathlib import Path
 
 from bodyx_eval.errors import BodyxError
 from generate.config import ConfigError, GeneratorConfig, build_config, flatten, to_dict
-from generate.manifest import MANIFEST
+from generate.manifest import MANIFEST, PROGRESS
 
 
 def dataset_key(cfg: GeneratorConfig) -> str:
@@ -41,6 +41,14 @@ def is_complete(path: Path) -> bool:
     """A dataset is finished when its manifest exists (the generator writes it last)."""
     return (path / MANIFEST).is_file()
 
+
+def episodes_rendered(path: Path) -> int:
+    """How many episodes a partly rendered dataset has finished (its progress record; 0 when
+    there is none or it cannot be read): a rerun renders only the others."""
+    try:
+        return len(json.loads((path / PROGRESS).read_text())["episodes"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return 0
 
 
 def manifest_config(dataset: Path) -> GeneratorConfig:

@@ -23,9 +23,11 @@ from bodyx_sweep.agreement import main as main_agreement
 from bodyx_sweep.cli import main as sweep_main
 from bodyx_sweep.runner import plan_sweep
 from bodyx_sweep.spec import SpecError, load_spec, parse_spec
-from bodyx_sweep.store import adopt, dataset_key, is_complete
+from bodyx_sweep.store import adopt, dataset_key, dataset_path, episodes_rendered, is_complete
 from bodyx_sweep.variance_split import main as main_split
 from bodyx_sweep.variance_split import source
+from generate.manifest import PROGRESS
+from generate.run import resolve_renderer
 from tests.conftest import ROOT, run_generate
 
 SPEC = """
@@ -219,13 +221,26 @@ def test_killed_sweep_resumes_and_redoes_only_what_is_missing(serial, spec_file,
            "--datasets", str(store), "--serial"]
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     deadline = time.monotonic() + 300
-    while time.monotonic() < deadline and not any(is_complete(d) for d in store.glob("tiny-*")):
-        time.sleep(0.2)
-    time.sleep(1.0)   # mid-way through the second dataset
+    def second_dataset_half_done() -> bool:   # one dataset finished, another with an episode but not its last
+        ds = list(store.glob("tiny-*"))
+        return any(map(is_complete, ds)) and any(not is_complete(d) and episodes_rendered(d) for d in ds)
+
+    while time.monotonic() < deadline and not second_dataset_half_done():
+        time.sleep(0.02)
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
     finished = {d.name: (d / "manifest.json").stat().st_mtime_ns for d in store.glob("tiny-*") if is_complete(d)}
     assert finished and not (out / "sweep.csv").exists()
+    # the render bar counts only what is left: the unfinished datasets less their finished episodes
+    renderer = resolve_renderer("auto")
+    plan = plan_sweep(load_spec(spec_file), store, renderer)
+    left = 0
+    for gen, seed in plan.datasets:
+        cfg = gen.config(seed, renderer)
+        path = dataset_path(store, cfg)
+        done = len(json.loads((path / PROGRESS).read_text())["episodes"]) if (path / PROGRESS).is_file() else 0
+        left += 0 if path.name in finished else (cfg.episodes - done) * cfg.frames_per_episode
+    assert plan.frames_to_render() == left and any(episodes_rendered(d) for d in store.glob("tiny-*"))
     ok(sweep(str(spec_file), "--out", str(out), "--datasets", str(store), "--serial"))
     for name, mtime in finished.items():   # finished datasets were kept, not rendered again
         assert (store / name / "manifest.json").stat().st_mtime_ns == mtime
