@@ -6,7 +6,9 @@ score task per (table, failure policy, normalization). Two points that resolve t
 same config share their generate task, and every policy and normalization of a point
 shares its table. Generate tasks are submitted seed-major (seed 0 of every point, then
 seed 1, ...), so a sweep stopped early has the same n at every point; table and score
-tasks have a higher priority, so results arrive while rendering goes on.
+tasks have a higher priority, so results mostly arrive while rendering goes on (a worker
+that already holds its next generate task renders it first: Dask's priorities order the
+ready tasks, they do not take back one a worker has queued).
 
 The rows are independent of where and in which order tasks ran: each task is a pure
 function of its arguments (seeded), and the rows are put in point order at the end.
@@ -31,7 +33,7 @@ from bodyx_sweep.spec import GeneratorPoint, Point, SweepSpec
 from bodyx_sweep.store import dataset_path, episodes_rendered, is_complete
 from bodyx_sweep.tasks import TableRef, build_table, generate_dataset, generate_on_worker, rows_with_axes, score_table
 
-PRIORITY_RESULTS = 10   # table and score tasks run before further rendering
+PRIORITY_RESULTS = 10   # table and score tasks go before further rendering (see the docstring)
 POLL_SECONDS = 0.25     # how often the driver updates the bars
 
 
