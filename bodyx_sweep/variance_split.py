@@ -133,7 +133,8 @@ def split_figure(points: pd.DataFrame, axis: str, attribute: str) -> Figure:
     floor = 0.1 * np.nanmin(np.where(means > 0, means, np.nan))   # a t band's negative end, on a log axis
     top = 1.5 * np.nanmax(points[[f"{m}_ci_high" for m in COLOURS]].to_numpy(dtype=float))
     for ax, kind in zip(axes, KINDS):
-        part = points[points["kind"] == kind].set_index(points[points["kind"] == kind][axis].astype(str)).reindex(labels)
+        part = points[points["kind"] == kind]
+        part = part.set_index(part[axis].astype(str)).reindex(labels)
         x = np.arange(len(labels))
         for metric, colour in COLOURS.items():
             ax.plot(x, part[metric], marker="o", color=colour,
