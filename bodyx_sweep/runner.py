@@ -4,11 +4,18 @@ The graph is flat and known up front: one generate task per distinct (generator 
 seed), one table task per (dataset, table settings: grid bins, centre, episodes), one
 score task per (table, failure policy, normalization). Two points that resolve to the
 same config share their generate task, and every policy and normalization of a point
-shares its table. Generate tasks are submitted seed-major (seed 0 of every point, then
-seed 1, ...), so a sweep stopped early has the same n at every point; table and score
-tasks have a higher priority, so results mostly arrive while rendering goes on (a worker
-that already holds its next generate task renders it first: Dask's priorities order the
-ready tasks, they do not take back one a worker has queued).
+shares its table. Datasets go seed-major (seed 0 of every point, then seed 1, ...), so a
+sweep stopped early has the same n at every point.
+
+On Dask, a dataset still to render goes to the cluster as one chain (its generate task,
+its tables, their scores), and at most one chain per worker thread is in flight: the next
+is submitted when one has finished. So a dataset's results arrive as soon as it is
+rendered, before the next render starts. Priorities alone do not give this: a scheduler
+hands a worker its next root task in the same message batch that brings the finished
+dataset's table, and the worker starts whichever comes first (measured: with every
+generate task submitted up front, each of two workers rendered a second dataset before
+scoring its first). Datasets already in the store go up front, their tasks ahead of any
+render by priority.
 
 The rows are independent of where and in which order tasks ran: each task is a pure
 function of its arguments (seeded), and the rows are put in point order at the end.
@@ -33,7 +40,7 @@ from bodyx_sweep.spec import GeneratorPoint, Point, SweepSpec
 from bodyx_sweep.store import dataset_path, episodes_rendered, is_complete
 from bodyx_sweep.tasks import TableRef, build_table, generate_dataset, generate_on_worker, rows_with_axes, score_table
 
-PRIORITY_RESULTS = 10   # table and score tasks go before further rendering (see the docstring)
+PRIORITY_RESULTS = 10   # a stored dataset's table and score tasks go before any render
 POLL_SECONDS = 0.25     # how often the driver updates the bars
 
 
@@ -107,44 +114,59 @@ def run_serial(plan: SweepPlan, out: Path, progress: bool = True) -> pd.DataFram
 
 def run_dask(plan: SweepPlan, out: Path, client, progress: bool = True,
              on_start: Callable[[str], None] = lambda link: None) -> pd.DataFrame:
-    """Submit every task to `client` (a distributed.Client), follow them on the bars."""
+    """Submit the tasks to `client` (a distributed.Client) chain by chain (see the module
+    docstring), follow them on the bars."""
     from distributed import Queue
 
     on_start(client.dashboard_link)
     queue_name = f"bodyx-frames-{uuid.uuid4().hex}"
     queue = Queue(queue_name, client=client)
     store = str(plan.store)
-    gen_futures = {}
-    for i, (gen, seed) in enumerate(plan.datasets):
-        gen_futures[(gen, seed)] = client.submit(generate_on_worker, gen, seed, plan.renderer, store, queue_name,
-                                                 key=f"generate-{i}-{uuid.uuid4().hex[:8]}", pure=False,
-                                                 priority=-i)
-    table_futures, score_futures = {}, {}
-    for point, seed in plan.scores:
-        key = (point.generator, seed, point.table_build)
-        if key not in table_futures:
-            table_futures[key] = client.submit(build_table, gen_futures[(point.generator, seed)],
-                                               plan.spec.settings(point), store,
-                                               key=f"table-{len(table_futures)}-{uuid.uuid4().hex[:8]}",
-                                               pure=False, priority=PRIORITY_RESULTS)
-        score_futures[(point, seed)] = client.submit(score_table, table_futures[key], plan.spec.settings(point),
-                                                     str(out), key=f"score-{len(score_futures)}-{uuid.uuid4().hex[:8]}",
-                                                     pure=False, priority=PRIORITY_RESULTS + 1)
-    futures = [*gen_futures.values(), *table_futures.values(), *score_futures.values()]
+    score_futures: dict[tuple[Point, int], Any] = {}
+
+    def submit(dataset: tuple[GeneratorPoint, int], index: int) -> list[Any]:
+        """The chain of one dataset: its generate task, tables and scores (their keys name
+        the dataset's index in the plan, on the dashboard too)."""
+        gen, seed = dataset
+        generated = client.submit(generate_on_worker, gen, seed, plan.renderer, store, queue_name,
+                                  key=f"generate-{index}-{uuid.uuid4().hex[:8]}", pure=False, priority=-index)
+        chain, tables = [generated], {}
+        for point, s in plan.scores:
+            if (point.generator, s) != dataset:
+                continue
+            if point.table_build not in tables:
+                tables[point.table_build] = client.submit(
+                    build_table, generated, plan.spec.settings(point), store,
+                    key=f"table-{index}-{uuid.uuid4().hex[:8]}", pure=False, priority=PRIORITY_RESULTS)
+                chain.append(tables[point.table_build])
+            score_futures[(point, s)] = client.submit(
+                score_table, tables[point.table_build], plan.spec.settings(point), str(out),
+                key=f"score-{index}-{uuid.uuid4().hex[:8]}", pure=False, priority=PRIORITY_RESULTS + 1)
+            chain.append(score_futures[(point, s)])
+        return chain
+
+    to_render = [(i, d) for i, d in enumerate(plan.datasets)
+                 if not is_complete(dataset_path(plan.store, d[0].config(d[1], plan.renderer)))]
+    rendering = {i for i, _ in to_render}
+    pending = [f for i, d in enumerate(plan.datasets) if i not in rendering for f in submit(d, i)]
+    chains: list[list[Any]] = []
     with _bars(plan, progress) as (frames, tasks):
-        pending = set(futures)
         try:
-            while pending:
+            while pending or chains or to_render:
+                while to_render and len(chains) < max(1, sum(client.nthreads().values())):
+                    index, dataset = to_render.pop(0)
+                    chains.append(submit(dataset, index))
                 time.sleep(POLL_SECONDS)
-                done = {f for f in pending if f.done()}
-                pending -= done
                 frames.update(sum(queue.get(batch=True)))
+                done = {f for f in [*pending, *(f for c in chains for f in c)] if f.done()}
                 for future in done:
                     future.result()   # a task's error is raised here, on the driver
                     tasks.update()
+                pending = [f for f in pending if f not in done]
+                chains = [kept for c in chains if (kept := [f for f in c if f not in done])]
             frames.update(sum(queue.get(batch=True)))
         except BaseException:
-            client.cancel(futures)
+            client.cancel([*pending, *(f for c in chains for f in c)])
             raise
     order = point_order(plan.spec)
     results = {ps: rows_with_axes(f.result(), order[ps[0]], dict(ps[0].values), ps[1])

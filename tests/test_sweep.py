@@ -21,7 +21,7 @@ from bodyx_eval.cli import main as eval_main
 from bodyx_sweep.agreement import METRICS, compare, report
 from bodyx_sweep.agreement import main as main_agreement
 from bodyx_sweep.cli import main as sweep_main
-from bodyx_sweep.runner import plan_sweep
+from bodyx_sweep.runner import cluster_client, plan_sweep, run_dask
 from bodyx_sweep.spec import SpecError, load_spec, parse_spec
 from bodyx_sweep.store import adopt, dataset_key, dataset_path, episodes_rendered, is_complete
 from bodyx_sweep.variance_split import main as main_split
@@ -174,6 +174,31 @@ def test_local_cluster_of_two_workers_equals_serial(serial, spec_file, tmp_path)
     out, _ = serial
     ok(sweep(str(spec_file), "--out", str(tmp_path / "out"), "--datasets", str(tmp_path / "store"), "--workers", "2"))
     pd.testing.assert_frame_equal(rows(tmp_path / "out"), rows(out))
+
+
+def test_a_rendered_datasets_results_come_before_the_next_render(tmp_path):
+    """On Dask, a dataset's tables and scores run before its worker renders another: at
+    no render's start are as many datasets rendered-but-unscored (or rendering) as there
+    are workers. Read from Dask's own task stream of a real 2-worker LocalCluster."""
+    from distributed import get_task_stream
+
+    spec = parse_spec({"preset": "tiny", "seeds": 3, "set": {"robot.postures": "lattice", "robot.lattice": [4, 3],
+                                                            "frames_per_episode": 20},
+                       "evaluate": {"classifiers": ["paper"], "grid_bins": [[4, 3]]}}, tmp_path / "spec.toml")
+    plan = plan_sweep(spec, tmp_path / "store", resolve_renderer("auto"))
+    with cluster_client(None, 2) as client, get_task_stream(client) as stream:
+        run_dask(plan, tmp_path / "out", client, progress=False)
+    starts, ends = {}, {}
+    for record in stream.data:
+        kind, dataset = record["key"].split("-")[:2]
+        (compute,) = [t for t in record["startstops"] if t["action"] == "compute"]
+        if kind == "generate":
+            starts[dataset] = compute["start"]
+        ends[dataset] = max(ends.get(dataset, 0.0), compute["stop"])
+    assert len(starts) == len(plan.datasets) == 3
+    for dataset, start in starts.items():
+        open_chains = [d for d in starts if d != dataset and starts[d] < start < ends[d]]
+        assert len(open_chains) < 2, (dataset, open_chains)
 
 
 def test_sweep_point_equals_the_clis_run_by_hand(serial, tmp_path):
