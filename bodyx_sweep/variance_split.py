@@ -124,24 +124,28 @@ def aggregate(seeds: pd.DataFrame, names: list[str]) -> pd.DataFrame:
     return pd.DataFrame(out)
 
 
-def split_figure(points: pd.DataFrame, axis: str, attribute: str) -> Figure:
-    """Per kind: within- and between-episode variance vs the axis, with interval bands."""
+def split_figure(points: pd.DataFrame, swept: list[str], attribute: str) -> Figure:
+    """Per kind: within- and between-episode variance at each point, with interval bands.
+    The x axis runs over the swept axes' value combinations in sweep order (one axis: its
+    values; two or more, e.g. world distance x light change: "paper, True", ...)."""
     fig = Figure(figsize=(12, 3.8))
     axes = fig.subplots(1, len(KINDS), squeeze=False, sharey=True)[0]
-    labels = [str(v) for v in dict.fromkeys(points[axis])]
+    point = points[swept].astype(str).agg(", ".join, axis=1)
+    labels = list(dict.fromkeys(point))
     means = points[list(COLOURS)].to_numpy(dtype=float)
     floor = 0.1 * np.nanmin(np.where(means > 0, means, np.nan))   # a t band's negative end, on a log axis
     top = 1.5 * np.nanmax(points[[f"{m}_ci_high" for m in COLOURS]].to_numpy(dtype=float))
     for ax, kind in zip(axes, KINDS):
         part = points[points["kind"] == kind]
-        part = part.set_index(part[axis].astype(str)).reindex(labels)
+        part = part.set_index(point[part.index]).reindex(labels)
         x = np.arange(len(labels))
         for metric, colour in COLOURS.items():
             ax.plot(x, part[metric], marker="o", color=colour,
                     label="within an episode" if metric == "within" else "between episodes")
             ax.fill_between(x, part[f"{metric}_ci_low"].clip(lower=floor), part[f"{metric}_ci_high"], color=colour,
                             alpha=0.15, linewidth=0)
-        ax.set(xticks=x, xticklabels=labels, xlabel=axis, yscale="log", ylim=(floor, top), title=f"pure {kind} cells")
+        ax.set(xticks=x, xlabel=", ".join(swept), yscale="log", ylim=(floor, top), title=f"pure {kind} cells")
+        ax.set_xticklabels(labels, rotation=20 if len(swept) > 1 else 0, fontsize=8 if len(swept) > 1 else None)
         ax.grid(alpha=0.3)
     axes[0].set_ylabel(f"{attribute}: median variance per cell")
     axes[0].legend(fontsize=8)
@@ -178,7 +182,7 @@ def report(spec: SweepSpec, seeds: pd.DataFrame, out: Path, attribute: str) -> l
     name = f"variance-split-{attribute}"
     written = [write_csv(out / f"{name}.csv", seeds)]
     if swept:
-        written.append(save_figure(split_figure(points, swept[0], attribute), out / "figures" / f"{name}.png"))
+        written.append(save_figure(split_figure(points, swept, attribute), out / "figures" / f"{name}.png"))
         lines += [f"![variance split](figures/{name}.png)", ""]
     lines += [f"| {' | '.join(names)} | kind | n | cells | within | between | between share | source | "
               "failed visits |", "|" + "---|" * (len(names) + 8)]

@@ -25,7 +25,7 @@ from bodyx_sweep.runner import cluster_client, plan_sweep, run_dask
 from bodyx_sweep.spec import SpecError, load_spec, parse_spec
 from bodyx_sweep.store import adopt, dataset_key, dataset_path, episodes_rendered, is_complete
 from bodyx_sweep.variance_split import main as main_split
-from bodyx_sweep.variance_split import source
+from bodyx_sweep.variance_split import aggregate, source, split_figure
 from generate.manifest import PROGRESS
 from generate.run import resolve_renderer
 from tests.conftest import ROOT, run_generate
@@ -372,6 +372,22 @@ def test_variance_split_of_a_real_sweep(serial, spec_file, tmp_path, capsys):
     assert main_split([str(spec_file), "--out", str(tmp_path), "--datasets", str(store), "--attribute", "nope"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-1].startswith("variance_split: error: --attribute nope: not in the sweep's tables")
+
+
+def test_variance_split_figure_of_a_two_axis_sweep():
+    """Two generator axes (world distance x light change): one x position per combination,
+    in sweep order, each kind's values at its own point (a single-axis index would repeat)."""
+    seeds = pd.DataFrame([{"preset": preset, "world.light_change": light, "seed": seed, "kind": kind, "cells": 10,
+                           "within": 1.0 + seed, "between": (100.0 if light else 10.0) * (1 + (preset == "far")),
+                           "between_share": 0.9, "failed": 0.0}
+                          for preset in ("paper", "far") for light in (True, False) for seed in (0, 1)
+                          for kind in ("fine", "coarse", "world")])
+    points = aggregate(seeds, ["preset", "world.light_change"])
+    fig = split_figure(points, ["preset", "world.light_change"], "luminance")
+    ax = fig.axes[0]
+    assert [t.get_text() for t in ax.get_xticklabels()] == ["paper, True", "paper, False", "far, True", "far, False"]
+    between = ax.get_lines()[1].get_ydata()
+    assert list(between) == [100.0, 10.0, 200.0, 20.0]
 
 
 def test_variance_source_rule():
