@@ -60,15 +60,17 @@ class SweepPlan:
     def n_tasks(self) -> int:
         return len(self.datasets) + len(self.tables) + len(self.scores)
 
+    def is_rendered(self, gen: GeneratorPoint, seed: int) -> bool:
+        return is_complete(dataset_path(self.store, gen.config(seed, self.renderer)))
+
     def frames_to_render(self) -> int:
         """The frames still to draw (the render bar's total): a partly rendered dataset
         resumes at its first unfinished episode."""
         total = 0
         for gen, seed in self.datasets:
-            cfg = gen.config(seed, self.renderer)
-            path = dataset_path(self.store, cfg)
-            if not is_complete(path):
-                total += (cfg.episodes - episodes_rendered(path)) * cfg.frames_per_episode
+            if not self.is_rendered(gen, seed):
+                cfg = gen.config(seed, self.renderer)
+                total += (cfg.episodes - episodes_rendered(dataset_path(self.store, cfg))) * cfg.frames_per_episode
         return total
 
 
@@ -78,7 +80,7 @@ def plan_sweep(spec: SweepSpec, store: Path, renderer: str, only_existing: bool 
     generators = list(dict.fromkeys(p.generator for p in points))
     for seed in spec.seeds:
         for gen in generators:
-            exists = is_complete(dataset_path(store, gen.config(seed, renderer)))
+            exists = plan.is_rendered(gen, seed)
             (plan.datasets if exists or not only_existing else plan.skipped).append((gen, seed))
     kept = set(plan.datasets)
     for seed in spec.seeds:
@@ -123,6 +125,9 @@ def run_dask(plan: SweepPlan, out: Path, client, progress: bool = True,
     queue = Queue(queue_name, client=client)
     store = str(plan.store)
     score_futures: dict[tuple[Point, int], Any] = {}
+    points_of: dict[tuple[GeneratorPoint, int], list[Point]] = {}
+    for point, seed in plan.scores:
+        points_of.setdefault((point.generator, seed), []).append(point)
 
     def submit(dataset: tuple[GeneratorPoint, int], index: int) -> list[Any]:
         """The chain of one dataset: its generate task, tables and scores (their keys name
@@ -131,22 +136,19 @@ def run_dask(plan: SweepPlan, out: Path, client, progress: bool = True,
         generated = client.submit(generate_on_worker, gen, seed, plan.renderer, store, queue_name,
                                   key=f"generate-{index}-{uuid.uuid4().hex[:8]}", pure=False, priority=-index)
         chain, tables = [generated], {}
-        for point, s in plan.scores:
-            if (point.generator, s) != dataset:
-                continue
+        for point in points_of.get(dataset, []):
             if point.table_build not in tables:
                 tables[point.table_build] = client.submit(
                     build_table, generated, plan.spec.settings(point), store,
                     key=f"table-{index}-{uuid.uuid4().hex[:8]}", pure=False, priority=PRIORITY_RESULTS)
                 chain.append(tables[point.table_build])
-            score_futures[(point, s)] = client.submit(
+            score_futures[(point, seed)] = client.submit(
                 score_table, tables[point.table_build], plan.spec.settings(point), str(out),
                 key=f"score-{index}-{uuid.uuid4().hex[:8]}", pure=False, priority=PRIORITY_RESULTS + 1)
-            chain.append(score_futures[(point, s)])
+            chain.append(score_futures[(point, seed)])
         return chain
 
-    to_render = [(i, d) for i, d in enumerate(plan.datasets)
-                 if not is_complete(dataset_path(plan.store, d[0].config(d[1], plan.renderer)))]
+    to_render = [(i, d) for i, d in enumerate(plan.datasets) if not plan.is_rendered(*d)]
     rendering = {i for i, _ in to_render}
     pending = [f for i, d in enumerate(plan.datasets) if i not in rendering for f in submit(d, i)]
     chains: list[list[Any]] = []
