@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, ClassVar
 
 import cv2
 import numpy as np
@@ -53,6 +53,10 @@ class Disparity(Attribute):
     name = "disparity"
     columns = ("left_rgb", "right_rgb")
     can_fail = True
+    # Which `_match` rule makes the frame's whole-image match (`disparity_image`'s memo
+    # key, with the parameters): match_failure inherits it and shares disparity's match;
+    # a subclass with its own `_match` sets its own.
+    _match_rule: ClassVar[str] = "disparity"
 
     def __init__(
         self,
@@ -190,7 +194,9 @@ class Disparity(Attribute):
         if self.num_disparities is None:
             raise RuntimeError("disparity: call prepare(cameras, region) first or pass num_disparities")
         memo = frame.setdefault("_stereo_matches", {})
-        key = tuple(sorted(self.params.items()))
+        # Keyed by the matching rule AND its parameters: equal parameters of two rules
+        # (disparity and the raw matchers, raw_disparity.py) must not share a match.
+        key = (self._match_rule, tuple(sorted(self.params.items())))
         if key not in memo:
             memo[key] = self._match(frame_grey(frame, "left_rgb"), frame_grey(frame, "right_rgb"))
         return memo[key]
