@@ -51,6 +51,7 @@ from bodyx_eval.variance import (
     AttributeMoments,
     apply_failure_policy,
     normalize,
+    parse_failure_policy,
 )
 
 TABLE_FORMAT = "bodyx.celltable/2"
@@ -147,22 +148,26 @@ class CellTable:
     def observing_variance(self, failure_policy: str = "zero", seed: int = 0,
                            min_valid: int = DEFAULT_MIN_VALID) -> np.ndarray:
         """(q, D) sigma^2 per cell and attribute under a failure policy
-        (bodyx_eval.variance.FAILURE_POLICIES); NaN = no value (`exclude`, too few
-        valid visits). The `random` draws are seeded by (seed, attribute index)."""
+        (bodyx_eval.variance.FAILURE_POLICIES or `random@W`, `parse_failure_policy`);
+        NaN = no value (`exclude`, too few valid visits). Deterministic: `random` and
+        `random@W` are expected moments (bodyx_eval.variance.apply_failure_policy), no
+        policy draws anything, and `seed` is ignored (still accepted, so callers that
+        pass one keep working)."""
+        parse_failure_policy(failure_policy)   # a bad policy is refused even without failing attributes
         variance = self.valid_variance.copy()
         for name in self.failing:
             k = self.attributes.index(name)
             variance[:, k] = apply_failure_policy(
                 self.valid_counts[:, k], self.mean_attribute[name], self.valid_variance[:, k],
                 self.counts - self.valid_counts[:, k], failure_policy,
-                value_range=tuple(self.failure_ranges[name]), rng=np.random.default_rng([seed, k]),
-                min_valid=min_valid)
+                value_range=tuple(self.failure_ranges[name]), min_valid=min_valid)
         return variance
 
     def normalized(self, failure_policy: str = "zero", normalization: str = "minmax", seed: int = 0,
                    min_valid: int = DEFAULT_MIN_VALID) -> np.ndarray:
         """(q, D) z: the observing variance under `failure_policy`, log-normalized per
-        attribute by `normalization` (bodyx_eval.variance.normalize); NaN = no value."""
+        attribute by `normalization` (bodyx_eval.variance.normalize); NaN = no value.
+        `seed` is ignored (see `observing_variance`)."""
         return normalize(self.observing_variance(failure_policy, seed, min_valid), normalization,
                          float(self.params.get("floor_ratio", DEFAULT_FLOOR_RATIO)))
 

@@ -10,15 +10,18 @@ equals the batch computation (population variance, ddof = 0) to rounding.
 Two choices inside this stage decide verdicts, so both are explicit options here
 rather than fixed in the code:
 
-- **the failure policy** (`FAILURE_POLICIES`): what a visit on which an attribute
-  could not be measured (a failed stereo match) contributes. The pass keeps the
-  moments of the successful visits and the number of failed ones, so every policy is
-  derived afterwards from the same pass (`apply_failure_policy`);
+- **the failure policy** (`FAILURE_POLICIES`, or `random@W`; `parse_failure_policy`):
+  what a visit on which an attribute could not be measured (a failed stereo match)
+  contributes. The pass keeps the moments of the successful visits and the number of
+  failed ones, so every policy is derived afterwards from the same pass, in closed form
+  and without drawing any random number (`apply_failure_policy`);
 - **the normalization** (`NORMALIZATIONS`): how the log variances of different
   attributes are brought to a common scale (`normalize`).
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 from scipy.stats import rankdata
@@ -32,10 +35,45 @@ FAILURE_POLICIES = ("zero", "exclude", "random")
   it penalises near surfaces (the body) more than far ones.
 - `exclude`: the variance over the successful visits only; a cell with fewer than
   `min_valid` successful visits has no value for that attribute (NaN) and is counted.
-- `random`: each failed visit is a uniform draw over the attribute's `failure_range`
-  (a naive matcher's answer on a surface it cannot match), drawn reproducibly from a seed.
+- `random`: each failed visit stands for a uniform value over the attribute's
+  `failure_range` [a, b] (a naive matcher's answer on a surface it cannot match). Nothing
+  is drawn: the policy's variance is the expected value, over such draws, of the observing
+  variance (`apply_failure_policy` gives the closed form), so it has no draw noise and
+  needs no seed.
+- `random@W` (not in the default set; W > 0 px, e.g. `random@16`): the same with each
+  failure uniform on [a, a + W], a the failure range's low end (0 px for disparity).
+  `random` is `random@(b - a)`; as W -> 0 every failure sits at a, which for a = 0 is `zero`.
 The share of failed visits is an attribute of its own (`match_failure`, whose observing
 variance is f(1 - f)), so "failures add variance" can be tested apart from the values."""
+
+FAILURE_POLICY_FORMAT = "zero, exclude, random or random@W with W > 0 px"
+
+
+def parse_failure_policy(text: object) -> tuple[str, float | None]:
+    """(kind, width) of a failure policy string: ("zero", None), ("exclude", None),
+    ("random", None) (width = the whole failure range) or ("random", W) for `random@W`,
+    W a finite number > 0 (px for disparity). Anything else is a ValueError naming it."""
+    if isinstance(text, str):
+        if text in FAILURE_POLICIES:
+            return text, None
+        kind, at, width = text.partition("@")
+        if kind == "random" and at and width == width.strip():
+            try:
+                w = float(width)
+            except ValueError:
+                w = math.nan
+            if math.isfinite(w) and w > 0:
+                return kind, w
+    raise ValueError(f"failure policy must be {FAILURE_POLICY_FORMAT}, got {text!r}")
+
+
+def is_failure_policy(text: object) -> bool:
+    """Whether `parse_failure_policy` accepts `text`."""
+    try:
+        parse_failure_policy(text)
+    except ValueError:
+        return False
+    return True
 
 NORMALIZATIONS = ("minmax", "standardize", "rank")
 """How each attribute's log variance l is scaled across cells: `minmax` to [0, 1] (the
@@ -146,34 +184,49 @@ def merge_moments(n_a: np.ndarray, mean_a: np.ndarray, m2_a: np.ndarray,
 
 def apply_failure_policy(valid_count: np.ndarray, valid_mean: np.ndarray, valid_variance: np.ndarray,
                          failed: np.ndarray, policy: str, value_range: tuple[float, float] | None = None,
-                         rng: np.random.Generator | None = None,
                          min_valid: int = DEFAULT_MIN_VALID) -> np.ndarray:
-    """(q,) observing variance of one attribute under a failure policy.
+    """(q,) observing variance of one attribute under a failure policy (population
+    variance, ddof 0).
 
     valid_count, valid_variance (q,), valid_mean (q, M): the moments of the successful
     visits; failed (q,): the number of failed visits. With no failures every policy
-    gives the plain variance. `random` needs `value_range` and `rng`.
+    gives the plain variance. `random` and `random@W` need `value_range` = (a, b), the
+    attribute's failure range.
+
+    `random` / `random@W` are expected moments, not draws. A cell with n_v valid visits
+    (mean m_v, sum of squared distances SS_v) and n_f failures, each failure an
+    independent uniform vector on [a, a + W]^M (W = b - a for `random`), i.e. of mean
+    mu = a + W/2 and variance s^2 = W^2/12 per component; N = n_v + n_f. Since
+    E[sum |x_i - xbar|^2] = sum tr Var(x_i) - N tr Var(xbar) + sum |E x_i - Ebar|^2:
+
+        E[SS] = SS_v + n_v |m_v - Ebar|^2 + n_f |mu - Ebar|^2 + n_f M s^2 (1 - 1/N),
+        Ebar  = (n_v m_v + n_f mu) / N,
+
+    and the policy's variance is E[SS] / N. The first three terms are the merge
+    (`merge_moments`) of the valid visits with n_f visits all at mu, so it is computed
+    as that merge with the failures' own sum of squares n_f M s^2 (1 - 1/N).
     """
-    if policy not in FAILURE_POLICIES:
-        raise ValueError(f"failure policy must be one of {', '.join(FAILURE_POLICIES)}, got {policy!r}")
+    kind, width = parse_failure_policy(policy)
     valid_count = np.asarray(valid_count, dtype=np.int64)
     failed = np.asarray(failed, dtype=np.int64)
     valid_m2 = np.where(valid_count > 0, np.nan_to_num(valid_variance) * valid_count, 0.0)
-    if policy == "exclude":
+    if kind == "exclude":
         return np.where(valid_count >= min_valid, np.where(valid_count > 0, valid_m2 / np.maximum(valid_count, 1), 0.0),
                         np.nan)
     dim = valid_mean.shape[1]
-    if policy == "zero":
+    if kind == "zero":
         fill_mean, fill_m2 = np.zeros((len(failed), dim)), np.zeros(len(failed))
     else:
-        if value_range is None or rng is None:
-            raise ValueError("the 'random' failure policy needs the attribute's value_range and a random generator")
-        low, high = value_range
-        fill_mean, fill_m2 = np.zeros((len(failed), dim)), np.zeros(len(failed))
-        for cell in np.flatnonzero(failed):
-            draws = rng.uniform(low, high, size=(int(failed[cell]), dim))
-            fill_mean[cell] = draws.mean(axis=0)
-            fill_m2[cell] = ((draws - fill_mean[cell]) ** 2).sum()
+        if value_range is None:
+            raise ValueError(f"the {policy!r} failure policy needs the attribute's value_range (its failure range)")
+        low, high = (float(v) for v in value_range)
+        if not high >= low:
+            raise ValueError(f"failure range must have low <= high, got {value_range!r}")
+        if width is None:
+            width = high - low
+        total = valid_count + failed
+        fill_mean = np.full((len(failed), dim), low + width / 2)
+        fill_m2 = failed * dim * (width ** 2 / 12) * (1.0 - 1.0 / np.maximum(total, 1))
     n, m2 = merge_moments(valid_count, valid_mean, valid_m2, failed, fill_mean, fill_m2)
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.where(n > 0, m2 / np.maximum(n, 1), np.nan)

@@ -9,7 +9,7 @@
     [evaluate]                       # what to score; a list under an axis name sweeps it
     classifiers = ["paper", "gmm-map", "lda-oracle", "forest-oracle", "chance"]
     subsets = [["disparity"], ["luminance"]]   # default: every set the claims C1-C4 need
-    failure_policy = ["zero", "exclude", "random"]
+    failure_policy = ["zero", "exclude", "random"]   # also random@W (W > 0 px), e.g. "random@16"
     grid_bins = 12                   # a list of counts sweeps; a per-joint pair is [[16, 10]]
 
 Every point is one value per axis (the product of all axes). The whole spec is checked
@@ -26,11 +26,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from bodyx_eval.ablation import DEFAULT_ATTRIBUTES, AblationSettings
+from bodyx_eval.ablation import AblationSettings
 from bodyx_eval.attributes import PAPER_ATTRIBUTES
 from bodyx_eval.errors import BodyxError
 from bodyx_eval.table_settings import DEFAULT_CENTRE, CellTableSettings, first_episodes
-from bodyx_eval.variance import FAILURE_POLICIES, NORMALIZATIONS
+from bodyx_eval.variance import FAILURE_POLICIES, FAILURE_POLICY_FORMAT, NORMALIZATIONS, is_failure_policy
 from generate.config import PRESETS, ConfigError, GeneratorConfig, build_config, flatten
 
 
@@ -52,6 +52,10 @@ CLAIM_SUBSETS: tuple[tuple[str, ...], ...] = (
 """Every attribute set the claims read: the four alone, every pair (C4 against the best
 pair), and all four."""
 DEFAULT_CLASSIFIERS = ("paper", "gmm-map", "lda-oracle", "forest-oracle", "chance")
+DEFAULT_ATTRIBUTES = (*PAPER_ATTRIBUTES, "match_failure")
+"""A sweep's attributes unless its spec names them: the paper's four (disparity from the filtered
+SGBM, whose failure policy is an evaluator axis) and match_failure. A spec that lists
+`disparity_bm` or `disparity_sgbm` scores them too, in the subsets it names."""
 
 
 @dataclass(frozen=True)
@@ -242,10 +246,11 @@ def _evaluator(section: dict[str, Any], fail) -> tuple[dict[str, Any], list[Axis
             values = _values(f"evaluate.{key}", value, fail)
         else:
             values = _values(f"evaluate.{key}", value if isinstance(value, list) else [value], fail)
-        allowed = {"failure_policy": FAILURE_POLICIES, "normalization": NORMALIZATIONS}.get(key)
+        allowed = {"failure_policy": (is_failure_policy, FAILURE_POLICY_FORMAT),   # random@W too
+                   "normalization": (NORMALIZATIONS.__contains__, ", ".join(NORMALIZATIONS))}.get(key)
         for v in values:
-            if allowed and v not in allowed:
-                raise fail(f"evaluate.{key}", f"expected one of {', '.join(allowed)}, got {v!r}")
+            if allowed and not allowed[0](v):
+                raise fail(f"evaluate.{key}", f"expected one of {allowed[1]}, got {v!r}")
             ints = v if isinstance(v, tuple) and key == "grid_bins" else (v,)
             if not allowed and not all(isinstance(i, int) and not isinstance(i, bool) and i >= 1 for i in ints):
                 raise fail(f"evaluate.{key}", f"expected positive integers, got {v!r}")

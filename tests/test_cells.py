@@ -159,7 +159,27 @@ def test_policies_only_change_the_attributes_that_can_fail(table):
     np.testing.assert_array_equal(zero[:, 1:], rand[:, 1:])
     few = table.valid_counts[:, 0] < 5
     assert np.array_equal(np.isnan(exclude[:, 0]), few)
-    np.testing.assert_array_equal(table.observing_variance("random", seed=1), table.observing_variance("random", seed=1))
+    # `random` is expected moments, not draws: deterministic, and the seed (still accepted) changes nothing
+    np.testing.assert_array_equal(table.observing_variance("random", seed=1), table.observing_variance("random", seed=0))
+    np.testing.assert_array_equal(table.normalized("random", seed=3), table.normalized("random"))
+
+
+def test_random_and_random_at_a_width_follow_the_failure_range(table, batch):
+    """`random` = `random@(high - low)` of disparity's failure range, and each is the
+    closed form of bodyx_eval.variance on the cell's own valid visits and failures."""
+    low, high = table.failure_ranges["disparity"]
+    rand = table.observing_variance("random")[:, 0]
+    np.testing.assert_allclose(table.observing_variance(f"random@{high - low:g}")[:, 0], rand, rtol=1e-12)
+    for i, cell in enumerate(table.cell_ids):
+        here = batch["cells"] == cell
+        x = batch["values"]["disparity"][here, 0][~batch["failed"][here]]
+        n_v, n_f = x.size, int(batch["failed"][here].sum())
+        n, mu, s2 = n_v + n_f, (low + high) / 2, (high - low) ** 2 / 12
+        e_ss = ((x - x.mean()) ** 2).sum() + (n_v * n_f / n) * (x.mean() - mu) ** 2 if n_v else 0.0
+        e_ss += n_f * s2 * (1 - 1 / n)
+        assert rand[i] == pytest.approx(e_ss / n, rel=1e-9, abs=1e-12)
+    with pytest.raises(ValueError, match="random@W"):
+        table.observing_variance("random@0")
 
 
 def test_subset_picks_z_columns_and_failed_share_needs_disparity(table, tiny_dataset):

@@ -91,6 +91,8 @@ def rows(out: Path) -> pd.DataFrame:
     ('seeds = [1, 1]', "twice"),
     ('preset = "nowhere"', "preset"),
     ('[evaluate]\nfailure_policy = ["ignore"]', "failure_policy"),
+    ('[evaluate]\nfailure_policy = ["random@0"]', "evaluate.failure_policy"),   # W must be > 0 px
+    ('[evaluate]\nfailure_policy = ["zero", "random@x"]', "random@x"),
     ('[evaluate]\nclassifiers = ["oracle-of-delphi"]', "oracle-of-delphi"),
     ('[evaluate]\nsubsets = [["disparity", "smell"]]', "smell"),
     ('[evaluate]\ngrid_bins = ["x"]', "grid_bins"),
@@ -133,6 +135,12 @@ def test_two_generator_axes_that_resolve_alike_share_a_dataset(tmp_path):
     other = plan_sweep(same, tmp_path, "egl")
     keys = {dataset_key(g.config(s, "egl")) for g, s in plan.datasets}
     assert dataset_key(other.datasets[0][0].config(0, "egl")) in keys   # tiny's own 1.5 px point
+
+
+def test_a_spec_may_sweep_the_random_stand_in_width(tmp_path):
+    spec = parse_spec({"preset": "tiny", "evaluate": {"failure_policy": ["random@8", "zero"]}}, tmp_path / "w.toml")
+    assert [p.failure_policy for p in spec.points()] == ["random@8", "zero"]
+    assert spec.settings(next(spec.points())).failure_policies == ("random@8",)   # the string as given
 
 
 def test_spec_errors_name_the_point(tmp_path):

@@ -248,7 +248,7 @@ class Attribute(ABC):
 
     def failure_range(self) -> tuple[float, float] | None:
         """The range (low, high) of values a naive measurement returns on a failure, for
-        the `random` failure policy (a failed visit replaced by a uniform draw from it);
+        the `random` failure policy (a failed visit entered as a uniform value over it, by its expected moments);
         None for attributes that cannot fail."""
         return None
 

@@ -8,13 +8,13 @@ import sys
 from bodyx_eval.ablation import (
     DEFAULT_ATTRIBUTES,
     AblationSettings,
-    attribute_subsets,
     dataset_dirs_and_labels,
     run_ablation,
 )
 from bodyx_eval.attributes import ATTRIBUTES
 from bodyx_eval.classifiers import classifier_names
 from bodyx_eval.commands import table_options
+from bodyx_eval.commands.table_options import POLICY_HELP
 from bodyx_eval.errors import BodyxError
 from bodyx_eval.readers import reader_formats
 from bodyx_eval.report import write_report
@@ -28,16 +28,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         subparsers, "ablate", "every attribute subset x classifier x dataset -> ablation.csv/.md, claims.md, figures",
         __doc__, "reports/paper")
     p.add_argument("--attributes", nargs="+", default=list(DEFAULT_ATTRIBUTES), metavar="NAME",
-                   help=f"attributes to combine (default: the paper's four and match_failure: "
+                   help=f"attributes to combine (default: the paper's four, match_failure and the unfiltered matchers' "
+                        f"disparities, each standing in for disparity in the paper's sets: "
                         f"{' '.join(DEFAULT_ATTRIBUTES)}); valid: {', '.join(sorted(ATTRIBUTES))}")
     p.add_argument("--classifiers", nargs="+", default=None, metavar="NAME",
                    help=f"classifiers (default: all): {', '.join(classifier_names())}")
     table_options.register(p, quantizer_help="posture quantizer: a name (grid, kmeans) or a JSON object, "
                                              "e.g. '{\"name\": \"grid\", \"bins\": [16, 10]}'")
-    p.add_argument("--failure-policy", nargs="+", default=list(FAILURE_POLICIES), choices=FAILURE_POLICIES,
+    # no argparse choices/type: the settings check the value, so a bad one is one error line (exit 2)
+    p.add_argument("--failure-policy", nargs="+", default=list(FAILURE_POLICIES),
                    dest="failure_policies", metavar="POLICY",
                    help=f"what a failed measurement (stereo match) contributes to the variance; each is "
-                        f"evaluated (default: all of {', '.join(FAILURE_POLICIES)})")
+                        f"evaluated (default: all of {', '.join(FAILURE_POLICIES)}): {POLICY_HELP}")
     p.add_argument("--normalization", nargs="+", default=list(NORMALIZATIONS), choices=NORMALIZATIONS,
                    dest="normalizations", metavar="NAME",
                    help=f"log-variance scalings; the first is primary (every classifier), the others run "
@@ -45,7 +47,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--min-valid", type=int, default=DEFAULT_MIN_VALID,
                    help="failure policy 'exclude': a cell with fewer valid visits has no value "
                         f"(default {DEFAULT_MIN_VALID})")
-    p.add_argument("--seed", type=int, default=0, help="classifiers' random_state, CV folds, 'random' draws")
+    p.add_argument("--seed", type=int, default=0,
+                   help="classifiers' random_state and CV folds (no failure policy draws anything)")
     p.add_argument("--max-frames", type=int, default=None, help="use only the first N frames of each dataset")
     p.add_argument("--episodes", type=int, default=None, metavar="K", dest="first_episodes",
                    help="use only the first K episodes (world changes) of each dataset")
@@ -79,7 +82,7 @@ def run(args: argparse.Namespace) -> int:
     )
     dataset_dirs_and_labels(args.datasets, "ablate")   # every manifest checked before --out is touched
     check_report_dir(args.out)
-    n_subsets = len(attribute_subsets(settings.table.attributes))
+    n_subsets = len(settings.scored_subsets())
     print(f"ablate: {len(args.datasets)} dataset(s) x {n_subsets} attribute subsets x "
           f"{len(settings.classifiers)} classifiers x {len(settings.failure_policies)} failure policies x "
           f"{len(settings.normalizations)} normalizations -> {args.out}", file=sys.stderr)

@@ -8,6 +8,7 @@ import sys
 from bodyx_eval.ablation import dataset_dirs_and_labels
 from bodyx_eval.attributes import PAPER_ATTRIBUTES
 from bodyx_eval.commands import table_options
+from bodyx_eval.commands.table_options import POLICY_HELP
 from bodyx_eval.dense.evaluate import DENSE_CLASSIFIERS, DenseSettings
 from bodyx_eval.errors import BodyxError
 from bodyx_eval.report.io import check_report_dir
@@ -23,16 +24,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--stride", type=int, default=8, metavar="PX", help="patch spacing (default 8: tiles)")
     p.add_argument("--classifiers", nargs="+", default=list(DENSE_CLASSIFIERS), metavar="NAME",
                    help=f"classifiers (default: {' '.join(DENSE_CLASSIFIERS)})")
-    p.add_argument("--failure-policy", nargs="+", default=[FAILURE_POLICIES[0]], choices=FAILURE_POLICIES,
+    # no argparse choices/type: the settings check the value, so a bad one is one error line (exit 2)
+    p.add_argument("--failure-policy", nargs="+", default=[FAILURE_POLICIES[0]],
                    dest="failure_policies", metavar="POLICY",
-                   help=f"failure policies to evaluate (default: the evaluator's primary, {FAILURE_POLICIES[0]}; "
-                        f"any of {', '.join(FAILURE_POLICIES)})")
+                   help=f"failure policies to evaluate (default: the evaluator's primary, {FAILURE_POLICIES[0]}): "
+                        f"{POLICY_HELP}")
     p.add_argument("--normalization", default=NORMALIZATIONS[0], choices=NORMALIZATIONS,
                    help=f"log-variance scaling (default {NORMALIZATIONS[0]})")
     table_options.register(p, quantizer_help="posture quantizer, as for `ablate`")
     p.add_argument("--max-fit", type=int, default=20_000, metavar="N",
                    help="fit each classifier on at most N rows (seeded sample), score all (default 20000)")
-    p.add_argument("--seed", type=int, default=0, help="classifiers' random_state, CV folds, 'random' draws")
+    p.add_argument("--seed", type=int, default=0,
+                   help="classifiers' random_state and CV folds (no failure policy draws anything)")
     p.add_argument("--max-frames", type=int, default=None, help="use only the first N frames of each dataset")
     p.add_argument("--workers", type=int, default=None, help="parallel datasets (default: one per core)")
     p.add_argument("--rebuild", action="store_true", help="recompute cached tables")

@@ -12,6 +12,12 @@ from typing import Any
 
 from bodyx_eval.errors import BodyxError
 
+POLICY_HELP = ("zero (a failure counts as 0 px), exclude (valid visits only; a cell with too few has no value), "
+               "random (each failure a uniform stand-in over the attribute's failure range, disparity "
+               "[0, num_disparities] px: the expected variance over such stand-ins, in closed form, no draws) "
+               "or random@W (the same with each stand-in uniform on [low, low + W], W > 0 px, e.g. random@16)")
+"""`--failure-policy`'s values, as `ablate` and `dense` describe them (bodyx_eval.variance)."""
+
 
 def add_report_command(subparsers: argparse._SubParsersAction, name: str, summary: str, doc: str,
                        out_example: str) -> argparse.ArgumentParser:

@@ -36,7 +36,14 @@ from bodyx_eval.dense.table import DenseTable
 from bodyx_eval.errors import BodyxError
 from bodyx_eval.metrics import cell_metrics, mean_and_ci, texture_of_cells
 from bodyx_eval.table_settings import DEFAULT_CENTRE, CellTableSettings, DenseTableSettings, TableSettings
-from bodyx_eval.variance import DEFAULT_MIN_VALID, FAILURE_POLICIES, NORMALIZATIONS, normalize
+from bodyx_eval.variance import (
+    DEFAULT_MIN_VALID,
+    FAILURE_POLICIES,
+    FAILURE_POLICY_FORMAT,
+    NORMALIZATIONS,
+    is_failure_policy,
+    normalize,
+)
 
 METHODS = ("dense", "dense-per-row", "centre")
 DENSE_CLASSIFIERS = ("paper", "gmm-map", "lda-oracle", "forest-oracle", "chance")
@@ -81,10 +88,10 @@ class DenseSettings:
             if not subset or missing:
                 raise BodyxError(f"dense: attribute subset {subset_label(subset) or '(empty)'} needs attributes "
                                  f"outside --attributes ({', '.join(self.table.attributes)})")
-        bad = [p for p in self.failure_policies if p not in FAILURE_POLICIES]
+        bad = [p for p in self.failure_policies if not is_failure_policy(p)]
         if not self.failure_policies or bad:
-            raise BodyxError(f"--failure-policy: expected one or more of {', '.join(FAILURE_POLICIES)}, "
-                             f"got {', '.join(self.failure_policies) or 'none'}")
+            raise BodyxError(f"--failure-policy: expected one or more of {FAILURE_POLICY_FORMAT}, "
+                             f"got {', '.join(map(str, self.failure_policies)) or 'none'}")
         if self.normalization not in NORMALIZATIONS:
             raise BodyxError(f"--normalization: expected one of {', '.join(NORMALIZATIONS)}, got {self.normalization}")
         for name in self.classifiers:
@@ -130,11 +137,11 @@ def dense_rows(dense: DenseTable, centre: CellTable, settings: DenseSettings, sc
     memo: dict[tuple, tuple[CellScores, list[str]]] = {}
     floor = float(dense.params.get("floor_ratio", 1e-3))
     for policy in settings.failure_policies:
-        variance = dense.observing_variance(policy, settings.seed, settings.min_valid)
+        variance = dense.observing_variance(policy, min_valid=settings.min_valid)
         z_by_method = {
             "dense": normalize(variance, settings.normalization, floor),
             "dense-per-row": _per_row(variance, rows_of_patch, settings.normalization, floor),
-            "centre": centre.normalized(policy, settings.normalization, settings.seed, settings.min_valid),
+            "centre": centre.normalized(policy, settings.normalization, min_valid=settings.min_valid),
         }
         for method in METHODS:
             table = centre if method == "centre" else dense
@@ -225,7 +232,7 @@ def shown_decisions(table: DenseTable, settings: DenseSettings, classifier: str 
     """(q,) the decisions the report's figures and the viewer show: `classifier` on the
     last attribute subset (the paper's all four), the first failure policy, pooled."""
     subset = list(settings.subsets[-1])
-    z = table.subset(subset, settings.failure_policies[0], settings.normalization, settings.seed, settings.min_valid)
+    z = table.subset(subset, settings.failure_policies[0], settings.normalization, min_valid=settings.min_valid)
     return _scores(classifier, z, table, None, settings)[0].predicted
 
 
@@ -234,7 +241,8 @@ GROUP = ("scene", "method", "attributes", "classifier", "failure_policy")
 
 def aggregate_dense(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     """Per scene x method x subset x classifier x policy: the mean over datasets of every
-    pixel and key metric with its 95 % t interval (`<m>_ci_low`, `<m>_ci_high`, `<m>_n`)."""
+    pixel and key metric with its 95 % bootstrap percentile interval (`<m>_ci_low`,
+    `<m>_ci_high`, `<m>_n`)."""
     groups: dict[tuple, list[dict[str, Any]]] = {}
     for row in rows:
         groups.setdefault(tuple(row[k] for k in GROUP), []).append(row)
