@@ -48,6 +48,7 @@ from bodyx_eval.cells import (
 )
 from bodyx_eval.classifiers import classifier_names, get_classifier
 from bodyx_eval.classifiers._base import DegenerateInputWarning
+from bodyx_eval.classifiers._mixture import SEPARATION_BIC
 from bodyx_eval.classifiers.protocol import CellScores, score_cells
 from bodyx_eval.dataset import Dataset
 from bodyx_eval.readers import get_frame_source
@@ -55,6 +56,8 @@ from bodyx_eval.errors import BodyxError
 from bodyx_eval.groundtruth import pure_cells
 from bodyx_eval.metrics import METRICS, cell_metrics, mean_and_ci, texture_of_cells
 from bodyx_eval.pool import map_datasets
+from bodyx_eval.separation import INVARIANCE_MAX, STABILITY_MIN, bootstrap_stability, invariance_gap
+from bodyx_eval.stats import describe, holm, sign_flip_p
 from bodyx_eval.table_settings import CellTableSettings
 from bodyx_eval.variance import DEFAULT_MIN_VALID, FAILURE_POLICIES, NORMALIZATIONS
 
@@ -64,18 +67,36 @@ T = TypeVar("T")
 PAPER_SETS: tuple[tuple[str, ...], ...] = (
     ("disparity",), ("luminance",), ("disparity", "luminance"), tuple(PAPER_ATTRIBUTES),
 )
-DEFAULT_ATTRIBUTES = (*PAPER_ATTRIBUTES, "match_failure")
+DISPARITY_VARIANTS = ("disparity_bm", "disparity_sgbm")
+"""Disparity from other matchers (unfiltered BM, unfiltered SGBM: docs/METHOD.md, "One
+measurement model"): each stands in for `disparity` in the paper's sets that hold it, and is
+not combined with the other disparities."""
+DEFAULT_ATTRIBUTES = (*PAPER_ATTRIBUTES, "match_failure", *DISPARITY_VARIANTS)
 SENSITIVITY_CLASSIFIERS = ("paper", "gmm-map")
 AGGREGATE = "ALL"   # the `dataset` value of aggregate rows
 CACHE_DIR = "cache"
 DIAGNOSTICS = ("fit_stability", "n_proper", "bic_gain", "separated")
-ROW_METRICS = (*METRICS, *(f"{m}_pure" for m in METRICS))
+PURE_FIT_METRICS = ("balanced_accuracy", "auroc", "recall", "fpr")
+"""What a supervised ceiling fitted and scored out of fold on the pure cells alone reports
+(`<metric>_pure_fit`): a boundary cell's label is ambiguous, so a ceiling trained on all
+cells also learns from labels that no invariance cue can match."""
+ROW_METRICS = (*METRICS, *(f"{m}_pure" for m in METRICS), *(f"{m}_pure_fit" for m in PURE_FIT_METRICS))
 WORLD_CHANGE_MIN = 0.1
 """Least world change (CellTable.world_change, the largest over a subset's attributes)
 for a mixture split to count as a body/world separation: the cue's premise, that the
 world changed between visits, must be visible in the data before any split of z is read
 as body vs world."""
-SEPARATION = ("world_change", "separation")
+SEPARATION = ("world_change", "separation", "boot_ari", "invariance_gap", "separation_v2")
+SEPARATION_CLASSIFIER = "paper"
+"""The classifier whose split the label-free gates of rule "separation v2" judge
+(bootstrap_stability costs 20 refits): the paper's method."""
+
+
+def variant_sets(sets: Sequence[tuple[str, ...]], attributes: Sequence[str]) -> list[tuple[str, ...]]:
+    """`sets`, then for each disparity variant among `attributes` the sets that hold
+    `disparity` with the variant in its place."""
+    return [*sets, *(tuple(v if a == "disparity" else a for a in s)
+                     for v in attributes if v in DISPARITY_VARIANTS for s in sets if "disparity" in s)]
 
 
 @dataclass(frozen=True)
@@ -85,7 +106,7 @@ class AblationSettings:
 
     table: CellTableSettings = field(default_factory=lambda: CellTableSettings(DEFAULT_ATTRIBUTES))
     classifiers: tuple[str, ...] = ()          # empty = every registered classifier
-    seed: int = 0                               # classifiers' random_state, CV folds, `random` draws
+    seed: int = 0                               # classifiers' random_state and CV folds
     prefer_format: str = "parquet"              # shard format read when an episode has several
     failure_policies: tuple[str, ...] = FAILURE_POLICIES
     normalizations: tuple[str, ...] = NORMALIZATIONS   # the first is the primary one
@@ -96,11 +117,13 @@ class AblationSettings:
         if not self.classifiers:
             object.__setattr__(self, "classifiers", tuple(classifier_names()))
         check_classifiers(self.classifiers)
-        for what, given, valid in (("--failure-policy", self.failure_policies, FAILURE_POLICIES),
-                                   ("--normalization", self.normalizations, NORMALIZATIONS)):
-            bad = [g for g in given if g not in valid]
+        from bodyx_eval.variance import FAILURE_POLICY_FORMAT, is_failure_policy   # accepts random@W too
+        for what, given, known, valid in (
+                ("--failure-policy", self.failure_policies, is_failure_policy, FAILURE_POLICY_FORMAT),
+                ("--normalization", self.normalizations, NORMALIZATIONS.__contains__, ", ".join(NORMALIZATIONS))):
+            bad = [g for g in given if not known(g)]
             if not given or bad:
-                raise BodyxError(f"{what}: expected one or more of {', '.join(valid)}, got {', '.join(given) or 'none'}")
+                raise BodyxError(f"{what}: expected one or more of {valid}, got {', '.join(map(str, given)) or 'none'}")
         if self.min_valid < 1:
             raise BodyxError(f"--min-valid must be >= 1, got {self.min_valid}")
         for subset in self.subsets:
@@ -112,7 +135,16 @@ class AblationSettings:
             raise BodyxError(f"--format: no reader for shard format {self.prefer_format!r}")
 
     def scored_subsets(self) -> list[tuple[str, ...]]:
-        return [tuple(s) for s in self.subsets] or attribute_subsets(self.table.attributes)
+        """The subsets given, or by default every subset of the attributes other than the
+        disparity variants, then for each variant the subsets of the paper's four that hold
+        `disparity`, with the variant in its place (what the claims read under each
+        measurement model)."""
+        if self.subsets:
+            return [tuple(s) for s in self.subsets]
+        attributes = self.table.attributes
+        base = [a for a in attributes if a not in DISPARITY_VARIANTS]
+        paper = [s for s in attribute_subsets([a for a in base if a in PAPER_ATTRIBUTES]) if "disparity" in s]
+        return attribute_subsets(base) + variant_sets(paper, attributes)[len(paper):]
 
     def evaluations(self) -> list[tuple[str, str, tuple[str, ...]]]:
         """(failure policy, normalization, classifiers) to run on every subset."""
@@ -199,7 +231,26 @@ def evaluate_table(table: CellTable, settings: AblationSettings, scene: str = ""
     """One row per subset × classifier × failure policy × normalization on one dataset's
     cells (`AblationSettings.evaluations`). A single-attribute classifier (hebbian) runs
     on single-attribute subsets only. Identical inputs are scored once (a subset without
-    an attribute that can fail has the same z under every failure policy)."""
+    an attribute that can fail has the same z under every failure policy).
+
+    Whether a split is a body/world separation, two rules side by side (both label-free):
+    - `separation` (the old rule): the mixture is `separated_` (ΔBIC ≥ SEPARATION_BIC and
+      restart agreement `fit_stability` ≥ SEPARATION_STABILITY) and `world_change` ≥
+      WORLD_CHANGE_MIN;
+    - `separation_v2`: ΔBIC ≥ SEPARATION_BIC (the BIC part of `separated_` alone),
+      `world_change` ≥ WORLD_CHANGE_MIN, `boot_ari` ≥ STABILITY_MIN (median adjusted Rand
+      index of bootstrap refits against the full fit, bodyx_eval.separation
+      .bootstrap_stability) and `invariance_gap` < INVARIANCE_MAX (the cells called body put
+      less of their variance between episodes than those called world,
+      bodyx_eval.separation.invariance_gap, over the cells with a value).
+    `boot_ari`, `invariance_gap` and `separation_v2` are computed for SEPARATION_CLASSIFIER
+    on the paper's sets (and their disparity variants) under the primary normalization
+    only (20 refits each; NaN elsewhere); a gate that cannot be evaluated (NaN, e.g. no
+    cell called body) fails, as a collapsed mixture fails the old rule.
+
+    Supervised ceilings (`uses_labels`) are also fitted and scored out of fold on the pure
+    cells alone (`<metric>_pure_fit` for PURE_FIT_METRICS; NaN for unsupervised
+    classifiers)."""
     if table.q < 2:
         raise BodyxError(f"{table.dataset}: only {table.q} posture cell(s) kept; telling body from world "
                          f"needs at least 2 (use a coarser quantizer or lower min_visits)")
@@ -214,8 +265,31 @@ def evaluate_table(table: CellTable, settings: AblationSettings, scene: str = ""
     }
     subsets = settings.scored_subsets()
     change = table.world_change()
+    excess = table.between_excess()
+    separation_sets = set(variant_sets(PAPER_SETS, table.attributes))
     memo: dict[tuple[str, bytes], tuple[CellScores, list[str]]] = {}
+    pure_memo: dict[tuple[str, bytes], tuple[dict[str, float], list[str]]] = {}
+    boot_memo: dict[bytes, float] = {}
     rows = []
+
+    def scored(name: str, z: np.ndarray, cells: np.ndarray) -> tuple[CellScores, list[str]]:
+        """judge() on the rows `cells`, with its note and the warnings it raised."""
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", DegenerateInputWarning)
+            warnings.simplefilter("always", ConvergenceWarning)
+            scores = judge(name, z[cells], table.is_body[cells], table.cell_coords[cells], seed)
+        notes = [scores.note] if scores.note else []
+        notes += sorted({str(w.message) for w in caught
+                         if issubclass(w.category, (DegenerateInputWarning, ConvergenceWarning))})
+        return scores, notes
+
+    def pure_fit(name: str, z: np.ndarray) -> tuple[dict[str, float], list[str]]:
+        """A ceiling fitted and scored out of fold on the pure cells alone."""
+        if pure.sum() < 2:
+            return {m: float("nan") for m in PURE_FIT_METRICS}, ["pure-cell ceiling: fewer than 2 pure cells"]
+        scores, notes = scored(name, z, pure)
+        on = cell_metrics(table.is_body[pure], scores.predicted, scores.score, texture[pure], fold=scores.fold)
+        return {m: on[m] for m in PURE_FIT_METRICS}, [f"pure-cell ceiling: {n}" for n in notes]
     for policy, normalization, classifiers in settings.evaluations():
         z_all = table.normalized(policy, normalization, seed=seed, min_valid=settings.min_valid)
         for subset in subsets:
@@ -229,14 +303,7 @@ def evaluate_table(table: CellTable, settings: AblationSettings, scene: str = ""
                     continue
                 key = (name, z.tobytes())
                 if key not in memo:
-                    with warnings.catch_warnings(record=True) as caught:
-                        warnings.simplefilter("always", DegenerateInputWarning)
-                        warnings.simplefilter("always", ConvergenceWarning)
-                        scores = judge(name, z, table.is_body, table.cell_coords, seed)
-                    notes = [scores.note] if scores.note else []
-                    notes += sorted({str(w.message) for w in caught
-                                     if issubclass(w.category, (DegenerateInputWarning, ConvergenceWarning))})
-                    memo[key] = scores, notes
+                    memo[key] = scored(name, z, np.ones(table.q, bool))
                 scores, notes = memo[key]
                 fold = scores.fold
                 diagnostics = {d: float(scores.diagnostics[d]) if d in scores.diagnostics else float("nan")
@@ -244,15 +311,34 @@ def evaluate_table(table: CellTable, settings: AblationSettings, scene: str = ""
                 metrics = cell_metrics(table.is_body, scores.predicted, scores.score, texture, fold=fold)
                 on_pure = cell_metrics(table.is_body[pure], scores.predicted[pure], scores.score[pure],
                                        texture[pure], fold=None if fold is None else fold[pure])
+                pure_fit_metrics = {m: float("nan") for m in PURE_FIT_METRICS}
+                if spec.uses_labels:
+                    if key not in pure_memo:
+                        pure_memo[key] = pure_fit(name, z)
+                    pure_fit_metrics, pure_notes = pure_memo[key]
+                    notes = notes + pure_notes
+                boot_ari = gap = separation_v2 = float("nan")
+                if (name == SEPARATION_CLASSIFIER and normalization == settings.normalizations[0]
+                        and subset in separation_sets and not np.isnan(diagnostics["separated"])):
+                    if key[1] not in boot_memo:
+                        boot_memo[key[1]] = bootstrap_stability(name, z, seed)
+                    boot_ari = boot_memo[key[1]]
+                    judged = ~np.isnan(z).any(axis=1)
+                    gap = invariance_gap(excess[judged][:, columns], scores.predicted[judged])
+                    separation_v2 = float(diagnostics["bic_gain"] >= SEPARATION_BIC
+                                          and world_change >= WORLD_CHANGE_MIN
+                                          and boot_ari >= STABILITY_MIN and gap < INVARIANCE_MAX)
                 rows.append({
                     **common, "attributes": subset_label(subset), "n_attributes": len(subset),
                     "classifier": name, "uses_labels": spec.uses_labels,
                     "failure_policy": policy, "normalization": normalization, "n_no_value": no_value,
                     "predicted_body": int(np.sum(scores.predicted)),
                     **metrics, **{f"{m}_pure": v for m, v in on_pure.items()},
+                    **{f"{m}_pure_fit": v for m, v in pure_fit_metrics.items()},
                     **diagnostics, "world_change": world_change,
                     "separation": (float(bool(diagnostics["separated"]) and world_change >= WORLD_CHANGE_MIN)
                                    if not np.isnan(diagnostics["separated"]) else float("nan")),
+                    "boot_ari": boot_ari, "invariance_gap": gap, "separation_v2": separation_v2,
                     "note": "; ".join(notes),
                 })
     return rows
@@ -263,9 +349,11 @@ GROUP = ("scene", "attributes", "classifier", "failure_policy", "normalization")
 
 def aggregate(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     """Per scene × subset × classifier × policy × normalization: the mean over datasets
-    of every metric and diagnostic with its t interval over datasets
-    (`<metric>_ci_low`, `<metric>_ci_high`, `<metric>_n`), then the comparison with the
-    best supervised ceiling (`compare_with_ceiling`)."""
+    of every metric and diagnostic with its bootstrap percentile interval over datasets
+    (`<metric>_ci_low`, `<metric>_ci_high`, `<metric>_n`; bodyx_eval.metrics.mean_and_ci)
+    and the distribution over datasets (`<metric>_median`, `<metric>_min`,
+    `<metric>_max`), then the comparison with the best supervised ceiling
+    (`compare_with_ceiling`)."""
     groups: dict[tuple[str, ...], list[dict[str, Any]]] = {}
     for row in rows:
         groups.setdefault(tuple(row[k] for k in GROUP), []).append(row)
@@ -279,13 +367,19 @@ def aggregate(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
                   "predicted_body"):
             agg[k] = int(sum(m[k] for m in members))
         for metric in (*ROW_METRICS, *DIAGNOSTICS, *SEPARATION):
-            mean, low, high, n = mean_and_ci([m[metric] for m in members])
+            values = [m[metric] for m in members]
+            mean, low, high, n = mean_and_ci(values)
             agg[metric], agg[f"{metric}_ci_low"], agg[f"{metric}_ci_high"] = mean, low, high
             agg[f"{metric}_n"] = n
+            agg[f"{metric}_median"], agg[f"{metric}_min"], agg[f"{metric}_max"] = describe(values)
         agg["note"] = "; ".join(sorted({m["note"] for m in members if m["note"]}))
         out.append(agg)
     compare_with_ceiling(rows, out)
     return out
+
+
+ALPHA = 0.05
+"""Family-wise error rate of the ceiling comparisons (Holm-adjusted p below it)."""
 
 
 def compare_with_ceiling(rows: Sequence[dict[str, Any]], aggregates: list[dict[str, Any]],
@@ -293,10 +387,19 @@ def compare_with_ceiling(rows: Sequence[dict[str, Any]], aggregates: list[dict[s
     """Add to every unsupervised aggregate its paired difference to the best supervised
     ceiling on the same scene, subset and failure policy (the ceiling with the highest
     mean `metric`; ceilings run under the primary normalization only, and the forest's
-    splits do not change under a monotone rescaling of z): `ceiling`, `ceiling_gap`
-    (unsupervised − ceiling, mean of the per-dataset differences) with its t interval,
-    and `beats_ceiling` = the whole interval lies above 0. A ceiling that is beaten is
-    not a ceiling: the report says so."""
+    splits do not change under a monotone rescaling of z). A ceiling that is beaten is
+    not a ceiling: the report says so.
+
+    - `ceiling` (the ceiling's classifier), `ceiling_gap` (unsupervised − ceiling, mean
+      of the per-dataset differences) with its bootstrap percentile interval
+      (`ceiling_gap_ci_low`, `ceiling_gap_ci_high`);
+    - `ceiling_gap_p`: one-sided exact sign-flip test that the per-dataset differences
+      are above 0 (bodyx_eval.stats.sign_flip_p);
+    - one family per scene: every unsupervised aggregate of the scene with a ceiling and
+      a defined p; `ceiling_family` is its size (0 outside any family) and
+      `ceiling_gap_p_holm` the Holm-adjusted p within it;
+    - `beats_ceiling` = `ceiling_gap_p_holm` < ALPHA; `beats_ceiling_interval` = the
+      whole interval lies above 0 (no correction for the family)."""
     per_dataset = {(tuple(r[k] for k in GROUP), r["dataset"]): r[metric] for r in rows}
     best: dict[tuple[str, ...], dict[str, Any]] = {}
     for agg in aggregates:
@@ -304,18 +407,29 @@ def compare_with_ceiling(rows: Sequence[dict[str, Any]], aggregates: list[dict[s
             where = (agg["scene"], agg["attributes"], agg["failure_policy"])
             if where not in best or agg[metric] > best[where][metric]:
                 best[where] = agg
+    families: dict[str, list[dict[str, Any]]] = {}
     for agg in aggregates:
+        agg.update(ceiling="", ceiling_gap=np.nan, ceiling_gap_ci_low=np.nan, ceiling_gap_ci_high=np.nan,
+                   ceiling_gap_p=np.nan, ceiling_gap_p_holm=np.nan, ceiling_family=0, beats_ceiling=False,
+                   beats_ceiling_interval=False)
         ceiling = best.get((agg["scene"], agg["attributes"], agg["failure_policy"]))
         if agg["uses_labels"] or ceiling is None:
-            agg.update(ceiling="", ceiling_gap=np.nan, ceiling_gap_ci_low=np.nan, ceiling_gap_ci_high=np.nan,
-                       beats_ceiling=False)
             continue
         own, theirs = tuple(agg[k] for k in GROUP), tuple(ceiling[k] for k in GROUP)
         gaps = [v - per_dataset[(theirs, d)] for (g, d), v in per_dataset.items()
                 if g == own and (theirs, d) in per_dataset]
         mean, low, high, _ = mean_and_ci(gaps)
+        p = sign_flip_p(gaps, 0.0, "greater")
         agg.update(ceiling=ceiling["classifier"], ceiling_gap=mean, ceiling_gap_ci_low=low,
-                   ceiling_gap_ci_high=high, beats_ceiling=bool(not np.isnan(low) and low > 0))
+                   ceiling_gap_ci_high=high, ceiling_gap_p=p,
+                   beats_ceiling_interval=bool(not np.isnan(low) and low > 0))
+        if not np.isnan(p):
+            families.setdefault(agg["scene"], []).append(agg)
+    for family in families.values():
+        adjusted = holm([agg["ceiling_gap_p"] for agg in family])
+        for agg, p_holm in zip(family, adjusted):
+            agg.update(ceiling_gap_p_holm=float(p_holm), ceiling_family=len(family),
+                       beats_ceiling=bool(p_holm < ALPHA))
 
 
 # ------------------------------------------------------------------ datasets in a pool

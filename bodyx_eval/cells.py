@@ -191,6 +191,15 @@ class CellTable:
             share = 1.0 - self.within_variance / self.valid_variance
         return np.where(self.valid_variance > 0, np.clip(share, 0.0, 1.0), np.nan)
 
+    def between_excess(self) -> np.ndarray:
+        """(q, D) per cell and attribute: the between-episode share (`between_share`) minus
+        what chance alone gives, (k - 1)/(n - 1) for n valid visits in k episodes (see
+        `world_change`); NaN where either is undefined. Label-free."""
+        n, k = self.valid_counts, self.episode_counts
+        with np.errstate(invalid="ignore", divide="ignore"):
+            chance = np.where(n > 1, (k - 1) / np.maximum(n - 1, 1), np.nan)
+        return self.between_share() - chance
+
     def world_change(self) -> np.ndarray:
         """(D,) per attribute: the median over cells of the between-episode share in excess
         of what chance alone gives. If visits were exchangeable across episodes (a world
@@ -199,11 +208,8 @@ class CellTable:
         the excess over that is the part due to the world changing. The invariance cue
         needs it: without world change, body and world vary alike (gaze jitter, noise) and
         any split of z is not a body/world split. Uses only what the robot knows (when it
-        drove to a new place), never the labels."""
-        n, k = self.valid_counts, self.episode_counts
-        with np.errstate(invalid="ignore", divide="ignore"):
-            chance = np.where(n > 1, (k - 1) / np.maximum(n - 1, 1), np.nan)
-        excess = self.between_share() - chance
+        drove to a new place), never the labels. Per cell: `between_excess`."""
+        excess = self.between_excess()
         return np.array([float(np.nanmedian(col)) if np.isfinite(col).any() else float("nan") for col in excess.T])
 
     def _extra_meta(self) -> dict[str, Any]:

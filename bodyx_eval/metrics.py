@@ -13,7 +13,8 @@ from collections.abc import Mapping
 
 import numpy as np
 from scipy.stats import rankdata
-from scipy.stats import t as student_t
+
+from bodyx_eval.stats import bootstrap_ci
 
 METRICS = ("balanced_accuracy", "mcc", "precision", "recall", "fpr", "iou", "auroc",
            "recall_fine", "recall_coarse")
@@ -96,32 +97,17 @@ def cell_metrics(is_body: np.ndarray, predicted: np.ndarray, score: np.ndarray,
 
 
 def mean_and_ci(values, confidence: float = 0.95) -> tuple[float, float, float, int]:
-    """(mean, low, high, n) over datasets (seeds), ignoring NaN (undefined) values.
+    """(mean, low, high, n) over datasets (seeds), ignoring NaN (undefined) values: the
+    seed-level percentile bootstrap of the mean, bodyx_eval.stats.bootstrap_ci (B = 4000
+    resamples from a fixed seed, so the same values always give the same interval).
 
-    The interval is the Student t interval of the mean: mean -/+ t * s / sqrt(n), with
-    s the sample standard deviation (ddof = 1) and t the two-sided `confidence`
-    quantile of Student's t with n - 1 degrees of freedom (scipy.stats.t).
-    Why not the percentile bootstrap (used before): with n = 3 seeds the bootstrap
-    distribution of the mean cannot leave [min, max] of the seeds and returns about
-    that range, roughly a 75 % interval whatever `confidence` says. The t interval has
-    its nominal coverage for roughly normal per-seed values and is honest about small n
-    (it is wide: t = 4.30 for n = 3 at 95 %).
+    The metrics are bounded, and this interval never leaves [min, max] of the values,
+    hence never a metric's range. At small n it under-covers: at n = 3 seeds it is about
+    the seeds' range (roughly a 75 % interval whatever `confidence` says), so it
+    describes the spread over seeds; the claim verdicts use the exact sign-flip test
+    (bodyx_eval.stats.sign_flip_p) for that reason.
     Fewer than 2 values give no interval (NaN bounds); identical values give a
     zero-width one. A paired difference between two configurations run on the same
     seeds is just mean_and_ci of the per-seed differences.
     """
-
-    if not 0.0 < confidence < 1.0:
-        raise ValueError(f"confidence must be in (0, 1), got {confidence}")
-    v = np.asarray(values, dtype=np.float64)
-    v = v[~np.isnan(v)]
-    n = int(v.size)
-    if n == 0:
-        return float("nan"), float("nan"), float("nan"), 0
-    mean = float(v.mean())
-    if n < 2:
-        return mean, float("nan"), float("nan"), n
-    if np.ptp(v) == 0:
-        return mean, mean, mean, n
-    half = float(student_t.ppf(0.5 + confidence / 2, df=n - 1) * v.std(ddof=1) / np.sqrt(n))
-    return mean, mean - half, mean + half, n
+    return bootstrap_ci(values, confidence)

@@ -1,5 +1,5 @@
-"""A sweep's report: sweep.csv (every row), points.csv (per point: means and t intervals
-over seeds), summary.md (the claims' verdicts per point) and figures.
+"""A sweep's report: sweep.csv (every row), points.csv (per point: means and bootstrap
+percentile intervals over seeds), summary.md (the claims' verdicts per point) and figures.
 
 Each point is judged exactly as `bodyx-eval ablate` judges a scene: its rows are
 aggregated with `bodyx_eval.ablation.aggregate` and its claims decided by
@@ -101,7 +101,7 @@ def summary_markdown(spec: SweepSpec, results: list[PointResult], n_points: int,
         + ". n = datasets (seeds) scored at each point, stated per row. Verdicts are the claims of "
           "`bodyx_eval/report/claims.py` (fixed before any number was seen) on classifier "
           f"`{CLASSIFIER}`, exactly as `bodyx-eval ablate` judges a scene; values are means over seeds "
-          "with 95 % t intervals.",
+          "with 95 % bootstrap percentile intervals.",
     ]
     for version, claims in VERSIONS:
         keys = [c.key for c in claims]
@@ -168,7 +168,7 @@ def _values_key(spec: SweepSpec, chosen: dict[str, Any]) -> tuple:
 
 
 def line_figure(spec: SweepSpec, results: list[PointResult], axis: Axis) -> Figure:
-    """Metric vs one axis, a line with its t band per paper attribute set; one row of
+    """Metric vs one axis, a line with its interval band per paper attribute set; one row of
     panels per combination of the other swept axes."""
     table = _lookup(results)
     combos = _others(spec, (axis.name,))[:MAX_PANEL_ROWS]
@@ -204,7 +204,7 @@ def line_figure(spec: SweepSpec, results: list[PointResult], axis: Axis) -> Figu
     handles, names = axes[0][0].get_legend_handles_labels()
     fig.legend(handles, names, loc="lower center", ncol=len(names), frameon=False, fontsize=8)
     n = "n = " + "/".join(str(v) for v in sorted(ns)) + " seeds per point"
-    fig.suptitle(f"sweep `{spec.path.stem}`, classifier `{CLASSIFIER}`: mean and 95 % t band over seeds ({n}); "
+    fig.suptitle(f"sweep `{spec.path.stem}`, classifier `{CLASSIFIER}`: mean and 95 % bootstrap band over seeds ({n}); "
                  "D disparity, L luminance, C chroma, E edge", fontsize=9)
     fig.tight_layout(rect=(0, 0.05, 1, 0.97))
     return fig

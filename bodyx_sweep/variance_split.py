@@ -110,7 +110,7 @@ def source(low: float, high: float) -> str:
 
 
 def aggregate(seeds: pd.DataFrame, names: list[str]) -> pd.DataFrame:
-    """Mean and 95 % t interval over seeds of each median, per table point and kind."""
+    """Mean and 95 % bootstrap percentile interval over seeds of each median, per table point and kind."""
     out = []
     for key, group in seeds.groupby([*names, "kind"], sort=False, dropna=False):
         row = dict(zip([*names, "kind"], key if isinstance(key, tuple) else (key,)))
@@ -133,7 +133,7 @@ def split_figure(points: pd.DataFrame, swept: list[str], attribute: str) -> Figu
     point = points[swept].astype(str).agg(", ".join, axis=1)
     labels = list(dict.fromkeys(point))
     means = points[list(COLOURS)].to_numpy(dtype=float)
-    floor = 0.1 * np.nanmin(np.where(means > 0, means, np.nan))   # a t band's negative end, on a log axis
+    floor = 0.1 * np.nanmin(np.where(means > 0, means, np.nan))   # a band's low end at or near 0, on a log axis
     top = 1.5 * np.nanmax(points[[f"{m}_ci_high" for m in COLOURS]].to_numpy(dtype=float))
     for ax, kind in zip(axes, KINDS):
         part = points[points["kind"] == kind]
@@ -174,9 +174,9 @@ def report(spec: SweepSpec, seeds: pd.DataFrame, out: Path, attribute: str) -> l
              f"sweep's cell tables (`bodyx_sweep/variance_split.py`). Per pure cell, sigma^2 splits into the part "
              f"within one episode (gaze inside the posture cell, noise) and the part between episodes (the world "
              f"changing); each value is the median over the pure cells of that kind, then the mean over seeds with "
-             f"its 95 % t interval; n = {', '.join(map(str, n))} seeds. *Failed visits*: the median share of a "
-             f"cell's visits whose measurement failed (not in the split, which is over valid visits). "
-             f"Source: *between episodes* when the share's "
+             f"its 95 % bootstrap percentile interval; n = {', '.join(map(str, n))} seeds. *Failed visits*: the "
+             f"median share of a cell's visits whose measurement failed (not in the split, which is over valid "
+             f"visits). Source: *between episodes* when the share's "
              f"interval lies above 0.5, *within an episode* when below, *mixed* otherwise (fixed before the "
              f"numbers).", ""]
     name = f"variance-split-{attribute}"

@@ -153,11 +153,23 @@ def test_ceilings_are_marked_as_using_labels_and_compared_with(ablated):
     frame = pd.read_csv(ablated / "ablation.csv")
     assert set(frame.loc[frame["uses_labels"], "classifier"]) == {"lda-oracle", "forest-oracle"}
     agg = frame[(frame["dataset"] == AGGREGATE) & ~frame["uses_labels"]]
-    ceilings = agg["ceiling"].fillna("")   # empty where no ceiling could be scored (tiny data)
-    assert ceilings.isin(["lda-oracle", "forest-oracle", ""]).all() and (ceilings != "").mean() > 0.5
+    ceilings = agg["ceiling"].astype(object).fillna("")   # empty where no ceiling could be scored
+    assert ceilings.isin(["lda-oracle", "forest-oracle", ""]).all()
+    # A row is compared with a ceiling exactly where some ceiling was scored on its subset and
+    # failure policy. On the tiny data's 4 × 3 grid (one spatial block per cell) the one-cell
+    # buffer of the ceilings' folds (protocol.BUFFER_CELLS) may leave a training fold without
+    # a class: such oracle rows are NaN and say why in their note.
+    oracles = frame[(frame["dataset"] == AGGREGATE) & frame["uses_labels"]]
+    scored = {(a, p) for a, p, ba in zip(oracles["attributes"], oracles["failure_policy"],
+                                         oracles["balanced_accuracy"]) if not np.isnan(ba)}
+    for attributes, policy, ceiling in zip(agg["attributes"], agg["failure_policy"], ceilings):
+        assert (ceiling != "") == ((attributes, policy) in scored)
+    unscored = frame[frame["uses_labels"] & (frame["dataset"] != AGGREGATE) & frame["balanced_accuracy"].isna()]
+    assert (unscored["note"].fillna("").str.len() > 0).all()
     flagged = agg[agg["beats_ceiling"].astype(bool)]
     assert flagged.empty or "beat the best supervised ceiling" in md
-    for column in ("fit_stability", "bic_gain", "separated", "n_pure", "balanced_accuracy_pure"):
+    for column in ("fit_stability", "bic_gain", "separated", "n_pure", "balanced_accuracy_pure",
+                   "boot_ari", "invariance_gap", "separation_v2", "balanced_accuracy_pure_fit"):
         assert column in frame.columns
     paper = frame[(frame["classifier"] == "paper") & (frame["dataset"] != AGGREGATE)]
     assert paper["fit_stability"].dropna().between(0, 1).all() and paper["fit_stability"].notna().any()
@@ -290,3 +302,107 @@ def test_paper_scale_data_finds_the_body_far_better_than_chance(tmp_path):
     paper, chance = row("paper"), row("chance")
     assert paper["balanced_accuracy"] >= chance["balanced_accuracy"] + 0.15
     assert paper["mcc"] >= 0.3 and paper["auroc"] >= 0.7
+
+
+def synthetic_rows(gaps: dict[tuple[str, str, str], list[float]], ceiling: float = 0.8) -> list[dict]:
+    """Per-dataset rows for bodyx_eval.ablation.aggregate: per (scene, attributes, classifier)
+    the per-dataset differences in balanced accuracy to a ceiling `forest-oracle` row of
+    the same scene and attributes (balanced accuracy `ceiling` + a per-dataset offset);
+    classifier "" stands for no ceiling on that subset (its rows are NaN)."""
+    from bodyx_eval.ablation import DIAGNOSTICS, ROW_METRICS, SEPARATION
+
+    def row(scene, dataset, attributes, classifier, uses_labels, ba):
+        out = {"scene": scene, "dataset": dataset, "attributes": attributes, "n_attributes": 1,
+               "classifier": classifier, "uses_labels": uses_labels, "failure_policy": "zero",
+               "normalization": "minmax", "note": "",
+               **{k: 1 for k in ("n_cells", "n_body", "n_fine", "n_coarse", "n_pure", "n_pure_body",
+                                 "n_no_value", "predicted_body")},
+               **{m: 0.5 for m in (*ROW_METRICS, *DIAGNOSTICS, *SEPARATION)}}
+        out["balanced_accuracy"] = ba
+        return out
+
+    rows, ceilings = [], set()
+    for (scene, attributes, classifier), diffs in gaps.items():
+        for i, gap in enumerate(diffs):
+            base = ceiling + 0.01 * np.sin(i) if classifier else float("nan")
+            if (scene, attributes, i) not in ceilings:
+                ceilings.add((scene, attributes, i))
+                rows.append(row(scene, f"{scene}-d{i}", attributes, "forest-oracle", True, base))
+            rows.append(row(scene, f"{scene}-d{i}", attributes, classifier or "paper", False,
+                            (ceiling if not classifier else base) + gap))
+    return rows
+
+
+def test_compare_with_ceiling_is_one_holm_family_per_scene():
+    from bodyx_eval.ablation import ALPHA, aggregate
+
+    rng = np.random.default_rng(5)
+    gaps = {("s", "winner", "u1"): list(0.05 + 0.01 * rng.random(10))}   # above the ceiling on all 10
+    for k in range(20):                                                     # null rows: differences around 0
+        gaps[("s", f"null{k // 4}", f"u{k % 4 + 1}")] = list(rng.normal(0.0, 0.03, 10))
+    gaps[("s", "null0", "u1")] = [0.04] * 7 + [-0.01, -0.02, -0.01]         # uncorrected rule only
+    gaps[("s", "none", "")] = list(rng.normal(0.0, 0.03, 10))                # no ceiling on this subset
+    gaps[("t", "winner", "u1")] = [0.05, 0.06, 0.07]                          # 3 seeds: p ≥ 1/8
+    gaps[("t", "winner", "u2")] = [0.05, 0.02, 0.03]
+    aggregates = aggregate(synthetic_rows(gaps))
+    by = {(a["scene"], a["attributes"], a["classifier"]): a for a in aggregates}
+
+    winner = by[("s", "winner", "u1")]
+    assert winner["ceiling"] == "forest-oracle" and winner["ceiling_gap"] > 0.04
+    assert winner["ceiling_gap_p"] == 1 / 1024 and winner["ceiling_family"] == 21
+    assert winner["ceiling_gap_p_holm"] == pytest.approx(21 / 1024) and winner["ceiling_gap_p_holm"] < ALPHA
+    assert winner["beats_ceiling"] and winner["beats_ceiling_interval"]
+    family = [a for a in aggregates if a["scene"] == "s" and a["ceiling_family"]]
+    assert len(family) == 21 and all(a["ceiling_family"] == 21 for a in family)
+    nulls = [a for a in family if a is not winner]
+    assert not any(a["beats_ceiling"] for a in nulls)
+    assert all(a["ceiling_gap_p_holm"] >= a["ceiling_gap_p"] for a in family)
+    uncorrected = by[("s", "null0", "u1")]
+    assert uncorrected["beats_ceiling_interval"] and uncorrected["ceiling_gap_p"] < ALPHA
+    assert not uncorrected["beats_ceiling"]
+    none = by[("s", "none", "paper")]
+    assert none["ceiling"] == "" and none["ceiling_family"] == 0 and np.isnan(none["ceiling_gap_p"])
+    oracle = by[("s", "winner", "forest-oracle")]
+    assert oracle["ceiling_family"] == 0 and not oracle["beats_ceiling"]
+    for c in ("u1", "u2"):                         # the other scene is its own family of 2
+        t = by[("t", "winner", c)]
+        assert t["ceiling_family"] == 2 and t["ceiling_gap_p"] == 1 / 8 and t["ceiling_gap_p_holm"] == 0.25
+        assert t["beats_ceiling_interval"] and not t["beats_ceiling"]
+
+
+def test_aggregate_shows_median_min_max_beside_the_interval():
+    from bodyx_eval.ablation import ROW_METRICS, aggregate
+
+    gaps = {("s", "a", "u1"): [0.1, -0.05, 0.02, 0.3]}
+    rows = synthetic_rows(gaps)
+    rows[-1]["mcc"] = float("nan")
+    agg = next(a for a in aggregate(rows) if a["classifier"] == "u1")
+    values = [r["balanced_accuracy"] for r in rows if r["classifier"] == "u1"]
+    assert agg["balanced_accuracy_median"] == pytest.approx(np.median(values))
+    assert (agg["balanced_accuracy_min"], agg["balanced_accuracy_max"]) == (min(values), max(values))
+    assert min(values) <= agg["balanced_accuracy_ci_low"] < agg["balanced_accuracy_ci_high"] <= max(values)
+    assert agg["mcc_n"] == 3 and agg["mcc_median"] == agg["mcc_min"] == agg["mcc_max"] == 0.5
+    assert all(f"{m}_{s}" in agg for m in ROW_METRICS for s in ("median", "min", "max", "ci_low", "n"))
+
+
+def test_ceiling_report_states_the_family_test_and_correction():
+    from types import SimpleNamespace
+
+    from bodyx_eval.ablation import aggregate
+    from bodyx_eval.report.tables import _ceiling_flags
+
+    gaps = {("s", "winner", "u1"): [0.05 + 0.001 * i for i in range(10)],
+            ("s", "null", "u1"): [0.04] * 7 + [-0.01, -0.02, -0.01],     # p = 0.0146: the interval rule only
+            **{("s", "null", f"u{k}"): [0.01 * (-1) ** (i + k) for i in range(10)] for k in range(2, 6)},
+            ("t", "winner", "u1"): [0.05, 0.06, 0.07]}
+    aggregates = aggregate(synthetic_rows(gaps))
+    scenes = {**{f"s-d{i}": "s" for i in range(10)}, **{f"t-d{i}": "t" for i in range(3)}}
+    result = SimpleNamespace(aggregates=aggregates, datasets=list(scenes), scenes=scenes)
+    text = "\n".join(_ceiling_flags(result))
+    assert ("one family per scene: `s`: 6 comparisons over n = 10 datasets (smallest attainable p 1/1024); "
+            "`t`: 1 comparison over n = 3") in text
+    assert "one-sided exact sign-flip test over the per-dataset differences" in text and "Holm at 0.05" in text
+    assert "**1 unsupervised row(s) beat the best supervised ceiling after Holm's correction**" in text
+    assert "3 row(s) by the uncorrected rule" in text
+    flagged = text.split("lower bound only:")[1]
+    assert "winner, `u1`" in flagged and "null" not in flagged and "scene `t`" not in flagged

@@ -1,5 +1,5 @@
 """The metrics equal scikit-learn's on the same labels; undefined cases are explicit;
-the t interval over seeds behaves."""
+the bootstrap interval over seeds behaves."""
 from __future__ import annotations
 
 import numpy as np
@@ -8,6 +8,7 @@ from scipy import stats as scipy_stats
 from sklearn import metrics as skm
 
 from bodyx_eval.metrics import METRICS, auroc, cell_metrics, mean_and_ci, texture_of_cells
+from bodyx_eval.stats import BOOTSTRAP_SEED
 
 
 def random_judgement(seed, q=150, body_share=0.3):
@@ -121,25 +122,29 @@ def test_mean_and_ci_brackets_the_mean_and_narrows_with_agreement():
 
 
 @pytest.mark.parametrize("confidence", [0.9, 0.95, 0.99])
-def test_mean_and_ci_is_the_student_t_interval(confidence):
+def test_mean_and_ci_is_the_seed_level_percentile_bootstrap(confidence):
     sample = np.array([0.61, 0.74, 0.58, 0.69, 0.80, np.nan])
     v = sample[~np.isnan(sample)]
-    n, mean, s = len(v), v.mean(), v.std(ddof=1)
-    half = scipy_stats.t.ppf(0.5 + confidence / 2, n - 1) * s / np.sqrt(n)
+    idx = np.random.default_rng(BOOTSTRAP_SEED).integers(0, len(v), size=(4000, len(v)))
+    means = v[idx].mean(axis=1)
+    low, high = np.percentile(means, [50 * (1 - confidence), 50 * (1 + confidence)])
     got = mean_and_ci(sample, confidence=confidence)
-    assert got == pytest.approx((mean, mean - half, mean + half, n), rel=1e-12)
-    lo, hi = scipy_stats.t.interval(confidence, n - 1, loc=mean, scale=scipy_stats.sem(v))
-    assert got[1:3] == pytest.approx((lo, hi), rel=1e-12)
+    assert got == pytest.approx((v.mean(), low, high, len(v)), rel=1e-12)
+    assert v.min() <= got[1] < got[2] <= v.max()
+    ref = scipy_stats.bootstrap((v,), np.mean, confidence_level=confidence, method="percentile",
+                                n_resamples=4000, rng=np.random.default_rng(3)).confidence_interval
+    assert got[1:3] == pytest.approx((ref.low, ref.high), abs=0.01)
 
 
-def test_mean_and_ci_is_honest_about_three_seeds_and_undefined_for_one():
+def test_mean_and_ci_at_three_seeds_is_their_range_and_undefined_for_one():
     mean, lo, hi, n = mean_and_ci([0.5, 0.6, 0.7])
     assert n == 3 and mean == pytest.approx(0.6)
-    assert lo < 0.5 and hi > 0.7          # wider than [min, max], which a bootstrap returns
-    assert hi - lo == pytest.approx(2 * 4.302652729911275 * 0.1 / np.sqrt(3))
+    assert (lo, hi) == pytest.approx((0.5, 0.7))   # each extreme is resampled thrice with p = 1/27 > 2.5 %
+    mean, lo, hi, n = mean_and_ci([0.97, 0.99, 1.0, 1.0])
+    assert 0.97 <= lo <= hi <= 1.0                  # never beyond a bounded metric's range
     m1, l1, h1, n1 = mean_and_ci([0.42])
     assert (m1, n1) == (0.42, 1) and np.isnan(l1) and np.isnan(h1)
     with pytest.raises(TypeError):
-        mean_and_ci([0.5, 0.6], seed=0)     # no resampling, so no seed
+        mean_and_ci([0.5, 0.6], seed=0)     # the resamples come from a fixed seed
     with pytest.raises(ValueError, match="confidence"):
         mean_and_ci([0.5, 0.6], confidence=95)

@@ -12,7 +12,6 @@ import math
 
 import matplotlib.image as mpimg
 import numpy as np
-from scipy import stats
 import pandas as pd
 import pytest
 
@@ -29,7 +28,22 @@ from bodyx_eval.ablation import (
 from bodyx_eval.cells import CellTable
 from bodyx_eval.errors import BodyxError
 from bodyx_eval.report import write_report
-from bodyx_eval.report.claims import CLAIMS_V1, CLAIMS_V2, Condition, Term, claims_markdown, judge, verdict
+from bodyx_eval.report.claims import (
+    ALPHA,
+    CLAIMS_V1,
+    CLAIMS_V2,
+    CLAIMS_V3,
+    MODELS,
+    PRIMARY_MODEL,
+    Condition,
+    Term,
+    available_models,
+    claims_markdown,
+    decide,
+    judge,
+    verdict,
+)
+from bodyx_eval.stats import holm
 from bodyx_eval.report.figures import EMPTY_CELL, cell_origins, mosaic
 from bodyx_eval.report.tables import present_subsets, pure_perfect
 from bodyx_eval.table_settings import CellTableSettings
@@ -153,7 +167,9 @@ def test_the_paper_story_is_measured(story):
     assert both["recall_fine_pure"] > 0.9 and both["recall_coarse_pure"] > 0.9
     chance = _agg(result, "disparity+luminance+chroma+edge", "chance")
     assert abs(chance["balanced_accuracy"] - 0.5) < 0.15
-    assert _agg(result, "disparity+luminance+chroma+edge", "forest-oracle")["balanced_accuracy"] > 0.9
+    # The ceiling's training folds leave out a one-cell buffer around each test block, so a
+    # 4-cell-wide part is learnt from fewer of its cells than without the buffer.
+    assert _agg(result, "disparity+luminance+chroma+edge", "forest-oracle")["balanced_accuracy"] > 0.8
     assert d["balanced_accuracy_ci_low"] <= d["balanced_accuracy"] <= d["balanced_accuracy_ci_high"]
     assert d["n_datasets"] == 3 and d["n_pure"] == 3 * (d["n_cells"] // 3 - len(BOUNDARY))
 
@@ -186,9 +202,61 @@ def test_claims_hold_when_the_data_tell_the_story(story):
                 if expected == "does not hold":
                     assert [j.holds for j in judged] == [False, True, True]
     text = claims_markdown(story)
-    summary = [line for line in text.splitlines() if line.startswith("| C")]
-    assert len(summary) == 6 and all(line.count("**holds**") >= 3 for line in summary)
-    assert "v2 · `exclude`" in text
+    v1v2 = text.split("## Earlier rules, kept beside v3", 1)[1].split("\n## ", 1)[0]
+    summary = [line for line in v1v2.splitlines() if line.startswith("| C")]
+    assert len(summary) == 6 and all(line.count("holds") >= 3 for line in summary)
+    assert "v2 · `sgbm-exclude`" in text
+
+
+def _with_primary(result: AblationResult) -> AblationResult:
+    """The result with the primary model's disparity attribute added: every row of a set
+    holding `disparity` copied under the primary's attribute name (the same numbers)."""
+    primary = next(m for m in MODELS if m.key == PRIMARY_MODEL)
+    copies = [{**r, "attributes": r["attributes"].replace("disparity", primary.disparity)} for r in result.rows
+              if "disparity" in r["attributes"].split("+")]
+    settings = AblationSettings(table=CellTableSettings((*PAPER4, primary.disparity)),
+                                classifiers=result.settings.classifiers,
+                                normalizations=result.settings.normalizations)
+    rows = result.rows + copies
+    return AblationResult(settings, result.datasets, result.table_paths, rows, aggregate(rows), scenes=result.scenes)
+
+
+def test_v3_holds_what_survives_holm_over_its_family_and_three_seeds_cannot(tmp_path):
+    """v3 decides by exact sign-flip tests with Holm over every (claim, model) of the table:
+    with 10 seeds that all meet a condition the smallest p is 1/1024 and survives the
+    correction; with 3 seeds the smallest p is 1/8, so a claim whose means hold is only
+    "not shown"; a mean that fails a condition is "does not hold" whatever the test."""
+    ten = _with_primary(synthetic_result(tmp_path / "ten", seeds=tuple(range(10)), classifiers=("paper",),
+                                         normalizations=("minmax",)))
+    models = available_models(ten)
+    assert models[0].key == PRIMARY_MODEL and len(models) == 4    # bm-raw + the three policies of `disparity`
+    decided = decide(ten, models)
+    v3 = {k: d for k, d in decided.items() if k[0] == "v3"}
+    assert {d.family for d in v3.values()} == {len(CLAIMS_V3) * len(models)}
+    keys = sorted(v3)
+    np.testing.assert_allclose([v3[k].p_adjusted for k in keys], holm([v3[k].p for k in keys]))
+    for claim in ("C1", "C2", "C4a"):
+        d = v3[("v3", claim, PRIMARY_MODEL)]
+        assert d.verdict == "holds" and d.p_adjusted < ALPHA, (claim, d)
+        assert d.p == pytest.approx(2.0 ** -10)
+    text = claims_markdown(ten)
+    lead = text.split("## Earlier rules", 1)[0]
+    assert f"`{PRIMARY_MODEL}` (primary)" in lead and f"{len(CLAIMS_V3) * len(models)} v3 verdicts" in lead
+
+    three = _with_primary(synthetic_result(tmp_path / "three", seeds=(0, 1, 2), classifiers=("paper",),
+                                           normalizations=("minmax",)))
+    for (version, claim, model), d in decide(three, available_models(three)).items():
+        if version == "v3" and all(j.holds for j in d.judged):
+            assert d.verdict == "not shown" and d.p >= 1 / 8, (claim, model, d)
+
+    fails = synthetic_result(tmp_path / "fails", seeds=tuple(range(10)), story=False, classifiers=("paper",),
+                             normalizations=("minmax",))
+    assert decide(fails, available_models(fails))[("v3", "C1", "sgbm-zero")].verdict == "does not hold"
+
+
+def test_claims_without_the_primary_model_say_so(story):
+    text = claims_markdown(story)
+    assert f"The primary measurement model `{PRIMARY_MODEL}` was not in this run" in text
 
 
 def test_claim_c1_fails_when_disparity_does_not_find_the_fine_part(tmp_path):
@@ -227,8 +295,9 @@ def test_claim_needing_a_missing_attribute_is_undetermined(tmp_path):
 
 
 def test_a_threshold_inside_the_interval_is_not_robust_and_outside_it_is(story):
-    """Thresholds placed against the 95 % t interval computed here with scipy, not by
-    judge: just inside either end is "not robust", just outside is robust either way."""
+    """Thresholds placed against the 95 % bootstrap interval of the seeds (at n = 3 it is
+    their range, min to max, computed here by hand, not by judge): just inside either end is
+    "not robust", just outside is robust either way."""
     candidates = [(tuple(a.split("+")), m) for a in ("disparity", "luminance", "disparity+luminance")
                   for m in ("balanced_accuracy", "mcc", "recall_fine", "auroc")]
     for attributes, metric in candidates:   # the first term whose seeds differ: an interval of width > 0
@@ -240,7 +309,7 @@ def test_a_threshold_inside_the_interval_is_not_robust_and_outside_it_is(story):
     else:
         pytest.fail("no paper row of the synthetic story varies over seeds")
     mean = float(np.mean(per_dataset))
-    low, high = stats.t.interval(0.95, len(per_dataset) - 1, loc=mean, scale=stats.sem(per_dataset))
+    low, high = min(per_dataset), max(per_dataset)
     step = 1e-3 * (high - low)
     cases = {low + step: (True, False), high - step: (False, False), low - step: (True, True),
              high + step: (False, True)}

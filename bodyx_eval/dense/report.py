@@ -1,8 +1,8 @@
 """The dense report: dense.csv, dense.md and figures, written atomically into a directory.
 
 dense.md puts the three methods side by side for the paper's attribute sets (IoU on the
-interior and on the boundary band, the mean over datasets with a 95 % t interval, n
-stated), per part group, and the ceilings with a check that no unsupervised row beats the
+interior and on the boundary band, the mean over datasets with a 95 % bootstrap percentile
+interval, n stated), per part group, and the ceilings with a check that no unsupervised row beats the
 best supervised one; figures: IoU per subset and per part, a body-image mosaic over the
 posture grid, example frames with the predicted mask, the true mask and their
 agreement, and the fused 3-D body beside the true robot (body3d.csv and a table: its
@@ -101,9 +101,10 @@ def dense_markdown(result: DenseResult) -> str:
         f"most {s.max_fit} rows each (estimator parameters set: "
         f"{', '.join(f'{k} {v}' for k, v in s.classifier_params.items()) or 'none'}); the centre-only baseline judges "
         f"one {s.centre}×{s.centre} region per cell.",
-        "Mean over datasets with a 95 % t interval over seeds (n = " + str(n) + "). IoU over every pixel of every "
-        "frame of the kept posture cells; **interior** = pixels on which all visits to the cell agree about robot "
-        "vs world, **band** = pixels where they disagree (the outline's sweep under within-cell gaze jitter); "
+        "Mean over datasets with a 95 % bootstrap percentile interval over seeds (n = " + str(n) + "). IoU over "
+        "every pixel of every frame of the kept posture cells; **interior** = pixels on which all visits to the "
+        "cell agree about robot vs world, **band** = pixels where they disagree (the outline's sweep under "
+        "within-cell gaze jitter); "
         "**at centre** = the centre region only, where both methods judge.",
         "",
     ]
@@ -151,7 +152,8 @@ def dense_markdown(result: DenseResult) -> str:
 
 
 def body_markdown(result: DenseResult) -> list[str]:
-    """The 3-D body table: per fused cloud, the mean over datasets with a 95 % t interval."""
+    """The 3-D body table: per fused cloud, the mean over datasets with a 95 % bootstrap
+    percentile interval."""
     if not result.bodies:
         return ["## 3-D body", "", "No dataset's body is rigid in the base frame (the arm moves): no fusion.", ""]
     bodies = pd.DataFrame(result.bodies)
@@ -246,7 +248,7 @@ def _iou_figure(agg: pd.DataFrame, s: DenseSettings, policy: str) -> Figure:
         _bars(ax, labels, series, metric)
         ax.set_title(f"IoU, {title}")
     fig.axes[0].legend(loc="upper left", fontsize=8)
-    fig.suptitle(f"`{UNSUPERVISED}`, failures `{policy}`: mean over datasets, 95 % t interval")
+    fig.suptitle(f"`{UNSUPERVISED}`, failures `{policy}`: mean over datasets, 95 % bootstrap percentile interval")
     return fig
 
 

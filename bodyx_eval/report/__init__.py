@@ -14,6 +14,7 @@ from sklearn.exceptions import ConvergenceWarning
 from bodyx_eval.ablation import AblationResult, settings_record
 from bodyx_eval.classifiers._base import DegenerateInputWarning
 from bodyx_eval.report.claims import write_claims
+from bodyx_eval.report.claims_figure import write_claims_figures
 from bodyx_eval.report.figures import write_figures
 from bodyx_eval.report.io import write_text
 from bodyx_eval.report.summary_figures import write_summary_figures
@@ -37,7 +38,8 @@ def write_report(result: AblationResult, out: str | Path, figures: str = "first"
         warnings.simplefilter("ignore", DegenerateInputWarning)
         warnings.simplefilter("ignore", ConvergenceWarning)
         drawn = write_figures(result, drawn_tables, out)
-        summary = write_summary_figures(result, out) if figures != "none" else []
+        summary = (write_claims_figures(result, out) + write_summary_figures(result, out)
+                   if figures != "none" else [])
     paths = [
         write_csv_table(result, out / "ablation.csv"),
         write_markdown(result, tables, drawn, out / "ablation.md", summary),

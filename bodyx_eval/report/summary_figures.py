@@ -4,7 +4,7 @@
 - `summary-policies.png`: for the reference scene and classifier `paper`, the paper's four
   attribute sets under every failure policy: balanced accuracy on all cells (with the
   best supervised ceiling of each set under the same policy, and the chance level), recall on the pure fine and
-  pure coarse cells; bars are means over datasets, whiskers their 95 % t intervals.
+  pure coarse cells; bars are means over datasets, whiskers their 95 % bootstrap percentile intervals.
 """
 from __future__ import annotations
 
@@ -66,7 +66,7 @@ def policy_figure(result: AblationResult) -> Figure | None:
     handles, labels = axes[0].get_legend_handles_labels()
     fig.legend(handles, labels, fontsize=8, frameon=False, loc="lower center", ncol=len(labels))
     fig.suptitle(f"scene `{scene}`: the paper's attribute sets (D disparity, L luminance, C chroma, E edge) "
-                 f"under each failure policy, 95 % t intervals", fontsize=10)
+                 f"under each failure policy, 95 % bootstrap percentile intervals", fontsize=10)
     fig.tight_layout(rect=(0, 0.07, 1, 1))
     return fig
 

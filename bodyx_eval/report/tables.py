@@ -11,10 +11,12 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from bodyx_eval.ablation import PAPER_SETS, WORLD_CHANGE_MIN, AblationResult, dataset_label, subset_label
+from bodyx_eval.ablation import (ALPHA, PAPER_SETS, WORLD_CHANGE_MIN, AblationResult, dataset_label,
+                                 subset_label, variant_sets)
 from bodyx_eval.cells import CellTable, evaluation_code_version
 from bodyx_eval.classifiers import get_classifier
 from bodyx_eval.classifiers._mixture import SEPARATION_BIC, SEPARATION_STABILITY
+from bodyx_eval.separation import INVARIANCE_MAX, N_BOOT, STABILITY_MIN
 from bodyx_eval.groundtruth import PURE_BODY, PURE_WORLD, pure_cells
 from bodyx_eval.metrics import METRICS, cell_metrics, mean_and_ci, texture_of_cells
 from bodyx_eval.report.io import write_csv, write_text
@@ -29,10 +31,9 @@ ORACLE_MARK = " †"
 ORACLE_NOTE = ("† uses the ground-truth labels (spatially grouped cross-validation, AUROC averaged "
                "over folds): a supervised ceiling, not something the robot could do.")
 CONTROL_MAJORITY = 0.5
-"""A scene shows a separation for an attribute set when a dataset's row has `separation`
-(the mixture is `separated_`: two components preferred by BIC and a stable fit; and the
-data show world change, bodyx_eval.ablation.WORLD_CHANGE_MIN) on more than this share of
-its datasets."""
+"""A scene shows a separation for an attribute set, under a rule, when the rule holds
+(`separation`, the old rule, or `separation_v2`: bodyx_eval.ablation.evaluate_table) on
+more than this share of its datasets."""
 
 
 def number(v: Any) -> str:
@@ -40,8 +41,8 @@ def number(v: Any) -> str:
 
 
 def with_interval(row: dict[str, Any], metric: str) -> str:
-    """"mean [low, high]" (the 95 % t interval over datasets), or the mean alone when
-    there are too few datasets for an interval."""
+    """"mean [low, high]" (the 95 % bootstrap percentile interval over datasets), or the
+    mean alone when there are too few datasets for an interval."""
     mean, low, high = row[metric], row[f"{metric}_ci_low"], row[f"{metric}_ci_high"]
     if isinstance(low, float) and math.isnan(low):
         return number(mean)
@@ -60,8 +61,10 @@ def present_subsets(result: AblationResult) -> list[str]:
 
 
 def paper_subsets(result: AblationResult) -> list[str]:
+    """The paper's sets, then the same sets under each disparity variant of the run."""
     present = {r["attributes"] for r in result.aggregates}
-    return [subset_label(s) for s in PAPER_SETS if subset_label(s) in present]
+    return [subset_label(s) for s in variant_sets(PAPER_SETS, result.settings.table.attributes)
+            if subset_label(s) in present]
 
 
 def md_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
@@ -127,21 +130,40 @@ def dataset_summary(tables: Sequence[CellTable], scenes: dict[str, str]) -> str:
 
 
 def _ceiling_flags(result: AblationResult) -> list[str]:
-    flagged = [r for r in result.aggregates if r.get("beats_ceiling")]
+    """The ceiling comparisons as one declared family per scene (bodyx_eval.ablation
+    .compare_with_ceiling): the family, the test and the correction, the rows flagged
+    after the correction, and how many the uncorrected interval rule flags."""
+    compared = [r for r in result.aggregates if r.get("ceiling_family")]
+    if not compared:
+        return ["No unsupervised row has a supervised ceiling to compare with (same scene, attributes and "
+                "failure policy), so no ceiling comparison is made."]
+    families = {r["scene"]: int(r["ceiling_family"]) for r in compared}
+    n_data = {scene: _n(result, scene) for scene in families}
+    lines = [("Ceiling comparisons, one family per scene: "
+              + "; ".join(f"`{scene}`: {size} comparison{'s' if size != 1 else ''} over n = {n_data[scene]} "
+                          f"datasets (smallest attainable p 1/{2 ** n_data[scene]})"
+                          for scene, size in families.items())
+              + ". Each compares an unsupervised row with the best ceiling on the same subset and failure policy; "
+              "one-sided exact sign-flip test over the per-dataset differences in balanced accuracy "
+              f"(unsupervised − ceiling), Holm at {ALPHA:g}. With n datasets no p is below 2^−n, so a scene "
+              f"needs n ≥ {math.ceil(math.log2(1 / ALPHA))} datasets before any row can be flagged."), ""]
+    flagged = [r for r in compared if r.get("beats_ceiling")]
+    by_interval = sum(1 for r in compared if r.get("beats_ceiling_interval"))
+    uncorrected = (f"{by_interval} row(s) by the uncorrected rule: the 95 % bootstrap percentile interval of the "
+                   "paired per-dataset difference lies above 0")
     if not flagged:
-        return ["No unsupervised row beats the best supervised ceiling (same scene, attributes and failure "
-                "policy) by more than its interval: for every row, the 95 % t interval "
-                "of the paired per-dataset difference in balanced accuracy reaches 0 or below."]
-    lines = [f"**{len(flagged)} unsupervised row(s) beat the best supervised ceiling by more than their "
-             "interval** (the 95 % t interval of the paired per-dataset difference in balanced accuracy lies "
-             "above 0). There the 'ceiling' is not one: a supervised model with these cross-validation folds "
-             "learns less than the mixture finds without labels, so read the gap between the method and the "
-             "ceiling on those rows as a lower bound only:", ""]
+        return lines + [f"No unsupervised row beats the best supervised ceiling after Holm's correction "
+                        f"({uncorrected})."]
+    lines += [f"**{len(flagged)} unsupervised row(s) beat the best supervised ceiling after Holm's correction** "
+              f"({uncorrected}). There the 'ceiling' is not one: a supervised model with these cross-validation "
+              "folds learns less than the mixture finds without labels, so read the gap between the method and "
+              "the ceiling on those rows as a lower bound only:", ""]
     for r in sorted(flagged, key=lambda r: -r["ceiling_gap"]):
         lines.append(f"- scene `{r['scene']}`, {r['attributes']}, `{r['classifier']}`, failures "
                      f"`{r['failure_policy']}`, `{r['normalization']}`: {number(r['balanced_accuracy'])} against "
                      f"`{r['ceiling']}` by {number(r['ceiling_gap'])} [{number(r['ceiling_gap_ci_low'])}, "
-                     f"{number(r['ceiling_gap_ci_high'])}]")
+                     f"{number(r['ceiling_gap_ci_high'])}], p = {r['ceiling_gap_p']:.3g}, Holm "
+                     f"{r['ceiling_gap_p_holm']:.3g}")
     return lines
 
 
@@ -153,10 +175,23 @@ def _scene_list(result: AblationResult) -> list[str]:
     return list(dict.fromkeys(result.scenes[d] for d in result.datasets))
 
 
+def _shown(row: dict[str, Any], metric: str) -> str:
+    """with_interval, or "–" for a column the row does not have (rows made before it existed)."""
+    return with_interval(row, metric) if f"{metric}_ci_low" in row else "–"
+
+
+def _verdict(row: dict[str, Any], rule: str) -> str:
+    share = row.get(rule, float("nan"))
+    return "**separation**" if share > CONTROL_MAJORITY else "**no separation**"
+
+
 def separation_table(result: AblationResult, lookup: _Lookup) -> list[str]:
-    """Per scene, attribute set and failure policy: whether the paper's mixture finds two
-    components at all, and whether the world changed enough for that split to mean body
-    vs world (`separation`), over datasets."""
+    """Per scene, attribute set and failure policy (classifier `paper`, primary
+    normalization, means over datasets): the evidence both separation rules read, the
+    share of datasets where each holds and the scene's verdict under each, side by side.
+    The old rule (`separation`): ΔBIC, world change and the EM restart agreement
+    (`fit_stability`); rule v2 (`separation_v2`): ΔBIC, world change, the bootstrap ARI
+    (`boot_ari`) and the invariance gap (`invariance_gap`); bodyx_eval.ablation.evaluate_table."""
     s = result.settings
     norm = s.normalizations[0]
     rows = []
@@ -166,14 +201,46 @@ def separation_table(result: AblationResult, lookup: _Lookup) -> list[str]:
                 r = lookup.get(scene, label, "paper", policy, norm)
                 if r is None:
                     continue
-                shown = r["separation"] > CONTROL_MAJORITY
                 rows.append([f"`{scene}` (n = {_n(result, scene)})", label, f"`{policy}`",
-                             with_interval(r, "bic_gain"), with_interval(r, "fit_stability"),
-                             number(r["separated"]), with_interval(r, "world_change"), number(r["separation"]),
-                             with_interval(r, "balanced_accuracy"),
-                             "**separation**" if shown else "**no separation**"])
-    return [md_table(["scene", "attributes", "failures", "ΔBIC (1 − 2 components)", "fit stability",
-                      "share two components", "world change", "share separated", "bal. acc.", "verdict"], rows)]
+                             with_interval(r, "bic_gain"), with_interval(r, "world_change"),
+                             with_interval(r, "fit_stability"), number(r["separated"]), number(r["separation"]),
+                             _verdict(r, "separation"),
+                             _shown(r, "boot_ari"), _shown(r, "invariance_gap"),
+                             number(r.get("separation_v2", float("nan"))), _verdict(r, "separation_v2"),
+                             with_interval(r, "balanced_accuracy")])
+    return [md_table(["scene", "attributes", "failures", "ΔBIC (1 − 2 components)", "world change",
+                      "old: restart agreement", "old: share two components", "old: share separated",
+                      "old: verdict", "v2: bootstrap ARI", "v2: invariance gap", "v2: share separated",
+                      "v2: verdict", "bal. acc."], rows)]
+
+
+def separation_text(norm: str) -> str:
+    """What the two separation rules of `separation_table` are, with their constants."""
+    agreement = get_classifier("paper").factory(0).agreement
+    return (
+        f"Two label-free rules decide whether a dataset shows a body/world *separation* for an attribute set; "
+        f"both judge classifier `paper` under `{norm}`, both use only the cells' z and when the robot drove, "
+        f"never the labels, and both require (1) that BIC prefers two mixture components to one by ≥ "
+        f"{SEPARATION_BIC:g} (*ΔBIC*) and (2) that the world changed: for some attribute of the set, the median "
+        f"cell puts at least {WORLD_CHANGE_MIN:g} more of its observing variance between episodes than "
+        "exchangeable visits would (*world change*). "
+        f"The **old rule** (`separation`) adds (3) restart agreement: ≥ {SEPARATION_STABILITY:.0%} of the proper "
+        f"EM restarts on the same cells label them like the chosen fit (on ≥ {agreement:.0%} of the cells); "
+        "*share two components* is the share of datasets meeting (1) and (3). Restart agreement measures how "
+        "many local optima the likelihood has, not whether the split is a property of the cells. "
+        f"**Rule v2** (`separation_v2`) replaces (3) by (3a) bootstrap stability: `paper` is refitted on "
+        f"{N_BOOT} bootstrap resamples of the cells (drawn with replacement) and each refit labels every cell; "
+        f"the median adjusted Rand index between those labels and the fit on all cells (*bootstrap ARI*; a "
+        f"refit that fails or calls every cell alike counts 0) must be ≥ {STABILITY_MIN:g}; and (3b) "
+        "invariance: per cell, the between-episode share of its variance minus the chance share "
+        "(k − 1)/(n − 1) for n valid visits in k episodes, averaged over the set's attributes; the median over "
+        "the cells called body minus the median over the cells called world (*invariance gap*) must be < "
+        f"{INVARIANCE_MAX:g}, i.e. the "
+        "body varies less between episodes than the world (a side without cells fails the gate). "
+        "*Share separated* is the share of datasets where a rule holds; a scene shows a separation under a "
+        f"rule when more than {CONTROL_MAJORITY:.0%} of its datasets do (*verdict*). In a world that never "
+        "changes (`static`) the invariance cue has nothing to work with, and the method must say so rather "
+        "than print a split.")
 
 
 def decomposition_table(result: AblationResult, tables: Sequence[CellTable]) -> list[str]:
@@ -221,8 +288,8 @@ def markdown(result: AblationResult, tables: Sequence[CellTable], figures: dict[
          f"failure policies {', '.join(f'`{p}`' for p in s.failure_policies)} (`exclude`: fewer than "
          f"{s.min_valid} valid visits = no value, such cells are not judged body); normalizations "
          f"{', '.join(f'`{x}`' for x in s.normalizations)} (the first is primary); seed {s.seed}; evaluation "
-         f"code {evaluation_code_version()}. Values are means over the datasets of a scene with the 95 % t "
-         "interval over datasets in brackets. *Pure* cells have a body share ≥ "
+         f"code {evaluation_code_version()}. Values are means over the datasets of a scene with the 95 % "
+         "bootstrap percentile interval over datasets in brackets. *Pure* cells have a body share ≥ "
          f"{PURE_BODY} or ≤ {PURE_WORLD}; the rest are boundary cells. Every per-dataset number is in "
          "`ablation.csv`; the claims are checked in `claims.md`."),
         "",
@@ -285,20 +352,12 @@ def markdown(result: AblationResult, tables: Sequence[CellTable], figures: dict[
                             *(f"fine / coarse recall (pure), `{x}`" for x in s.normalizations)], rows)]
     if paper_sets and "paper" in s.classifiers:
         parts += ["", "## Is there a separation at all? (the negative control)", "",
-                  (f"A dataset shows a body/world *separation* for an attribute set when (1) BIC prefers two "
-                   f"mixture components to one by ≥ {SEPARATION_BIC:g} and ≥ {SEPARATION_STABILITY:.0%} of the EM "
-                   f"restarts agree with the chosen fit's labelling (*two components*), and (2) the world changed: "
-                   f"for some attribute of the set, the median cell puts at least {WORLD_CHANGE_MIN:g} more of its "
-                   "observing variance between episodes than exchangeable visits would (*world change*; uses only "
-                   "when the robot drove, never the labels). A scene shows a separation when more than "
-                   f"{CONTROL_MAJORITY:.0%} of its datasets do. In a world that never changes (`static`) the "
-                   "invariance cue has nothing to work with, and the method must say so rather than print a split."),
-                  "", *separation_table(result, lookup)]
+                  separation_text(norm), "", *separation_table(result, lookup)]
     parts += ["", "## Where the observing variance comes from", "",
               ("Share of each cell's observing variance (over its valid visits) that lies between episodes "
                "(the world changed) rather than within one episode (gaze jitter inside the cell, sensor noise): "
-               "median over pure body cells and over pure world cells, mean over datasets [t interval]. For "
-               "`disparity` the valid matches only; `match_failure` is the failure indicator."),
+               "median over pure body cells and over pure world cells, mean over datasets [bootstrap percentile "
+               "interval]. For `disparity` the valid matches only; `match_failure` is the failure indicator."),
               "", *decomposition_table(result, tables)]
     subsets = present_subsets(result)
     for policy in s.failure_policies:
