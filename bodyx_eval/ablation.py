@@ -367,7 +367,8 @@ def aggregate(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
                   "predicted_body"):
             agg[k] = int(sum(m[k] for m in members))
         for metric in (*ROW_METRICS, *DIAGNOSTICS, *SEPARATION):
-            values = [m[metric] for m in members]
+            # rows scored before a column existed (a committed sweep.csv) lack it: undefined
+            values = [m.get(metric, float("nan")) for m in members]
             mean, low, high, n = mean_and_ci(values)
             agg[metric], agg[f"{metric}_ci_low"], agg[f"{metric}_ci_high"] = mean, low, high
             agg[f"{metric}_n"] = n

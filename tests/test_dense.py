@@ -186,7 +186,9 @@ def test_fitting_on_a_sample_scores_every_row(dense):
     full = score_cells("paper", z, dense.is_body, dense.cell_coords, random_state=0)
     same = score_cells("paper", z, dense.is_body, dense.cell_coords, random_state=0, max_fit=len(z))
     np.testing.assert_array_equal(full.score, same.score)
-    sampled = score_cells("lda-oracle", z, dense.is_body, dense.cell_coords, random_state=0, max_fit=50)
+    # buffer=0: on the tiny dataset's 4 x 3 posture grid a one-cell buffer leaves a training
+    # fold with one class; what is tested here is the sampling within the training folds
+    sampled = score_cells("lda-oracle", z, dense.is_body, dense.cell_coords, random_state=0, max_fit=50, buffer=0)
     assert np.isfinite(sampled.score).all() and sampled.fold is not None
 
 

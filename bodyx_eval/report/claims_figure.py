@@ -74,6 +74,8 @@ def claims_figure(result: AblationResult, model: Model | None = None) -> Figure 
             else:
                 ax.text(0.5, 0.5, "not in this run", ha="center", va="center", transform=ax.transAxes)
             ax.set_xlim(-0.6, 0.6)
+            if j.condition.right is None:   # a metric in [0, 1] on one scale across panels
+                ax.set_ylim(-0.03, 1.03)
             ax.set_xticks([])
             ax.set_title("\n".join(textwrap.wrap(j.condition.text(), 34)), fontsize=7.5)
             ax.tick_params(labelsize=7)
@@ -81,8 +83,8 @@ def claims_figure(result: AblationResult, model: Model | None = None) -> Figure 
         axes[r, 0].set_ylabel(f"{claim.key}: {d.verdict}{p}", fontsize=8)
     n = len(next((j.values for dd in decided.values() for j in dd.judged if j.values), ()))
     fig.suptitle(f"Claims v3 under `{model.key}` ({model.text}); classifier `{CLASSIFIER}`, scene "
-                 f"`{result.reference_scene}`, n = {n} seeds: dots = seeds, bar = mean, whisker = 95 % "
-                 f"bootstrap interval, dashed = threshold (green: the mean meets it)", fontsize=9)
+                 f"`{result.reference_scene}`, n = {n} seeds\ndots = seeds, bar = mean, whisker = 95 % "
+                 f"bootstrap interval, dashed = threshold (green: the mean meets it)", fontsize=10)
     fig.tight_layout(rect=(0, 0, 1, 0.96))
     return fig
 
