@@ -194,6 +194,14 @@ def report(spec: SweepSpec, seeds: pd.DataFrame, out: Path, attribute: str) -> l
     return written
 
 
+def read_per_seed(path: Path) -> pd.DataFrame:
+    """A committed per-seed split read back as `per_seed` returned it."""
+    try:
+        return pd.read_csv(path)
+    except (OSError, ValueError) as exc:
+        raise BodyxError(f"--report-only: cannot read '{path}' ({exc}); run the split first") from None
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m bodyx_sweep.variance_split", description=__doc__.splitlines()[0])
     p.add_argument("spec", type=Path, help="the sweep's spec, e.g. sweeps/coarse-block.toml")
@@ -202,10 +210,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--attribute", default="luminance", help="an attribute of the sweep's tables (default luminance)")
     p.add_argument("--renderer", choices=RENDERERS, default="auto", help="the renderer the sweep used")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--report-only", action="store_true",
+                   help="read no table: write the .md and figure again from --out's per-seed "
+                        "variance-split-ATTRIBUTE.csv (as bodyx-sweep --report-only does from sweep.csv)")
     args = p.parse_args(argv)
     try:
         spec = load_spec(args.spec)
-        seeds = per_seed(spec, args.datasets, resolve_renderer(args.renderer), args.attribute, not args.quiet)
+        if args.report_only:
+            seeds = read_per_seed(args.out / f"variance-split-{args.attribute}.csv")
+        else:
+            seeds = per_seed(spec, args.datasets, resolve_renderer(args.renderer), args.attribute, not args.quiet)
         written = report(spec, seeds, args.out, args.attribute)
     except (BodyxError, ConfigError) as exc:
         print(f"variance_split: error: {exc}", file=sys.stderr)
