@@ -11,18 +11,16 @@ those tables cannot drift from the report it cites. tests/test_readme_tables.py 
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import re
 import sys
 from pathlib import Path
 
-import pandas as pd
-
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from bodyx_eval.ablation import AGGREGATE, PAPER_SETS, AblationResult, AblationSettings, subset_label  # noqa: E402
+from bodyx_eval.ablation import PAPER_SETS, AblationResult, subset_label  # noqa: E402
+from bodyx_eval.report import read_report  # noqa: E402
 from bodyx_eval.report.claims import (  # noqa: E402
     CLAIMS_V3,
     CLASSIFIER,
@@ -30,7 +28,6 @@ from bodyx_eval.report.claims import (  # noqa: E402
     available_models,
     decide,
 )
-from bodyx_eval.table_settings import CellTableSettings  # noqa: E402
 
 REPORT = ROOT / "reports" / "paper"
 README = ROOT / "README.md"
@@ -41,20 +38,8 @@ NAMES = {"disparity": "disparity", "luminance": "luminance", "disparity+luminanc
 
 
 def load_result(report: Path = REPORT) -> AblationResult:
-    """The report's per-dataset rows and settings as an AblationResult (no cell table)."""
-    run = json.loads((report / "run.json").read_text(encoding="utf-8"))
-    s = run["settings"]
-    settings = AblationSettings(
-        table=CellTableSettings(tuple(s["table"]["attributes"])), classifiers=tuple(s["classifiers"]),
-        failure_policies=tuple(s["failure_policies"]), normalizations=tuple(s["normalizations"]),
-        min_valid=int(s["min_valid"]))
-    frame = pd.read_csv(report / "ablation.csv", low_memory=False)
-    per_dataset = frame[frame["dataset"] != AGGREGATE]
-    rows = per_dataset.assign(note=per_dataset["note"].fillna("")).to_dict("records")
-    aggregates = frame[frame["dataset"] == AGGREGATE].to_dict("records")
-    datasets = [d["name"] for d in run["datasets"]]
-    scenes = {d["name"]: d["scene"] for d in run["datasets"]}
-    return AblationResult(settings, datasets, [], rows, aggregates, scenes=scenes)
+    """The report's per-dataset rows and settings (no cell table is read)."""
+    return read_report(report)
 
 
 def _cell(row: dict | None, metric: str) -> str:

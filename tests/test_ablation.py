@@ -104,6 +104,20 @@ def test_ablate_writes_every_file(ablated, two_datasets):
         assert f"| {key} |" in claims
 
 
+def test_report_only_rewrites_the_same_report_from_its_files(ablated, tmp_path):
+    """`ablate --report-only` reads run.json, ablation.csv and the cached tables back and
+    writes the same claims and tables, without the datasets (they are not given)."""
+    copy = tmp_path / "copy"
+    shutil.copytree(ablated, copy)
+    for name in ("claims.md", "ablation.md"):
+        (copy / name).unlink()
+    assert main(["ablate", "--report-only", "--out", str(copy), "--figures", "none"]) == 0
+    assert (copy / "claims.md").read_text() == (ablated / "claims.md").read_text().replace(ablated.name, copy.name)
+    before = pd.read_csv(ablated / "ablation.csv")
+    after = pd.read_csv(copy / "ablation.csv")
+    pd.testing.assert_frame_equal(before, after)
+
+
 @pytest.mark.filterwarnings("ignore:A single label was found")   # MCC on all-world pure cells
 def test_csv_has_every_row_and_matches_the_cached_tables(ablated):
     frame = pd.read_csv(ablated / "ablation.csv", keep_default_na=True)

@@ -60,12 +60,22 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="shard format to read where a dataset has both (default: parquet); "
                         "cached cell tables are kept per format")
     p.add_argument("--rebuild", action="store_true", help="recompute cached cell tables")
+    p.add_argument("--report-only", action="store_true",
+                   help="score nothing: write the report in --out again from its ablation.csv, run.json and "
+                        "cached tables, with the current statistics and report code (the datasets are not read)")
     p.add_argument("--figures", choices=("first", "all", "none"), default="first",
                    help="draw the figures of the first dataset (default), of every dataset, or none")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.report_only:
+        from bodyx_eval.report import read_report
+        result = read_report(args.out)
+        write_report(result, args.out, figures=args.figures)
+        print(f"ablate: wrote {args.out / 'ablation.md'}, {args.out / 'claims.md'} again from "
+              f"{args.out / 'ablation.csv'}", file=sys.stderr)
+        return 0
     if args.workers is not None and args.workers < 1:
         raise BodyxError(f"--workers must be >= 1, got {args.workers}")
     if args.max_frames is not None and args.max_frames < 1:

@@ -23,7 +23,8 @@ def add_report_command(subparsers: argparse._SubParsersAction, name: str, summar
                        out_example: str) -> argparse.ArgumentParser:
     """A subcommand that reads dataset directories and writes one report directory."""
     p = subparsers.add_parser(name, help=summary, description=" ".join(doc.splitlines()[:2]))
-    p.add_argument("datasets", nargs="+", metavar="DIR", help="dataset directories (e.g. one per seed)")
+    # nargs="*": none given is the command's own one-line error (or `ablate --report-only`)
+    p.add_argument("datasets", nargs="*", metavar="DIR", help="dataset directories (e.g. one per seed)")
     p.add_argument("--out", required=True, type=Path, help=f"report directory, e.g. {out_example}")
     return p
 

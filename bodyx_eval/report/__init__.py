@@ -9,16 +9,19 @@ import json
 import warnings
 from pathlib import Path
 
+import pandas as pd
 from sklearn.exceptions import ConvergenceWarning
 
-from bodyx_eval.ablation import AblationResult, settings_record
+from bodyx_eval.ablation import AGGREGATE, AblationResult, AblationSettings, aggregate, settings_record
 from bodyx_eval.classifiers._base import DegenerateInputWarning
+from bodyx_eval.errors import BodyxError
 from bodyx_eval.report.claims import write_claims
 from bodyx_eval.report.claims_figure import write_claims_figures
 from bodyx_eval.report.figures import write_figures
 from bodyx_eval.report.io import write_text
 from bodyx_eval.report.summary_figures import write_summary_figures
 from bodyx_eval.report.tables import write_csv_table, write_markdown
+from bodyx_eval.table_settings import CellTableSettings
 
 
 def write_report(result: AblationResult, out: str | Path, figures: str = "first") -> list[Path]:
@@ -49,4 +52,31 @@ def write_report(result: AblationResult, out: str | Path, figures: str = "first"
     return paths + summary + [p for ps in drawn.values() for p in ps]
 
 
-__all__ = ["write_report"]
+def read_report(out: str | Path) -> AblationResult:
+    """A written report read back as the AblationResult that made it: the settings from
+    `run.json`, the per-dataset rows from `ablation.csv` (the aggregates are computed again
+    from them, by the current statistics), the cached tables `run.json` names. Lets
+    `ablate --report-only` (and the README's generated tables) rewrite a report under the
+    current report code without scoring anything again."""
+    out = Path(out)
+    try:
+        run = json.loads((out / "run.json").read_text(encoding="utf-8"))
+        frame = pd.read_csv(out / "ablation.csv", low_memory=False)
+    except (OSError, ValueError) as exc:
+        raise BodyxError(f"{out}: not a readable report ({exc}); run `bodyx-eval ablate` first") from None
+    s = run["settings"]
+    table = {k: tuple(v) if isinstance(v, list) and k in ("attributes", "episodes") else v
+             for k, v in s["table"].items()}
+    subsets = tuple(tuple(x) for x in s.get("subsets") or ())
+    settings = AblationSettings(
+        table=CellTableSettings(**table), classifiers=tuple(s["classifiers"]), seed=int(s["seed"]),
+        prefer_format=s["prefer_format"], failure_policies=tuple(s["failure_policies"]),
+        normalizations=tuple(s["normalizations"]), min_valid=int(s["min_valid"]), subsets=subsets)
+    per_dataset = frame[frame["dataset"] != AGGREGATE]
+    rows = per_dataset.assign(note=per_dataset["note"].fillna("")).to_dict("records")
+    datasets = [d["name"] for d in run["datasets"]]
+    return AblationResult(settings, datasets, [out / d["table"] for d in run["datasets"]], rows, aggregate(rows),
+                          scenes={d["name"]: d["scene"] for d in run["datasets"]})
+
+
+__all__ = ["read_report", "write_report"]

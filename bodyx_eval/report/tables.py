@@ -41,12 +41,18 @@ def number(v: Any) -> str:
 
 
 def with_interval(row: dict[str, Any], metric: str) -> str:
-    """"mean [low, high]" (the 95 % bootstrap percentile interval over datasets), or the
-    mean alone when there are too few datasets for an interval."""
+    """"mean [low, high] · median (min–max)": the 95 % bootstrap percentile interval over
+    datasets, then the datasets' median and range, so a spread that a mean hides (seeds in
+    two groups) shows; the mean alone when there are too few datasets for an interval."""
     mean, low, high = row[metric], row[f"{metric}_ci_low"], row[f"{metric}_ci_high"]
     if isinstance(low, float) and math.isnan(low):
         return number(mean)
-    return f"{number(mean)} [{number(low)}, {number(high)}]"
+    spread = ""
+    if f"{metric}_median" in row and not (isinstance(row[f"{metric}_median"], float)
+                                          and math.isnan(row[f"{metric}_median"])):
+        spread = (f" · {number(row[f'{metric}_median'])} ({number(row[f'{metric}_min'])}–"
+                  f"{number(row[f'{metric}_max'])})")
+    return f"{number(mean)} [{number(low)}, {number(high)}]{spread}"
 
 
 def classifier_label(name: str) -> str:
@@ -289,7 +295,8 @@ def markdown(result: AblationResult, tables: Sequence[CellTable], figures: dict[
          f"{s.min_valid} valid visits = no value, such cells are not judged body); normalizations "
          f"{', '.join(f'`{x}`' for x in s.normalizations)} (the first is primary); seed {s.seed}; evaluation "
          f"code {evaluation_code_version()}. Values are means over the datasets of a scene with the 95 % "
-         "bootstrap percentile interval over datasets in brackets. *Pure* cells have a body share ≥ "
+         "bootstrap percentile interval over datasets in brackets, then · the datasets' median and "
+         "(min–max). *Pure* cells have a body share ≥ "
          f"{PURE_BODY} or ≤ {PURE_WORLD}; the rest are boundary cells. Every per-dataset number is in "
          "`ablation.csv`; the claims are checked in `claims.md`."),
         "",
