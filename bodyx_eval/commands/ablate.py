@@ -70,9 +70,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     if args.report_only:
+        import json
+
+        from bodyx_eval.ablation import scoring_code_version
         from bodyx_eval.report import read_report
+        from bodyx_eval.report.io import write_text
         result = read_report(args.out)
+        made_by = json.loads((args.out / "run.json").read_text(encoding="utf-8")).get("evaluation_code")
         write_report(result, args.out, figures=args.figures)
+        # the rows and tables are the scoring run's: run.json keeps the code that made them
+        record = json.loads((args.out / "run.json").read_text(encoding="utf-8"))
+        record.update(evaluation_code=made_by, report_only_code=scoring_code_version())
+        write_text(args.out / "run.json", json.dumps(record, indent=2, default=str) + "\n")
         print(f"ablate: wrote {args.out / 'ablation.md'}, {args.out / 'claims.md'} again from "
               f"{args.out / 'ablation.csv'}", file=sys.stderr)
         return 0

@@ -65,8 +65,11 @@ def read_report(out: str | Path) -> AblationResult:
     except (OSError, ValueError) as exc:
         raise BodyxError(f"{out}: not a readable report ({exc}); run `bodyx-eval ablate` first") from None
     s = run["settings"]
+    # a run.json of the earlier layout kept the table's settings at the top level
+    table = s["table"] if "table" in s else {"attributes": s["attributes"], "quantizer": s["quantizer"],
+                                               "max_frames": s.get("max_frames"), **(s.get("build") or {})}
     table = {k: tuple(v) if isinstance(v, list) and k in ("attributes", "episodes") else v
-             for k, v in s["table"].items()}
+             for k, v in table.items()}
     subsets = tuple(tuple(x) for x in s.get("subsets") or ())
     settings = AblationSettings(
         table=CellTableSettings(**table), classifiers=tuple(s["classifiers"]), seed=int(s["seed"]),
