@@ -209,8 +209,9 @@ def test_classifier_params_reach_the_estimators(dense):
     """DenseSettings.classifier_params are set on every fitted estimator: the forest
     ceilings of a dense run are fitted with the trees the settings name."""
     z = dense.subset(["luminance", "edge"])
-    few = score_cells("forest-oracle", z, dense.is_body, dense.cell_coords, params={"n_estimators": 3})
-    many = score_cells("forest-oracle", z, dense.is_body, dense.cell_coords)
+    # buffer=0: the tiny dataset's 4 x 3 posture grid leaves a buffered training fold one class
+    few = score_cells("forest-oracle", z, dense.is_body, dense.cell_coords, params={"n_estimators": 3}, buffer=0)
+    many = score_cells("forest-oracle", z, dense.is_body, dense.cell_coords, buffer=0)
     assert not np.array_equal(few.score, many.score)
     # a forest of 3 trees votes in steps of 1/3 (x class weights): few distinct scores
     assert len(np.unique(few.score)) < len(np.unique(many.score))

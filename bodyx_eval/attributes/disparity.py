@@ -113,19 +113,7 @@ class Disparity(Attribute):
         if self._stereo is None or self._stereo_range != num_disparities:
             bs = self.block_size
             if self.matcher == "sgbm":
-                self._stereo = cv2.StereoSGBM.create(
-                    minDisparity=0,
-                    numDisparities=num_disparities,
-                    blockSize=bs,
-                    P1=8 * bs * bs,
-                    P2=32 * bs * bs,
-                    disp12MaxDiff=1,
-                    preFilterCap=63,
-                    uniquenessRatio=self.uniqueness_ratio,
-                    speckleWindowSize=0,
-                    speckleRange=0,
-                    mode=cv2.StereoSGBM_MODE_SGBM,
-                )
+                self._stereo = sgbm(num_disparities, bs, disp12_max_diff=1, uniqueness_ratio=self.uniqueness_ratio)
             else:
                 self._stereo = cv2.StereoBM.create(numDisparities=num_disparities, blockSize=bs)
                 self._stereo.setUniquenessRatio(self.uniqueness_ratio)
@@ -225,6 +213,17 @@ class Disparity(Attribute):
         if self.num_disparities is None:
             raise RuntimeError("disparity: call prepare(cameras, region) first or pass num_disparities")
         return 0.0, float(self.num_disparities)
+
+
+def sgbm(num_disparities: int, block_size: int, disp12_max_diff: int, uniqueness_ratio: int) -> Any:
+    """OpenCV's SGBM as every disparity attribute here builds it (smoothness penalties
+    P1 = 8 b², P2 = 32 b², no speckle filter); the callers differ in the left-right
+    tolerance and the uniqueness ratio only."""
+    return cv2.StereoSGBM.create(
+        minDisparity=0, numDisparities=num_disparities, blockSize=block_size,
+        P1=8 * block_size * block_size, P2=32 * block_size * block_size, disp12MaxDiff=disp12_max_diff,
+        preFilterCap=63, uniquenessRatio=uniqueness_ratio, speckleWindowSize=0, speckleRange=0,
+        mode=cv2.StereoSGBM_MODE_SGBM)
 
 
 def _to_u8(g: np.ndarray) -> np.ndarray:

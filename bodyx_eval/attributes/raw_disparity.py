@@ -10,7 +10,7 @@ import numpy as np
 
 from bodyx_eval.attributes import register
 from bodyx_eval.attributes.base import CentreRegion, PatchGrid
-from bodyx_eval.attributes.disparity import Disparity, _to_u8
+from bodyx_eval.attributes.disparity import Disparity, _to_u8, sgbm
 
 
 class RawDisparity(Disparity):
@@ -144,19 +144,8 @@ class RawSGBMDisparity(RawDisparity):
 
     def _matcher(self, num_disparities: int) -> Any:
         if self._stereo is None or self._stereo_range != num_disparities:
-            bs = self.block_size
-            self._stereo = cv2.StereoSGBM.create(
-                minDisparity=0,
-                numDisparities=num_disparities,
-                blockSize=bs,
-                P1=8 * bs * bs,
-                P2=32 * bs * bs,
-                disp12MaxDiff=num_disparities,   # never exceeded: no left-right check (-1 would mean 1)
-                preFilterCap=63,
-                uniquenessRatio=0,
-                speckleWindowSize=0,
-                speckleRange=0,
-                mode=cv2.StereoSGBM_MODE_SGBM,
-            )
+            # a left-right tolerance of the whole range is never exceeded: no check (-1 would mean 1)
+            self._stereo = sgbm(num_disparities, self.block_size, disp12_max_diff=num_disparities,
+                                uniqueness_ratio=0)
             self._stereo_range = num_disparities
         return self._stereo
