@@ -94,10 +94,10 @@ BLOCKS = {"reference-sets": sets_table, "reference-verdicts": verdict_table}
 
 def render(text: str, result: AblationResult) -> str:
     for name, make in BLOCKS.items():
-        pattern = re.compile(rf"(<!-- generated: {name} -->\n).*?(\n<!-- end: {name} -->)", re.S)
+        pattern = re.compile(rf"(<!-- generated: {name} -->\n)(?:.*?\n)?(<!-- end: {name} -->)", re.S)
         if not pattern.search(text):
             raise SystemExit(f"README.md: no block '<!-- generated: {name} -->' ... '<!-- end: {name} -->'")
-        text = pattern.sub(lambda m: m.group(1) + make(result) + m.group(2), text)
+        text = pattern.sub(lambda m: m.group(1) + make(result) + "\n" + m.group(2), text)
     return text
 
 
