@@ -195,8 +195,9 @@ def line_figure(spec: SweepSpec, results: list[PointResult], axis: Axis) -> Figu
                 ax.set_title(title, fontsize=9)
             if ax is row[0] and combo:
                 ax.set_ylabel(", ".join(f"{k}={cell_value(v)}" for k, v in combo.items()), fontsize=8)
+        crowded = sum(len(label) for label in labels) > 40   # long category names: slanted, not overlapping
         for ax in row:
-            ax.set_xticks(x, labels, fontsize=8)
+            ax.set_xticks(x, labels, fontsize=8, rotation=35 if crowded else 0, ha="right" if crowded else "center")
             if not numeric:
                 ax.set_xlim(x[0] - 0.4, x[-1] + 0.4)
     for ax in axes[-1]:
