@@ -112,7 +112,7 @@ def test_report_only_rewrites_the_same_report_from_its_files(ablated, tmp_path):
     for name in ("claims.md", "ablation.md"):
         (copy / name).unlink()
     assert main(["ablate", "--report-only", "--out", str(copy), "--figures", "none"]) == 0
-    assert (copy / "claims.md").read_text() == (ablated / "claims.md").read_text().replace(ablated.name, copy.name)
+    assert (copy / "claims.md").read_text() == (ablated / "claims.md").read_text()
     before = pd.read_csv(ablated / "ablation.csv")
     after = pd.read_csv(copy / "ablation.csv")
     pd.testing.assert_frame_equal(before, after)
