@@ -75,8 +75,10 @@ def read_report(out: str | Path) -> AblationResult:
         table=CellTableSettings(**table), classifiers=tuple(s["classifiers"]), seed=int(s["seed"]),
         prefer_format=s["prefer_format"], failure_policies=tuple(s["failure_policies"]),
         normalizations=tuple(s["normalizations"]), min_valid=int(s["min_valid"]), subsets=subsets)
-    per_dataset = frame[frame["dataset"] != AGGREGATE]
-    rows = per_dataset.assign(note=per_dataset["note"].fillna("")).to_dict("records")
+    # the aggregate rows' own columns (intervals, ceiling comparisons) are empty on the
+    # per-dataset rows: dropped, so the rows are the ones scoring produced
+    per_dataset = frame[frame["dataset"] != AGGREGATE].dropna(axis=1, how="all")
+    rows = per_dataset.assign(note=per_dataset["note"].fillna("") if "note" in per_dataset else "").to_dict("records")
     datasets = [d["name"] for d in run["datasets"]]
     return AblationResult(settings, datasets, [out / d["table"] for d in run["datasets"]], rows, aggregate(rows),
                           scenes={d["name"]: d["scene"] for d in run["datasets"]})
