@@ -79,7 +79,7 @@ def read_report(out: str | Path) -> AblationResult:
     # per-dataset rows: dropped, so the rows are the ones scoring produced
     per_dataset = frame[frame["dataset"] != AGGREGATE]
     own = [c for c in per_dataset.columns if c.startswith(("ceiling", "beats_ceiling"))
-           or c.endswith(("_ci_low", "_ci_high", "_n", "_median", "_min", "_max")) and c not in ("n_pure", "n_min")]
+           or c.endswith(("_ci_low", "_ci_high", "_n", "_median", "_min", "_max"))]
     per_dataset = per_dataset.drop(columns=[c for c in own if per_dataset[c].isna().all()])
     rows = per_dataset.assign(note=per_dataset["note"].fillna("") if "note" in per_dataset else "").to_dict("records")
     datasets = [d["name"] for d in run["datasets"]]
