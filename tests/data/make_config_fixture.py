@@ -43,6 +43,8 @@ def cases() -> dict[str, str]:
         for name, file_values, overrides in MIXES:
             cfg = build_config(preset, file_values, overrides)
             out[f"{preset}/{name}"] = json.dumps(to_dict(cfg), sort_keys=True)
+        # unsorted too: the manifest (and a shard's embedded header) keeps the field order
+        out[f"{preset}/defaults/field-order"] = json.dumps(to_dict(build_config(preset)))
     return out
 
 
