@@ -53,7 +53,7 @@ def map_datasets(task: Callable[..., Any], plans: Sequence[Any], labels: Sequenc
             context = multiprocessing.get_context(START_METHOD)
             queue = context.Queue()
             pool = ProcessPoolExecutor(max_workers=n_workers, mp_context=context, initializer=_start_worker,
-                                       initargs=(queue,))
+                                       initargs=(queue, os.getpid()))
             try:
                 futures = {pool.submit(_run, task, plan): i for i, plan in enumerate(plans)}
                 pending = set(futures)
@@ -73,9 +73,12 @@ def map_datasets(task: Callable[..., Any], plans: Sequence[Any], labels: Sequenc
     return [results[i] for i in range(len(plans))]
 
 
-def _start_worker(queue: Any) -> None:
+def _start_worker(queue: Any, parent_pid: int) -> None:
+    """A worker's start: it dies with `parent_pid` (the pool's creator, passed in: a
+    worker forked just as its parent was killed would read init's pid from getppid()),
+    leaves Ctrl-C to the parent and keeps the queue it reports frames to."""
     global _frames
-    die_with_parent()
+    die_with_parent(parent_pid)
     ignore_interrupts()
     _frames = queue
 

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 from collections import deque
 import multiprocessing as mp
+import os
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,7 +29,8 @@ PIPELINE = 4  # frames rendered ahead of the encoder
 def encoder() -> ProcessPoolExecutor:
     """An encoder process for one episode, forked (and warmed up) before this episode's
     PyBullet client exists, so the child inherits no live renderer."""
-    pool = ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("fork"), initializer=die_with_parent)
+    pool = ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("fork"), initializer=die_with_parent,
+                               initargs=(os.getpid(),))   # its parent: this worker
     pool.submit(int).result()
     return pool
 

@@ -99,11 +99,13 @@ def _kept_shards(out: Path, record: dict | None, cfg: GeneratorConfig) -> dict[i
 _frames_queue = None   # a worker's end of the parent's queue (set by _worker_init)
 
 
-def _worker_init(queue) -> None:
-    """A worker's start: it dies with the parent, leaves Ctrl-C to it, and tells it its
-    pid (so the parent can stop it at once: the pool itself would first drain its work)."""
+def _worker_init(queue, parent_pid: int) -> None:
+    """A worker's start: it dies with the parent (`parent_pid`, the run's own pid, passed
+    in because a worker started after the parent died could not learn it), leaves Ctrl-C
+    to it, and tells it its pid (so the parent can stop it at once: the pool itself would
+    first drain its work)."""
     global _frames_queue
-    die_with_parent()
+    die_with_parent(parent_pid)
     ignore_interrupts()
     # Workers print nothing: the EGL plugin chatters on stdout and stderr from C, which would
     # bury the run's one line; a worker's errors reach the parent as exceptions anyway.
@@ -174,7 +176,7 @@ def _render(cfg: GeneratorConfig, out: Path, record: dict | None, workers: int, 
         if todo:
             queue = ctx.Queue()   # one item per written frame (the progress bar), and the workers' pids
             pool = ProcessPoolExecutor(max_workers=max(1, min(workers, len(todo))), mp_context=ctx,
-                                       initializer=_worker_init, initargs=(queue,))
+                                       initializer=_worker_init, initargs=(queue, os.getpid()))
             try:
                 futures = {pool.submit(_run_episode, cfg, out, e, renderer, head) for e in todo}
                 while futures:
