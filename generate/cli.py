@@ -1,51 +1,84 @@
 """`bodyx-generate`: write a stereo dataset of the paper's robot test-bed.
 
-Bad input (unknown preset/key/renderer, absurd sizes, an output directory that holds
-something else, an unwritable path) is one line on stderr and exit code 2; nothing
-already on disk is touched.
+Config values are applied in one order, later winning: the preset < the `--config` file
+< the flags (`--seed`, `--episodes`, ...) < `--set KEY=VALUE`. Bad input (unknown
+preset/key/renderer, absurd sizes, an output directory that holds something else, an
+unwritable path) is one line on stderr and exit code 2; nothing already on disk is
+touched. Every flag is typed and range-checked as it is parsed, with the schema's own
+bounds (`bodyx/schema/config.py`).
 """
 from __future__ import annotations
 
 import argparse
 import sys
 from pathlib import Path
+from typing import NoReturn
 
-from generate.config import PRESETS, RENDERERS, ConfigError, build_config, load_toml
+from annotated_types import Ge, Le
+
+from bodyx.cli import int_in, path_arg, run_cli, seed_arg
+from generate.config import PRESETS, RENDERERS, ConfigError, GeneratorConfig, build_config, load_toml
+
+PROG = "bodyx-generate"
+WORKERS_MAX = 256
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, but a usage error is a ConfigError: one line and exit 2 through
+    `run_cli`, like every other bad input, instead of the usage block and a bare exit."""
+
+    def error(self, message: str) -> NoReturn:
+        raise ConfigError(message)
+
+
+def _bounded(key: str, what: str):
+    """An int_in argument type with the schema's bounds for `key` (one source of a range)."""
+    section, _, name = key.rpartition(".")
+    model = GeneratorConfig.model_fields[section].annotation if section else GeneratorConfig
+    meta = model.model_fields[name].metadata
+    lo = next(m.ge for m in meta if isinstance(m, Ge))
+    hi = next(m.le for m in meta if isinstance(m, Le))
+    return int_in(lo, hi, what)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="bodyx-generate", description=__doc__.splitlines()[0])
+    ap = _Parser(prog=PROG, description=__doc__.splitlines()[0],
+                 epilog="Order (later wins): --preset < --config FILE < the flags above < --set KEY=VALUE.")
     ap.add_argument("--preset", default="paper", help=f"one of: {', '.join(PRESETS)} (default: paper)")
-    ap.add_argument("--out", required=True, type=Path, help="dataset directory to write")
-    ap.add_argument("--seed", type=int, help="master seed (default 0)")
-    ap.add_argument("--episodes", type=int, help="number of episodes (world changes between them)")
-    ap.add_argument("--frames-per-episode", type=int, help="stereo frames per episode")
-    ap.add_argument("--width", type=int, help="image width (px)")
-    ap.add_argument("--height", type=int, help="image height (px)")
+    ap.add_argument("--out", required=True, type=path_arg, help="dataset directory to write")
+    ap.add_argument("--seed", type=seed_arg, help="master seed, 0..2**32-1 (default 0)")
+    ap.add_argument("--episodes", type=_bounded("episodes", "an episode count"),
+                    help="number of episodes (world changes between them)")
+    ap.add_argument("--frames-per-episode", type=_bounded("frames_per_episode", "a frame count"),
+                    help="stereo frames per episode")
+    ap.add_argument("--width", type=_bounded("camera.width", "a width (px)"), help="image width (px)")
+    ap.add_argument("--height", type=_bounded("camera.height", "a height (px)"), help="image height (px)")
     ap.add_argument("--renderer", help=f"one of: {', '.join(RENDERERS)}")
     ap.add_argument("--format", help="comma-separated shard formats: parquet, mcap or an installed plugin's (default parquet)")
-    ap.add_argument("--workers", type=int, default=1, help="parallel episode workers (default 1)")
+    ap.add_argument("--workers", type=int_in(1, WORKERS_MAX, "a worker count"), default=1,
+                    help=f"parallel episode workers, 1..{WORKERS_MAX} (default 1)")
     ap.add_argument("--resume", action="store_true", help="keep finished episodes whose checksums match, redo the rest")
-    ap.add_argument("--config", type=Path, help="TOML file of config keys (applied after the preset)")
+    ap.add_argument("--config", type=path_arg, help="TOML file of config keys (after the preset, before the flags)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                    help="override a config key, e.g. --set world.n_objects=40 (repeatable)")
+                    help="set a config key, e.g. --set world.n_objects=40 (repeatable; applied last, "
+                         "after --config and the flags; VALUE is read as a TOML value)")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     return ap
 
 
-def config_from_args(args: argparse.Namespace):
-    overrides: dict[str, object] = {}
+def config_from_args(args: argparse.Namespace) -> GeneratorConfig:
+    """The config the arguments ask for: preset < --config file < flags < --set."""
+    set_values: dict[str, str] = {}
     for item in args.set:
         if "=" not in item:
             raise ConfigError(f"--set '{item}': expected KEY=VALUE")
         key, value = item.split("=", 1)
-        overrides[key.strip()] = value.strip()
+        set_values[key.strip()] = value.strip()
     flags = {"seed": args.seed, "episodes": args.episodes, "frames_per_episode": args.frames_per_episode,
              "camera.width": args.width, "camera.height": args.height, "renderer": args.renderer,
              "formats": None if args.format is None else [f.strip() for f in args.format.split(",")]}
-    overrides.update({k: v for k, v in flags.items() if v is not None})
     file_values = load_toml(args.config) if args.config else None
-    return build_config(args.preset, file_values, overrides)
+    return build_config(args.preset, file_values, {k: v for k, v in flags.items() if v is not None}, set_values)
 
 
 def summary(manifest: dict, out: Path) -> str:
@@ -62,27 +95,27 @@ def summary(manifest: dict, out: Path) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    try:
-        if args.workers < 1 or args.workers > 256:
-            raise ConfigError(f"--workers: expected an integer in 1..256, got {args.workers}")
+    """Parse, build the config, generate; every way it can end is an exit code and at
+    most one line on stderr (`bodyx.cli.run_cli`)."""
+    out: list[Path] = []   # known once parsed: the machine-error line names it
+
+    def body() -> int:
+        args = build_parser().parse_args(argv)
+        out.append(args.out)
         cfg = config_from_args(args)
         from generate.run import generate  # heavy imports after argument checks
 
         manifest = generate(cfg, args.out, workers=args.workers, resume=args.resume, progress=not args.quiet)
-    except ConfigError as exc:
-        print(f"bodyx-generate: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("bodyx-generate: interrupted; run again with --resume to finish", file=sys.stderr)
-        return 130
-    except OSError as exc:   # disk full, a file too large, an I/O error: the machine's, not the input's
-        detail = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        print(f"bodyx-generate: error: writing {args.out} failed ({detail}); finished episodes are kept: "
-              f"fix the cause and run again with --resume", file=sys.stderr)
-        return 1
-    print(summary(manifest, args.out))
-    return 0
+        print(summary(manifest, args.out))
+        return 0
+
+    def machine_error(detail: str) -> str:
+        where = out[0] if out else "the dataset"
+        return (f"writing {where} failed ({detail}); finished episodes are kept: "
+                f"fix the cause and run again with --resume")
+
+    return run_cli(PROG, body, interrupted="interrupted; run again with --resume to finish",
+                   machine_error=machine_error)
 
 
 if __name__ == "__main__":
