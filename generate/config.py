@@ -19,7 +19,7 @@ from pydantic import ValidationError
 
 from bodyx.schema.config import (POSTURE_MODES, RENDERERS, CameraConfig, GeneratorConfig, NoiseConfig,
                                  RobotConfig, TextureConfig, WorldConfig, config_problem, is_text, leaf,
-                                 section_models)
+                                 section_models, type_name)
 from bodyx.schema.config import valid_keys as _schema_keys
 from generate.errors import ConfigError
 
@@ -142,11 +142,13 @@ def _check_tables(data: dict[str, Any], path: str, prefix: str = "") -> None:
             if prefix == "" and key in section_models():
                 _check_tables(v, path, key + ".")
                 continue
-            try:
-                check_key(key)
-            except ConfigError as exc:
-                raise ConfigError(f"config file '{path}': {exc}") from None
-            raise ConfigError(f"config file '{path}': config key '{key}': expected a value, got a table")
+            info = leaf(key)
+            if info is None:
+                try:
+                    check_key(key)
+                except ConfigError as exc:
+                    raise ConfigError(f"config file '{path}': {exc}") from None
+            raise ConfigError(f"config file '{path}': config key '{key}': expected {type_name(info)}, got a table")
 
 
 def load_toml(path: Path) -> dict[str, Any]:
@@ -167,7 +169,13 @@ def load_toml(path: Path) -> dict[str, Any]:
     except ValueError as exc:   # a path no file can have, e.g. with a NUL byte
         raise ConfigError(f"config file {str(path)!r}: not a usable path ({exc})") from None
     _check_tables(data, str(path))
-    return flatten(data)
+    flat = flatten(data)
+    for key in flat:
+        try:
+            check_key(key)
+        except ConfigError as exc:
+            raise ConfigError(f"config file '{path}': {exc}") from None
+    return flat
 
 
 def build_config(

@@ -256,7 +256,7 @@ def is_text(info: FieldInfo) -> bool:
 #: pydantic error types that mean "the wrong kind of value" rather than "out of range".
 TYPE_ERRORS = {"int_type", "int_parsing", "int_from_float", "float_type", "float_parsing", "finite_number",
                "bool_type", "bool_parsing", "string_type", "tuple_type", "list_type", "too_short",
-               "too_long", "iterable_type"}
+               "too_long", "iterable_type", "missing"}   # missing: a tuple item short
 
 
 def config_problem(exc: ValidationError, flat: dict[str, Any]) -> str:
