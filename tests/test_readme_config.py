@@ -1,4 +1,4 @@
-"""The README's config table against the dataclass defaults (generate/config.py): every
+"""The README's config table against the schema defaults (bodyx/schema/config.py): every
 key is listed, and every default it states is the code's."""
 from __future__ import annotations
 
@@ -54,3 +54,14 @@ def test_every_stated_default_is_the_codes():
                 assert str(v).lower() in cell, (keys, cell, v)
             elif isinstance(v, str):
                 assert v in cell, (keys, cell, v)
+
+
+def test_the_readme_states_the_order_the_code_applies():
+    """README and `--help` say: preset < --config file < flags < --set (the code's order is
+    tests/test_config_schema.py::test_the_order_is_preset_file_flags_set)."""
+    from generate.cli import build_parser
+
+    text = " ".join((ROOT / "README.md").read_text(encoding="utf-8").split())
+    assert "preset < `--config` file < flags (`--seed`, `--episodes`, …) < `--set`" in text
+    assert "`--set episodes=2 --episodes 1` makes 2 episodes" in text
+    assert "--preset < --config FILE < the flags above < --set" in " ".join(build_parser().format_help().split())
