@@ -21,6 +21,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import psutil
@@ -76,16 +77,19 @@ def wait_for_children(proc: subprocess.Popen, want, timeout: float = 120.0) -> s
     pytest.fail("the run's pool did not start in time")
 
 
-def kill_and_watch(proc: subprocess.Popen, seen: set[psutil.Process], delay: float) -> dict:
+def kill_and_watch(proc: subprocess.Popen, seen: set[psutil.Process], delay: float,
+                   before_kill: Callable[[], object] = lambda: None) -> dict:
     """Keep collecting `proc`'s descendants for `delay` seconds, SIGKILL `proc` alone (as
     an OOM killer or `kill -9` would), then wait up to SETTLE_S for every process of the
-    run to die. Returns what was seen; `left` lists the survivors (then killed, so that one
-    failing trial does not disturb the next)."""
+    run to die. Returns what was seen (`before_kill`: what that callable said just before
+    the kill, for the benchmark's record); `left` lists the survivors (then killed, so that
+    one failing trial does not disturb the next)."""
     end = time.monotonic() + delay
     while time.monotonic() < end:
         seen.update(descendants(proc.pid))
         time.sleep(0.01)
     seen.update(descendants(proc.pid))
+    state = before_kill()
     running = proc.poll() is None
     if running:
         os.kill(proc.pid, signal.SIGKILL)
@@ -96,7 +100,7 @@ def kill_and_watch(proc: subprocess.Popen, seen: set[psutil.Process], delay: flo
         if not left or time.monotonic() > deadline:
             break
         time.sleep(0.1)
-    report = {"running_at_kill": running, "seen": len(seen),
+    report = {"running_at_kill": running, "before_kill": state, "seen": len(seen),
               "left": [(p.pid, _cmdline(p)) for p in left]}
     for p in left:
         try:
