@@ -23,8 +23,9 @@ import numpy as np
 from bodyx.contract import CAMERA_KEYS, COLUMN_NAMES, IMAGE_COLUMNS, MANIFEST_KEYS, READER_KEYS, SCHEMA_MAJOR
 from bodyx.files import sha256_file
 from bodyx_eval.errors import BodyxError
-from bodyx_eval.manifest import schema_problems
+from bodyx.schema.manifest import schema_major, schema_problems
 from bodyx_eval.readers import FrameSource, get_frame_source, reader_formats
+from bodyx_eval.readers.base import ImageContract
 
 
 # ------------------------------------------------------------------------------ manifest
@@ -54,7 +55,7 @@ def manifest_problems(manifest: dict[str, Any], path: Path, keys: Sequence[str] 
         problems.append(f"{path}: missing key(s) {', '.join(missing)}")
     version = manifest.get("schema_version")
     if version is not None:
-        major = _schema_major(version)
+        major = schema_major(version)   # ASCII digits: "².0" is no version
         if major is None:
             problems.append(f'{path}: schema_version {version!r} is not "MAJOR.MINOR"')
         elif major > SCHEMA_MAJOR:
@@ -72,15 +73,6 @@ def manifest_problems(manifest: dict[str, Any], path: Path, keys: Sequence[str] 
         if absent:
             problems.append(f"{path}: cameras is missing {', '.join(absent)}")
     return problems
-
-
-def _schema_major(version: Any) -> int | None:
-    if not isinstance(version, str):
-        return None
-    major, dot, minor = version.partition(".")
-    if not (dot and major.isdigit() and minor.isdigit()):
-        return None
-    return int(major)
 
 
 # ------------------------------------------------------------------------------- Dataset
@@ -159,9 +151,15 @@ class Dataset:
         `episode` and `frame`. Images: left_rgb/right_rgb HxWx3 uint8 RGB, left_depth HxW
         uint16 mm, masks HxW uint16; list columns: 1-D numpy arrays; ints: int.
 
+        Every row's episode is checked against the manifest's shard entry and every decoded
+        image against the contract (codec, the cameras' size, dtype, channels, mask values:
+        0 and the robot.parts keys) by the shard's reader as it decodes; a frame that fails
+        is one BodyxError line naming the shard, episode, frame and column.
+
         Image columns also named in `encoded` are PNG bytes instead (decoding them with
         `decode_image` gives exactly the array). From Parquet these are the stored bytes,
-        not decoded or checked (the shard's sha256 was checked on open). From MCAP the
+        checked as far as their PNG header goes (signature, size, bit depth, channels),
+        not decoded (so mask values are not seen). From MCAP the
         colour images are the stored PNG bytes too, but depth and masks are stored raw,
         so they are PNG-encoded on read: ask for those encoded only if PNG is what you need.
         """
@@ -197,7 +195,8 @@ class Dataset:
                 raise BodyxError(f"{self.root}: no episode(s) {unknown}; the dataset has {self.episodes}")
             shards = [s for s in shards if int(s["episode"]) in wanted]
         n_joints = len(self.joint_names)
-        return [get_frame_source(s["format"])(self.root / s["path"], s, n_joints) for s in shards]
+        images = ImageContract.from_manifest(self.manifest)   # every reader checks every image against it
+        return [get_frame_source(s["format"])(self.root / s["path"], s, n_joints, images) for s in shards]
 
     def __repr__(self) -> str:
         return f"Dataset({str(self.root)!r}, episodes={len(self._shards)}, frames={self.n_frames})"

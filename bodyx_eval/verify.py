@@ -4,8 +4,10 @@
 goes on and lists them all, because someone repairing a dataset wants the whole list.
 
 Without `deep`, a shard's images are decoded on its first row only (CHECKED says what is
-checked); `deep` decodes every image cell of every row and checks each one's dtype,
-channels, size and (masks) part values, which reads the whole dataset.
+checked); `deep` is the reader's `deep_check`: every column of every row read with its
+checksums (Parquet pages; every MCAP record in order through mcap's StreamReader, every
+message decoded), each row's episode, and every image decoded and checked against the
+contract exactly as the readers check it on every read. That reads the whole dataset.
 """
 
 from __future__ import annotations
@@ -18,17 +20,19 @@ from typing import Any
 
 from tqdm import tqdm
 
-from bodyx.contract import IMAGE_COLUMNS, MANIFEST_KEYS, SCHEMA_MAJOR
+from bodyx.contract import MANIFEST_KEYS, SCHEMA_MAJOR
 from bodyx.files import sha256_file
 from bodyx_eval.dataset import manifest_problems, read_manifest
 from bodyx_eval.errors import BodyxError
-from bodyx_eval.manifest import path_problem, schema_problems
+from bodyx.schema.manifest import path_problem, schema_problems
 from bodyx_eval.readers import get_frame_source
 
 CHECKED = ("the manifest's keys, schema version, shard list and totals; every shard's size, sha256, "
            "columns and types, schema metadata, row count, episode/frame order; the images of each "
-           "shard's first row; robot.urdf's sha256")
-DEEP_CHECKED = "and every image of every row (dtype, channels, size, mask part values)"
+           "shard's first row (codec, size, dtype, channels, mask values); robot.urdf's sha256")
+DEEP_CHECKED = ("and every column of every row with its checksums (Parquet pages; every MCAP record, "
+                "every message decoded), each row's episode, every image's codec, size, dtype, channels "
+                "and mask values")
 MAX_DEEP_PROBLEMS = 10   # per shard: a systematically broken shard does not flood the list
 
 
@@ -96,34 +100,7 @@ def _check_shard(root: Path, shard: dict[str, Any], manifest: dict[str, Any], de
     else:
         problems += source.check(file, shard, manifest)
         if deep and not problems:
-            problems += _check_every_image(source(file, shard, len(manifest.get("robot", {}).get("joints", []))),
-                                           file, manifest)
-    return problems
-
-
-def _check_every_image(source: Any, file: Path, manifest: dict[str, Any]) -> list[str]:
-    """Decode every image cell (the reader checks dtype and channels), then each one's
-    size against the cameras and each mask's values against robot.parts."""
-    cameras = manifest.get("cameras", {})
-    size = (cameras.get("height"), cameras.get("width"))
-    parts = max((int(k) for k in manifest.get("robot", {}).get("parts", {})), default=0)
-    problems: list[str] = []
-    row = 0
-    try:
-        for row, frame in enumerate(source.iter_frames(list(IMAGE_COLUMNS))):
-            for name in IMAGE_COLUMNS:
-                image = frame[name]
-                if image.shape[:2] != size:
-                    problems.append(f"{file} row {row}: {name} is {image.shape[1]}x{image.shape[0]}, "
-                                    f"the manifest's cameras say {size[1]}x{size[0]}")
-                elif name.endswith("_mask") and int(image.max()) > parts:
-                    problems.append(f"{file} row {row}: {name} holds part value {int(image.max())}, "
-                                    f"robot.parts lists 1..{parts}")
-            if len(problems) >= MAX_DEEP_PROBLEMS:
-                problems.append(f"{file}: stopped after {len(problems)} image problems (row {row})")
-                break
-    except BodyxError as exc:   # an undecodable image or an unreadable page: the shard ends there
-        problems.append(str(exc))
+            problems += source.deep_check(file, shard, manifest, MAX_DEEP_PROBLEMS)
     return problems
 
 

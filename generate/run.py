@@ -18,6 +18,8 @@ from pathlib import Path
 import psutil
 from tqdm import tqdm
 
+from bodyx.contract import shard_path
+from bodyx.errors import InputError
 from bodyx.files import sha256_file
 from bodyx.lifecycle import die_with_parent, ignore_interrupts
 from generate import seeds
@@ -25,7 +27,8 @@ from generate.assets import write_assets
 from generate.config import ConfigError, GeneratorConfig
 from generate.episode import EpisodeResult, generate_episode
 from generate.lifecycle import LOCK, DatasetLock
-from generate.manifest import MANIFEST, PROGRESS, config_hash, header, write_json_atomic
+from generate.manifest import (MANIFEST, PROGRESS, WRITE_PROBE, config_hash, header, links_outside,
+                               read_resume_record, run_leftovers, write_json_atomic)
 from generate.robot import JOINT_ORDER
 from generate.scene import probe_egl
 
@@ -35,26 +38,55 @@ class OutputError(ConfigError):
 
 
 def check_output(out: Path, resume: bool) -> dict | None:
-    """Refuse directories that hold something else; return the resume record if resuming."""
+    """Refuse directories that hold something else; return the resume record if resuming.
+
+    The record (`.progress.json`, else `manifest.json`) is read through the shared schema
+    (generate.manifest.read_resume_record): one that is not UTF-8 JSON or breaks it is
+    refused naming the field, because nothing it lists can be trusted. A directory
+    holding only what a run writes before its first record (generate.manifest
+    `run_leftovers`: a write failed that early) is that run: `--resume` starts it over,
+    removing only those files. A symlink out of the directory is refused: the run would
+    write outside --out."""
     if out.exists() and not out.is_dir():
         raise OutputError(f"--out '{out}' exists and is not a directory")
-    entries = set(os.listdir(out)) - {LOCK} if out.exists() else set()
+    try:
+        entries = set(os.listdir(out)) - {LOCK} if out.exists() else set()
+        outside = links_outside(out) if entries else []
+    except OSError as exc:
+        raise OutputError(f"--out '{out}' cannot be read ({exc.strerror or exc})") from None
+    if outside:
+        link, target = outside[0]
+        raise OutputError(f"--out '{out}': '{link.relative_to(out)}' is a symlink to '{target}', outside the "
+                          f"dataset directory, and a run writes only inside --out; replace the link by what it "
+                          f"points to, or choose another --out")
     record = None
     for name in (PROGRESS, MANIFEST):
         if name in entries:
             try:
-                record = json.loads((out / name).read_text())
-            except (OSError, json.JSONDecodeError) as exc:
-                raise OutputError(f"'{out / name}' is unreadable ({exc}); remove it or choose another --out") from None
+                record = read_resume_record(out / name, out)
+            except OSError as exc:
+                raise OutputError(f"'{out / name}' is unreadable ({exc.strerror or exc}); "
+                                  "remove it or choose another --out") from None
+            except InputError as exc:
+                raise OutputError(f"{exc}; this record cannot be trusted: remove it and --resume renders every "
+                                  "episode again, or choose another --out") from None
             break
     if entries and record is None:
-        raise OutputError(f"--out '{out}' is not empty and is not a bodyx dataset; refusing to write into it")
+        leftovers = run_leftovers(out)
+        if leftovers is None:
+            raise OutputError(f"--out '{out}' is not empty and is not a bodyx dataset; refusing to write into it")
+        if not resume:
+            raise OutputError(f"--out '{out}' holds only what a bodyx run writes before its first resume record "
+                              "(it stopped that early); pass --resume to start it over, or choose another --out")
+        with DatasetLock(out, OutputError):   # not while a live run owns these files
+            for path in leftovers:
+                path.rmdir() if path.is_dir() else path.unlink()
     if record is not None and not resume:
         what = "a finished bodyx dataset" if MANIFEST in entries else "an unfinished bodyx run"
         raise OutputError(f"--out '{out}' already holds {what}; pass --resume to keep and complete it, or choose another --out")
     try:
         out.mkdir(parents=True, exist_ok=True)
-        probe = out / ".bodyx-write-test"
+        probe = out / WRITE_PROBE
         probe.write_text("")
         probe.unlink()
     except OSError as exc:
@@ -73,26 +105,38 @@ def resolve_renderer(requested: str) -> str:
 
 
 def _kept_shards(out: Path, record: dict | None, cfg: GeneratorConfig) -> dict[int, dict]:
-    """Episodes from an earlier run whose every shard is present with a matching checksum."""
+    """Episodes from an earlier run whose every shard (one per configured format) is
+    present under the contract's name with a matching checksum. Paths are rebuilt from
+    the contract (`shard_path`), never copied from the record, and a shard that is a
+    symlink is redone: a kept shard is a file of this dataset."""
     if not record:
         return {}
     if record.get("config_sha256") != config_hash(cfg):
         raise OutputError(f"--out '{out}' was generated with a different config; "
                           "use the same preset/options to resume, or choose another --out")
-    kept: dict[int, dict] = {}
-    episodes = record.get("episodes") or {}
-    if not episodes and "shards" in record:  # a finished manifest
+    if "episodes" in record:   # a resume record (schema-checked: bodyx.schema.manifest.Progress)
+        episodes = {int(k): dict(v) for k, v in record["episodes"].items()}
+    else:                      # a finished manifest
+        hits = record["totals"]["per_episode_body_at_centre"]
+        episodes = {}
         for s in record["shards"]:
-            episodes.setdefault(str(s["episode"]), {"shards": [], "frames": s["rows"], "body_at_centre": None})
-            episodes[str(s["episode"])]["shards"].append(s)
-        for ep, stats in (record.get("totals", {}).get("per_episode_body_at_centre") or {}).items():
-            if ep in episodes:
-                episodes[ep]["body_at_centre"] = stats
-    for ep, info in episodes.items():
-        shards = info["shards"]
-        if len(shards) == len(cfg.formats) and info.get("body_at_centre") is not None and all(
-                (out / s["path"]).is_file() and sha256_file(out / s["path"]) == s["sha256"] for s in shards):
-            kept[int(ep)] = info
+            info = episodes.setdefault(s["episode"], {"shards": [], "frames": s["rows"],
+                                                      "body_at_centre": hits.get(str(s["episode"]))})
+            info["shards"].append(s)
+    kept: dict[int, dict] = {}
+    for ep, info in sorted(episodes.items()):
+        by_format = {s["format"]: s for s in info["shards"]}
+        if ep >= cfg.episodes or sorted(by_format) != sorted(cfg.formats) or info.get("body_at_centre") is None:
+            continue
+        shards = []
+        for fmt in cfg.formats:
+            rel = shard_path(fmt, ep)
+            file = out / rel
+            if file.is_symlink() or not file.is_file() or sha256_file(file) != by_format[fmt]["sha256"]:
+                break
+            shards.append({**by_format[fmt], "path": rel, "episode": ep, "bytes": file.stat().st_size})
+        else:
+            kept[ep] = {"shards": shards, "frames": info["frames"], "body_at_centre": info["body_at_centre"]}
     return kept
 
 

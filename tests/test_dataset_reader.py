@@ -18,6 +18,7 @@ from PIL import Image
 
 from bodyx_eval.commands import verify as verify_command
 from conftest import edit_manifest
+from bodyx.contract import shard_path
 from bodyx.files import sha256_file
 from bodyx_eval.dataset import Dataset
 from bodyx_eval.readers import READERS, decode_image
@@ -199,7 +200,11 @@ class _OtherFormat(ParquetFrameSource):
 
 def test_preferred_format_chooses_among_shards_of_one_episode(copy):
     READERS.register(_OtherFormat)   # again a no-op: the registry refuses only a different "other"
-    edit_manifest(copy, lambda m: m["shards"].extend([dict(s, format="other") for s in m["shards"]]))
+    (copy / "other").mkdir()   # the contract places an "other" shard at other/episode-NNNNNN.other
+    for shard in (copy / "frames").glob("episode-*.parquet"):
+        shutil.copy(shard, copy / "other" / shard.with_suffix(".other").name)
+    edit_manifest(copy, lambda m: m["shards"].extend([dict(s, format="other", path=shard_path("other", s["episode"]))
+                                                      for s in m["shards"]]))
     assert {s["format"] for s in Dataset.open(copy).shards} == {"parquet"}
     other = Dataset.open(copy, prefer_format="other")
     assert {s["format"] for s in other.shards} == {"other"} and other.n_frames == Dataset.open(copy).n_frames
@@ -261,8 +266,10 @@ def test_deep_verify_finds_damaged_images_past_the_first_row(copy, capsys):
                                                            "right_rgb", 12, _png(small_rgb)))
     assert verify_dataset(copy) == []                                     # row 0 is fine: plain verify passes
     problems = verify_dataset(copy, deep=True)
-    assert any(f"{shard} row 7: left_mask holds part value 99" in p for p in problems), problems
-    assert any(f"{shard} row 12: right_rgb is {width}x{height // 2}" in p for p in problems), problems
+    assert f"{shard}: episode 1 frame 7 column left_mask: expected mask values 0, 1, 2, 3 (0 = world, the rest " \
+           f"robot.parts keys), got 99 ({width * height} px)" in problems, problems
+    assert f"{shard}: episode 1 frame 12 column right_rgb: expected a {width}x{height} PNG of uint8 (3 channels), " \
+           f"got a {width}x{height // 2} PNG of uint8 (3 channels)" in problems, problems
     code, out = run_verify(copy, capsys, "--deep")
     assert code == 1 and out[-1] == f"{copy}: {len(problems)} problem(s)"
 
@@ -270,7 +277,8 @@ def test_deep_verify_finds_damaged_images_past_the_first_row(copy, capsys):
 def test_deep_verify_reports_an_undecodable_image_in_one_line(copy):
     shard = rewrite_shard(copy, 2, lambda t: _replace_cell(t, "left_depth", 30, b"not a png"))
     problems = verify_dataset(copy, deep=True)
-    assert len(problems) == 1 and f"{shard} row 30" in problems[0] and "left_depth" in problems[0], problems
+    assert problems == [f"{shard}: episode 2 frame 30 column left_depth: expected a 96x72 PNG of uint16 (1 channel), "
+                        f"got 9 bytes that are not an image (starting 6e6f74206120706e)"], problems
 
 
 def test_a_page_failing_its_checksum_is_one_line_naming_the_shard(copy, capsys):
@@ -296,12 +304,12 @@ def test_verify_lists_every_problem(copy, capsys):
     (copy / "frames" / "episode-000000.parquet").unlink()
     corrupt = copy / "frames" / "episode-000001.parquet"
     corrupt.write_bytes(corrupt.read_bytes()[:-10] + b"0123456789")
-    edit_manifest(copy, lambda m: m["shards"][2].update(rows=41))
+    edit_manifest(copy, lambda m: m["shards"][2].update(rows=39))   # 41 > frames_per_episode: the schema's
     problems = verify_dataset(copy)
     text = "\n".join(problems)
     assert "episode-000000.parquet: missing" in text
     assert "episode-000001.parquet: sha256 differs" in text
-    assert "episode-000002.parquet: 40 rows, the manifest says 41" in text
+    assert "episode-000002.parquet: 40 rows, the manifest says 39" in text
     assert "totals.frames" in text
     code, out = run_verify(copy, capsys)
     assert code == 1 and len(out) == len(problems) + 1
