@@ -6,39 +6,96 @@ By default the tasks run on a `distributed.LocalCluster` with one worker per cor
 whose workers must see the dataset store at the same path. Datasets live in a
 content-addressed store (`--datasets`, shared by every sweep), so a rerun of a killed
 sweep, or another sweep that shares a point, renders nothing twice. Bad input is one line
-on stderr and exit 2, before any task runs.
+on stderr and exit 2, before any task runs or any directory is made; a scheduler that
+cannot be reached, or a failing disk, is one line and exit 1 (`bodyx.cli.run_cli`).
 """
 from __future__ import annotations
 
 import argparse
+import os
+import socket
 import sys
 from pathlib import Path
 
+from bodyx.cli import int_in, path_arg, run_cli
 from bodyx_eval.errors import BodyxError
 from bodyx_sweep.report import read_rows, write_report
 from bodyx_sweep.runner import cluster_client, plan_sweep, run_dask, run_serial
 from bodyx_sweep.spec import load_spec
 from bodyx_sweep.store import adopt
-from generate.config import RENDERERS, ConfigError
+from generate.config import RENDERERS
 from generate.run import resolve_renderer
 
 DEFAULT_STORE = Path("datasets/store")
+MAX_WORKERS = 1024
+CONNECT_SECONDS = 5.0
+"""How long the scheduler has to accept a connection before the sweep gives up (Dask's
+own default is 30 s, then a traceback)."""
+SCHEDULER_SCHEMES = ("tcp", "tls", "ws", "wss")
+
+
+def scheduler_arg(text: str) -> str:
+    """`--scheduler`: a Dask address `SCHEME://HOST:PORT` (tcp, tls, ws, wss; no scheme
+    means tcp), checked as it is parsed."""
+    scheme, sep, rest = text.rpartition("://")
+    if not sep:
+        scheme, rest = "tcp", text
+    host, colon, port = rest.rpartition(":")
+    if scheme not in SCHEDULER_SCHEMES or not colon or not host.strip("[]") or not port.isdigit() \
+            or not 1 <= int(port) <= 65535:
+        raise argparse.ArgumentTypeError(f"expected a Dask scheduler address such as tcp://10.0.0.5:8786 "
+                                         f"(schemes {', '.join(SCHEDULER_SCHEMES)}), got {text!r}")
+    return text
+
+
+def reach_scheduler(address: str, timeout: float = CONNECT_SECONDS) -> None:
+    """Open and close one TCP connection to the scheduler, so that one that is not there
+    is an `OSError` line (exit 1: the cluster is the machine's, not the input's) within
+    `timeout` seconds, before anything is written."""
+    rest = address.rpartition("://")[2]
+    host, _, port = rest.rpartition(":")
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout).close()
+    except OSError as exc:
+        raise OSError(f"cannot reach the Dask scheduler at {address} within {timeout:g} s "
+                      f"({exc.strerror or exc or type(exc).__name__})") from None
+
+
+def check_directory(flag: str, path: Path, writable: bool = True) -> None:
+    """`path` is a directory, or can be made one: it is not a file, and its nearest
+    existing ancestor is a directory (this process may write in, when `writable`);
+    otherwise the refusal would come after the work, when the first result is written.
+    The store is not asked to be writable: a shared read-only store whose tables are all
+    cached serves `--only-existing`."""
+    if path.exists():
+        if not path.is_dir():
+            raise BodyxError(f"{flag} '{path}' exists and is not a directory")
+        return
+    ancestor = path.absolute().parent
+    while not ancestor.exists():
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        raise BodyxError(f"{flag} '{path}': '{ancestor}' is not a directory")
+    if writable and not os.access(ancestor, os.W_OK | os.X_OK):
+        raise BodyxError(f"{flag} '{path}': no permission to create it in '{ancestor}'")
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="bodyx-sweep", description=__doc__.splitlines()[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter,
                                 epilog="\n".join(__doc__.splitlines()[2:]))
-    p.add_argument("spec", type=Path, help="sweep spec (TOML), e.g. sweeps/gaze-jitter.toml")
-    p.add_argument("--out", required=True, type=Path, help="report directory, e.g. reports/sweeps/gaze-jitter")
-    p.add_argument("--datasets", type=Path, default=DEFAULT_STORE,
+    p.add_argument("spec", type=path_arg, help="sweep spec (TOML), e.g. sweeps/gaze-jitter.toml")
+    p.add_argument("--out", required=True, type=path_arg, help="report directory, e.g. reports/sweeps/gaze-jitter")
+    p.add_argument("--datasets", type=path_arg, default=DEFAULT_STORE,
                    help=f"the content-addressed dataset store (default {DEFAULT_STORE}); on a cluster, "
                         "a path every worker sees")
     where = p.add_mutually_exclusive_group()
-    where.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask scheduler, e.g. tcp://10.0.0.5:8786")
+    where.add_argument("--scheduler", metavar="ADDRESS", type=scheduler_arg,
+                       help="an existing Dask scheduler, e.g. tcp://10.0.0.5:8786")
     where.add_argument("--serial", action="store_true", help="run every task in this process, one by one (no Dask)")
-    p.add_argument("--workers", type=int, default=None, help="LocalCluster workers (default: one per core)")
-    p.add_argument("--adopt", nargs="+", type=Path, default=[], metavar="DIR",
+    p.add_argument("--workers", type=int_in(1, MAX_WORKERS, "a worker count"), default=None,
+                   help="LocalCluster workers (default: one per core)")
+    p.add_argument("--adopt", nargs="+", type=path_arg, default=[], metavar="DIR",
                    help="finished datasets made with bodyx-generate to link into the store first")
     p.add_argument("--only-existing", action="store_true",
                    help="render nothing: score only the datasets already in the store (a partial report)")
@@ -51,15 +108,17 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
+    """The sweep; everything that can refuse (the spec and its whole plan, --out, the
+    scheduler) is checked before the first directory is made."""
     spec = load_spec(args.spec)
-    if args.workers is not None and args.workers < 1:
-        raise BodyxError(f"--workers must be >= 1, got {args.workers}")
-    if args.out.exists() and not args.out.is_dir():
-        raise BodyxError(f"--out '{args.out}' exists and is not a directory")
+    check_directory("--out", args.out)
+    check_directory("--datasets", args.datasets, writable=False)
     if args.report_only:
         written = write_report(spec, read_rows(args.out / "sweep.csv"), args.out)
         print(f"bodyx-sweep: wrote {len(written)} files from {args.out / 'sweep.csv'}", file=sys.stderr)
         return 0
+    if args.scheduler is not None:
+        reach_scheduler(args.scheduler)
     for dataset in args.adopt:
         print(f"bodyx-sweep: adopted {dataset} as {adopt(dataset, args.datasets)}", file=sys.stderr)
     renderer = resolve_renderer(args.renderer)
@@ -83,16 +142,11 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Exit 0 done, 1 the machine failed (a disk, an unreachable scheduler), 2 bad input,
+    130 Ctrl-C: each one line on stderr (`bodyx.cli.run_cli`)."""
     args = build_parser().parse_args(argv)
-    try:
-        return run(args)
-    except (BodyxError, ConfigError) as exc:
-        print(f"bodyx-sweep: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("bodyx-sweep: interrupted; run the same command again to finish (finished tasks are kept)",
-              file=sys.stderr)
-        return 130
+    return run_cli("bodyx-sweep", lambda: run(args),
+                   interrupted="interrupted; run the same command again to finish (finished tasks are kept)")
 
 
 if __name__ == "__main__":

@@ -12,26 +12,38 @@
     failure_policy = ["zero", "exclude", "random"]   # also random@W (W > 0 px), e.g. "random@16"
     grid_bins = 12                   # a list of counts sweeps; a per-joint pair is [[16, 10]]
 
-Every point is one value per axis (the product of all axes). The whole spec is checked
-here, every generator point resolved through the generator's own config
-(`generate.config.build_config`) and every evaluator point through `AblationSettings`,
-so a bad spec is one `SpecError` line before any task runs.
+Every point is one value per axis (the product of all axes). The file's shape and types
+are the schema's (`bodyx.schema.spec`: closed, strict, sizes bounded); the rest is
+checked here against the whole plan (`check_plan`): every generator point resolved
+through the generator's own config (`generate.config.build_config`), every evaluator
+point through `AblationSettings`, and each pair by what the evaluator will ask of that
+point's data (episodes, varying joints, image size). So a bad spec is one `SpecError`
+line before any task runs or any directory is made.
 """
 from __future__ import annotations
 
 import itertools
+import math
 import tomllib
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from pydantic import ValidationError
+
+from bodyx.schema import problems
+from bodyx.schema.spec import MAX_POINTS, SWEEP_OWNED, EvaluateSection, SpecFile
 from bodyx_eval.ablation import AblationSettings
 from bodyx_eval.attributes import PAPER_ATTRIBUTES
+from bodyx_eval.attributes.base import CentreRegion
 from bodyx_eval.errors import BodyxError
+from bodyx_eval.quantizer import DEFAULT_VARYING_TOL
 from bodyx_eval.table_settings import DEFAULT_CENTRE, CellTableSettings, first_episodes
 from bodyx_eval.variance import FAILURE_POLICIES, FAILURE_POLICY_FORMAT, NORMALIZATIONS, is_failure_policy
-from generate.config import PRESETS, ConfigError, GeneratorConfig, build_config, flatten
+from generate.camera import intrinsics
+from generate.config import ConfigError, GeneratorConfig, build_config, PRESETS
+from generate.robot import ARM_JOINTS
 
 
 class SpecError(BodyxError):
@@ -44,6 +56,10 @@ EVALUATOR_AXES = ("grid_bins", "centre", "episodes", "failure_policy", "normaliz
 first k episodes (world changes) of each dataset."""
 EVALUATOR_FIXED = ("attributes", "classifiers", "subsets", "seed", "min_valid")
 DEFAULT_EVALUATOR = {"failure_policy": list(FAILURE_POLICIES), "normalization": [NORMALIZATIONS[0]]}
+MAX_DATASETS = 10_000
+"""Datasets (generator points x seeds) of one sweep: each is a render of minutes."""
+MAX_SCORES = 100_000
+"""Score tasks (points x seeds) of one sweep: the plan lists each before anything runs."""
 CLAIM_SUBSETS: tuple[tuple[str, ...], ...] = (
     *((a,) for a in PAPER_ATTRIBUTES),
     *itertools.combinations(PAPER_ATTRIBUTES, 2),
@@ -155,122 +171,175 @@ def load_spec(path: str | Path) -> SweepSpec:
         raise SpecError(f"sweep spec '{path}' does not exist") from None
     except IsADirectoryError:
         raise SpecError(f"sweep spec '{path}' is a directory; expected a TOML file") from None
+    except (NotADirectoryError, PermissionError) as exc:
+        raise SpecError(f"sweep spec '{path}' cannot be read ({exc.strerror})") from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise SpecError(f"sweep spec '{path}': not valid TOML ({exc})") from None
     return parse_spec(data, path)
 
 
 def parse_spec(data: dict[str, Any], path: Path = Path("<spec>")) -> SweepSpec:
+    """A spec from its TOML data: the schema (`bodyx.schema.spec`), then the sweep's own
+    rules, then every point of the plan resolved and checked (`check_plan`)."""
     def fail(key: str, what: str) -> SpecError:
         return SpecError(f"sweep spec '{path}': {key}: {what}")
 
-    unknown = sorted(set(data) - set(TOP_LEVEL))
-    if unknown:
-        raise fail(unknown[0], f"unknown key; valid top-level keys: {', '.join(TOP_LEVEL)}")
-    preset = data.get("preset", "paper")
-    if not isinstance(preset, str) or preset not in PRESETS:
-        raise fail("preset", f"expected one of {', '.join(PRESETS)}, got {preset!r}")
-    seeds = _seeds(data.get("seeds", 1), fail)
-    for section in ("set", "axes", "evaluate"):
-        if not isinstance(data.get(section, {}), dict):
-            raise fail(section, "expected a table of keys")
-    fixed = {k: _freeze(v) for k, v in flatten(data.get("set", {})).items()}
-    for key in ("seed", "renderer", "formats", "preset"):
-        if key in fixed:
+    try:
+        raw = SpecFile.model_validate(data)
+    except ValidationError as exc:
+        raise SpecError(f"sweep spec '{path}': {one_line(schema_problems(exc))}") from None
+    if raw.preset not in PRESETS:
+        raise fail("preset", f"expected one of {', '.join(PRESETS)}, got {raw.preset!r}")
+    for key in (*SWEEP_OWNED, "preset"):
+        if key in raw.set:
             raise fail(f"set.{key}", "is set by the sweep itself (use `seeds`, `preset` or an axis)")
-    axes = []
-    for key, values in flatten(data.get("axes", {})).items():
-        if key in ("seed", "renderer", "formats"):
+    for key in SWEEP_OWNED:
+        if key in raw.axes:
             raise fail(f"axes.{key}", "cannot be swept (use `seeds` for seeds)")
-        axes.append(Axis(key, _values(f"axes.{key}", values, fail), "generate"))
-    evaluator, ev_axes = _evaluator(data.get("evaluate", {}), fail)
-    spec = SweepSpec(path, preset, seeds, tuple(sorted(fixed.items())), (*axes, *ev_axes), evaluator)
-    _check_points(spec, fail)
+    axes = [Axis(key, values, "generate") for key, values in raw.axes.items()]
+    evaluator, ev_axes = _evaluator(raw.evaluate)
+    for axis in ev_axes:
+        known, valid = {"failure_policy": (is_failure_policy, FAILURE_POLICY_FORMAT),   # random@W too
+                        "normalization": (NORMALIZATIONS.__contains__, ", ".join(NORMALIZATIONS))}.get(
+                            axis.name, (None, ""))
+        bad = [v for v in axis.values if known is not None and not known(v)]
+        if bad:
+            raise fail(f"evaluate.{axis.name}", f"expected one of {valid}, got {bad[0]!r}")
+    spec = SweepSpec(path, raw.preset, raw.seeds, tuple(sorted(raw.set.items())), (*axes, *ev_axes), evaluator)
+    _check_size(spec, fail)
+    check_plan(spec)
     return spec
 
 
-def _seeds(value: Any, fail) -> tuple[int, ...]:
-    if isinstance(value, int) and not isinstance(value, bool):
-        if value < 1:
-            raise fail("seeds", f"expected a count >= 1 or a list of seeds, got {value}")
-        return tuple(range(value))
-    if isinstance(value, list) and value and all(isinstance(s, int) and not isinstance(s, bool) and s >= 0
-                                                 for s in value):
-        if len(set(value)) != len(value):
-            raise fail("seeds", "a seed is listed twice")
-        return tuple(value)
-    raise fail("seeds", f"expected a count >= 1 or a non-empty list of non-negative integers, got {value!r}")
+def schema_problems(exc: ValidationError) -> list[str]:
+    """The schema's problems, one per field (`bodyx.schema.problems`); an unknown key also
+    lists the keys valid where it stands, since it is most often a typo of one of them."""
+    lines = problems(exc)
+    for i, error in enumerate(exc.errors()):
+        if error["type"] == "extra_forbidden" and len(error["loc"]) in (1, 2):
+            valid = TOP_LEVEL if len(error["loc"]) == 1 else (*EVALUATOR_FIXED, *EVALUATOR_AXES)
+            lines[i] += f"; valid{' top-level' if len(error['loc']) == 1 else ''} keys: {', '.join(valid)}"
+    return lines
 
 
-def _freeze(value: Any) -> Any:
-    """Lists become tuples, so points are hashable (shared work is found by equality)."""
-    return tuple(_freeze(v) for v in value) if isinstance(value, list) else value
+def one_line(lines: list[str]) -> str:
+    """A validation's problems as the one line a refusal prints: the first two, and how
+    many more there are."""
+    head = "; ".join(lines[:2])
+    return head + (f" (and {len(lines) - 2} more)" if len(lines) > 2 else "")
 
 
-def _values(key: str, values: Any, fail) -> tuple[Any, ...]:
-    if not isinstance(values, list):
-        raise fail(key, f"expected a list of values to sweep, got {values!r}")
-    if not values:
-        raise fail(key, "empty axis; give at least one value")
-    frozen = tuple(_freeze(v) for v in values)
-    if len(set(map(repr, frozen))) != len(frozen):
-        raise fail(key, "a value is listed twice")
-    return frozen
-
-
-def _evaluator(section: dict[str, Any], fail) -> tuple[dict[str, Any], list[Axis]]:
-    unknown = sorted(set(section) - set(EVALUATOR_AXES) - set(EVALUATOR_FIXED))
-    if unknown:
-        raise fail(f"evaluate.{unknown[0]}", "unknown key; valid: "
-                   + ", ".join((*EVALUATOR_FIXED, *EVALUATOR_AXES)))
-    fixed = {"attributes": list(section.get("attributes", DEFAULT_ATTRIBUTES)),
-             "classifiers": list(section.get("classifiers", DEFAULT_CLASSIFIERS)),
-             "subsets": section.get("subsets", [list(s) for s in CLAIM_SUBSETS]),
-             "seed": section.get("seed", 0), "min_valid": section.get("min_valid", 5)}
-    for key in ("attributes", "classifiers"):
-        if not fixed[key] or not all(isinstance(v, str) for v in fixed[key]):
-            raise fail(f"evaluate.{key}", f"expected a non-empty list of names, got {section.get(key)!r}")
-    subsets = fixed["subsets"]
-    if not isinstance(subsets, list) or not subsets or not all(
-            isinstance(s, list) and s and all(isinstance(a, str) for a in s) for s in subsets):
-        raise fail("evaluate.subsets", "expected a non-empty list of attribute lists, e.g. [[\"disparity\"]]")
-    for key in ("seed", "min_valid"):
-        if not isinstance(fixed[key], int) or isinstance(fixed[key], bool):
-            raise fail(f"evaluate.{key}", f"expected an integer, got {fixed[key]!r}")
+def _evaluator(section: EvaluateSection) -> tuple[dict[str, Any], list[Axis]]:
+    """The fixed evaluator values (the defaults filled in) and the evaluator axes, in
+    `EVALUATOR_AXES` order; failure policies and normalizations are always axes."""
+    fixed = {"attributes": list(section.attributes or DEFAULT_ATTRIBUTES),
+             "classifiers": list(section.classifiers or DEFAULT_CLASSIFIERS),
+             "subsets": section.subsets if section.subsets is not None else [list(s) for s in CLAIM_SUBSETS],
+             "seed": section.seed, "min_valid": section.min_valid}
     axes = []
     for key in EVALUATOR_AXES:
-        value = section.get(key, DEFAULT_EVALUATOR.get(key))
-        if value is None:
-            continue
-        if key == "grid_bins" and isinstance(value, list) and value and all(isinstance(v, list) for v in value):
-            values = _values(f"evaluate.{key}", value, fail)
-        else:
-            values = _values(f"evaluate.{key}", value if isinstance(value, list) else [value], fail)
-        allowed = {"failure_policy": (is_failure_policy, FAILURE_POLICY_FORMAT),   # random@W too
-                   "normalization": (NORMALIZATIONS.__contains__, ", ".join(NORMALIZATIONS))}.get(key)
-        for v in values:
-            if allowed and not allowed[0](v):
-                raise fail(f"evaluate.{key}", f"expected one of {allowed[1]}, got {v!r}")
-            ints = v if isinstance(v, tuple) and key == "grid_bins" else (v,)
-            if not allowed and not all(isinstance(i, int) and not isinstance(i, bool) and i >= 1 for i in ints):
-                raise fail(f"evaluate.{key}", f"expected positive integers, got {v!r}")
-        axes.append(Axis(key, values, "evaluate"))
+        values = getattr(section, key)
+        if values is None and key in DEFAULT_EVALUATOR:
+            values = tuple(DEFAULT_EVALUATOR[key])
+        if values is not None:
+            axes.append(Axis(key, values, "evaluate"))
     return fixed, axes
 
 
-def _check_points(spec: SweepSpec, fail) -> None:
-    """Resolve every point before anything runs: the generator's and the evaluator's own
-    checks give the message, prefixed with the spec file."""
-    seen = set()
+def _check_size(spec: SweepSpec, fail) -> None:
+    """Refuse a plan too large to list (counted from the axes, before any point is made):
+    a typo like `seeds = 100000000` is one line, not a plan that never finishes."""
+    n_points = math.prod(len(a.values) for a in spec.axes)
+    n_generators = math.prod(len(a.values) for a in spec.axes if a.kind == "generate")
+    n_seeds = len(spec.seeds)
+    if n_points > MAX_POINTS:
+        raise fail("axes", f"{n_points} points (the product of the axes); at most {MAX_POINTS} in one sweep")
+    if n_generators * n_seeds > MAX_DATASETS:
+        raise fail("seeds", f"{n_generators} generator point(s) x {n_seeds} seed(s) = {n_generators * n_seeds} "
+                            f"datasets; at most {MAX_DATASETS} in one sweep")
+    if n_points * n_seeds > MAX_SCORES:
+        raise fail("seeds", f"{n_points} point(s) x {n_seeds} seed(s) = {n_points * n_seeds} score tasks; "
+                            f"at most {MAX_SCORES} in one sweep")
+
+
+def check_plan(spec: SweepSpec) -> None:
+    """Resolve every point of the plan before anything runs or is created, so a setting
+    that would fail on the data fails here instead, after no render: each generator point
+    through the generator's own config, each evaluator point through `AblationSettings`,
+    and each pair of them by what the evaluator will ask of that point's dataset (the
+    first k episodes exist, a per-joint grid has one count per varying joint, the centre
+    region and every attribute's margins fit the image). Raises the first problem as a
+    SpecError naming the point."""
+    configs: dict[GeneratorPoint, GeneratorConfig] = {}
+    settings: dict[tuple, AblationSettings] = {}
+    checked: set[tuple] = set()
     for point in spec.points():
+        where = f"sweep spec '{spec.path}': point {point.label}"
         gen = point.generator
-        if gen not in seen:
-            seen.add(gen)
+        if gen not in configs:
             try:
-                gen.config(spec.seeds[0], "auto")
+                configs[gen] = gen.config(spec.seeds[0], "auto")
             except ConfigError as exc:
-                raise SpecError(f"sweep spec '{spec.path}': point {point.label}: {exc}") from None
-        try:
-            spec.settings(point)
-        except BodyxError as exc:
-            raise SpecError(f"sweep spec '{spec.path}': point {point.label}: {exc}") from None
+                raise SpecError(f"{where}: {exc}") from None
+        ev = (point.table_build, point.failure_policy, point.normalization)
+        if ev not in settings:
+            try:
+                settings[ev] = spec.settings(point)
+            except BodyxError as exc:
+                raise SpecError(f"{where}: {exc}") from None
+        if (gen, point.table_build) not in checked:
+            checked.add((gen, point.table_build))
+            problem = table_problem(configs[gen], settings[ev].table)
+            if problem:
+                raise SpecError(f"{where}: {problem}")
+
+
+def table_problem(cfg: GeneratorConfig, table: CellTableSettings) -> str | None:
+    """What building `table` on the dataset `cfg` makes would refuse, found from the config
+    alone (None: nothing), worded with the spec key to change."""
+    if table.episodes is not None and len(table.episodes) > cfg.episodes:
+        return (f"evaluate.episodes: the first {len(table.episodes)} episodes, but this point's datasets have "
+                f"{cfg.episodes} (config key 'episodes')")
+    bins = table.quantizer.get("bins") if isinstance(table.quantizer, dict) else None
+    if isinstance(bins, (list, tuple)):
+        n_varying = varying_joints(cfg)
+        if len(bins) != n_varying:
+            return (f"evaluate.grid_bins: {len(bins)} per-joint bin counts {list(bins)}, but {n_varying} joints "
+                    f"vary in this point's datasets (the 2 head joints"
+                    f"{', and the 4 arm joints with robot.arm_moves' if cfg.robot.arm_moves else ''}); "
+                    f"give {n_varying} counts or one")
+    cameras = camera_record(cfg)
+    try:
+        region = CentreRegion.centred(cfg.camera.width, cfg.camera.height, table.centre)
+        CentreRegion.centred(cfg.camera.width, cfg.camera.height, table.mean_patch)
+        for attribute in table.make_attributes():
+            attribute.prepare(cameras, region)
+    except (BodyxError, ValueError) as exc:
+        return f"evaluate.centre = {table.centre} on a {cfg.camera.width}x{cfg.camera.height} image: {exc}"
+    return None
+
+
+def varying_joints(cfg: GeneratorConfig, tol: float = DEFAULT_VARYING_TOL) -> int:
+    """How many joints the evaluator's quantizer will find varying in the datasets `cfg`
+    makes: a head joint whose postures span more than `tol` rad (a one-cell lattice axis
+    without jitter holds still), and the arm joints when the arm moves."""
+    r = cfg.robot
+    f = float(intrinsics(cfg.camera)[1, 1])
+    head = 0
+    for (lo, hi), n in zip((r.pan_range, r.tilt_range), r.lattice):
+        if r.postures == "lattice":
+            width = (hi - lo) / n
+            spread = (n - 1) * width + min(r.gaze_jitter_px / f, width)
+        else:
+            spread = hi - lo
+        head += spread > tol
+    arm = len(ARM_JOINTS) if r.arm_moves and 2 * r.arm_range > tol else 0
+    return head + arm
+
+
+def camera_record(cfg: GeneratorConfig) -> dict[str, Any]:
+    """The manifest's `cameras` record of the datasets `cfg` makes, the part attributes
+    read when they are prepared (generate.manifest writes the same values)."""
+    cam = cfg.camera
+    return {"width": cam.width, "height": cam.height, "K": intrinsics(cam).tolist(), "baseline": cam.baseline,
+            "near": cam.near, "far": cam.far, "fov_y_deg": cam.fov_y_deg}

@@ -31,6 +31,7 @@ import pandas as pd
 from matplotlib.figure import Figure
 from tqdm import tqdm
 
+from bodyx.cli import path_arg, run_cli
 from bodyx_eval.cells import CellTable
 from bodyx_eval.errors import BodyxError
 from bodyx_eval.groundtruth import pure_cells
@@ -41,7 +42,7 @@ from bodyx_sweep.runner import plan_sweep
 from bodyx_sweep.spec import Point, SweepSpec, cell_value, load_spec
 from bodyx_sweep.store import dataset_path
 from bodyx_sweep.tasks import build_table
-from generate.config import RENDERERS, ConfigError
+from generate.config import RENDERERS
 from generate.run import resolve_renderer
 
 KINDS = ("fine", "coarse", "world")
@@ -203,10 +204,13 @@ def read_per_seed(path: Path) -> pd.DataFrame:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Exit 0, 1 (the machine failed a read or write), 2 (bad input) or 130, each one line
+    on stderr (`bodyx.cli.run_cli`)."""
     p = argparse.ArgumentParser(prog="python -m bodyx_sweep.variance_split", description=__doc__.splitlines()[0])
-    p.add_argument("spec", type=Path, help="the sweep's spec, e.g. sweeps/coarse-block.toml")
-    p.add_argument("--out", required=True, type=Path, help="the sweep's report directory")
-    p.add_argument("--datasets", type=Path, default=DEFAULT_STORE, help=f"the dataset store (default {DEFAULT_STORE})")
+    p.add_argument("spec", type=path_arg, help="the sweep's spec, e.g. sweeps/coarse-block.toml")
+    p.add_argument("--out", required=True, type=path_arg, help="the sweep's report directory")
+    p.add_argument("--datasets", type=path_arg, default=DEFAULT_STORE,
+                   help=f"the dataset store (default {DEFAULT_STORE})")
     p.add_argument("--attribute", default="luminance", help="an attribute of the sweep's tables (default luminance)")
     p.add_argument("--renderer", choices=RENDERERS, default="auto", help="the renderer the sweep used")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -214,18 +218,18 @@ def main(argv: list[str] | None = None) -> int:
                    help="read no table: write the .md and figure again from --out's per-seed "
                         "variance-split-ATTRIBUTE.csv (as bodyx-sweep --report-only does from sweep.csv)")
     args = p.parse_args(argv)
-    try:
+
+    def body() -> int:
         spec = load_spec(args.spec)
         if args.report_only:
             seeds = read_per_seed(args.out / f"variance-split-{args.attribute}.csv")
         else:
             seeds = per_seed(spec, args.datasets, resolve_renderer(args.renderer), args.attribute, not args.quiet)
         written = report(spec, seeds, args.out, args.attribute)
-    except (BodyxError, ConfigError) as exc:
-        print(f"variance_split: error: {exc}", file=sys.stderr)
-        return 2
-    print(f"variance_split: wrote {', '.join(map(str, written))}", file=sys.stderr)
-    return 0
+        print(f"variance_split: wrote {', '.join(map(str, written))}", file=sys.stderr)
+        return 0
+
+    return run_cli("variance_split", body)
 
 
 if __name__ == "__main__":
