@@ -1,8 +1,10 @@
 """`bodyx-eval`: one sub-command per module in `bodyx_eval.commands`.
 
 Each command module exposes `register(subparsers)` (adds its parser and sets
-`func=run`) and `run(args) -> int`. Input errors raise `BodyxError` and become one
-line on stderr with exit code 2.
+`func=run`) and `run(args) -> int`. How a run ends becomes an exit code and at most one
+line on stderr through `bodyx.cli.run_cli`: bad input (`BodyxError`, or an argument that
+argparse refuses) 2, a machine fault (`OSError`) 1, Ctrl-C 130; the line names the
+sub-command once it is known.
 """
 from __future__ import annotations
 
@@ -10,13 +12,32 @@ import argparse
 import importlib
 import sys
 
-from bodyx_eval.errors import BodyxError
+from bodyx.cli import run_cli
+from bodyx.errors import InputError
 
 COMMANDS = ("verify", "ablate", "dense", "view")
 
 
+class UsageError(InputError):
+    """An argument argparse refused, with the (sub-)parser that refused it, so the one
+    error line names the sub-command even though parsing never finished."""
+
+    def __init__(self, prog: str, message: str) -> None:
+        super().__init__(message)
+        self.prog = prog
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """argparse's parser, but a refused argument raises `UsageError` instead of printing
+    the usage block and exiting: bad input is one line (`--help` still shows the usage).
+    Sub-parsers are made with the parent's class, so every sub-command behaves the same."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        raise UsageError(self.prog, message)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="bodyx-eval", description=__doc__.splitlines()[0])
+    parser = OneLineParser(prog="bodyx-eval", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
     for name in COMMANDS:
         importlib.import_module(f"bodyx_eval.commands.{name}").register(sub)
@@ -24,21 +45,19 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    prog = "bodyx-eval"
-    try:
-        args = build_parser().parse_args(argv)   # the help lists the plugins: a broken one is an error here
-        prog = f"bodyx-eval {args.command}"
+    prog = ["bodyx-eval"]   # the sub-command joins it once parsed
+
+    def body() -> int:
+        try:
+            args = build_parser().parse_args(argv)   # the help lists the plugins: a broken one is an error here
+        except UsageError as exc:
+            prog[0] = exc.prog
+            raise
+        prog[0] = f"bodyx-eval {args.command}"
         return int(args.func(args) or 0)
-    except BodyxError as exc:
-        print(f"{prog}: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("bodyx-eval: interrupted", file=sys.stderr)
-        return 130
-    except OSError as exc:   # disk full, an I/O error: the machine's, not the input's (finished caches stay)
-        detail = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        print(f"{prog}: error: {detail}", file=sys.stderr)
-        return 1
+
+    # an OSError (disk full, an I/O error) is the machine's, not the input's: finished caches stay
+    return run_cli(lambda: prog[0], body)
 
 
 if __name__ == "__main__":

@@ -496,11 +496,14 @@ def test_a_truncated_recording_is_reported(recording, tmp_path):
 
 
 @pytest.mark.parametrize("args, message", [
-    (["--max-frames", "0"], "--max-frames 0"),
+    (["--max-frames", "0"], "argument --max-frames: expected a number of frames in 1..1000000000, got 0"),
     (["--episodes", "7"], "no episode(s) [7]"),
-    (["--episodes", "a,b"], "--episodes 'a,b'"),
-    (["--voxel", "-1"], "--voxel -1.0: expected a voxel size"),
-    (["--voxel", "nan"], "--voxel nan: expected a voxel size"),
+    (["--episodes", "a,b"], "argument --episodes: 'a,b': expected comma-separated integers"),
+    (["--episodes", "1,,2"], "argument --episodes: '1,,2': an empty item"),
+    (["--voxel", "-1"], "argument --voxel: expected a voxel size in metres in 0.001..10 or 0"),
+    (["--voxel", "nan"], "argument --voxel: expected a voxel size"),
+    (["--voxel", "1e-300"], "argument --voxel: expected a voxel size"),   # open3d: "voxel_size is too small"
+    (["--voxel", "11"], "argument --voxel: expected a voxel size"),
 ])  # fmt: skip
 def test_bad_options_are_one_line(tiny_dataset, tmp_path, capsys, args, message):
     line = _fails([str(tiny_dataset), "--out", str(tmp_path / "x.rrd"), *args], capsys)

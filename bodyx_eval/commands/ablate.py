@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from bodyx.cli import int_in, seed_arg
 from bodyx_eval.ablation import (
     DEFAULT_ATTRIBUTES,
     AblationSettings,
@@ -14,8 +15,7 @@ from bodyx_eval.ablation import (
 from bodyx_eval.attributes import ATTRIBUTES
 from bodyx_eval.classifiers import classifier_names
 from bodyx_eval.commands import table_options
-from bodyx_eval.commands.table_options import POLICY_HELP
-from bodyx_eval.errors import BodyxError
+from bodyx_eval.commands.table_options import FRAMES, POLICY_HELP, WORKERS
 from bodyx_eval.readers import reader_formats
 from bodyx_eval.report import write_report
 from bodyx_eval.report.io import check_report_dir
@@ -44,18 +44,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    dest="normalizations", metavar="NAME",
                    help=f"log-variance scalings; the first is primary (every classifier), the others run "
                         f"the paper's mixture only (default: {' '.join(NORMALIZATIONS)})")
-    p.add_argument("--min-valid", type=int, default=DEFAULT_MIN_VALID,
+    p.add_argument("--min-valid", type=int_in(1, 10**9, "a number of visits"), default=DEFAULT_MIN_VALID,
                    help="failure policy 'exclude': a cell with fewer valid visits has no value "
                         f"(default {DEFAULT_MIN_VALID})")
-    p.add_argument("--seed", type=int, default=0,
+    p.add_argument("--seed", type=seed_arg, default=0,
                    help="classifiers' random_state and CV folds (no failure policy draws anything)")
-    p.add_argument("--max-frames", type=int, default=None, help="use only the first N frames of each dataset")
-    p.add_argument("--episodes", type=int, default=None, metavar="K", dest="first_episodes",
+    p.add_argument("--max-frames", type=FRAMES, default=None, help="use only the first N frames of each dataset")
+    p.add_argument("--episodes", type=int_in(1, 10**6, "a number of episodes"), default=None, metavar="K", dest="first_episodes",
                    help="use only the first K episodes (world changes) of each dataset")
-    p.add_argument("--centre", type=int, default=DEFAULT_CENTRE, metavar="PX",
+    p.add_argument("--centre", type=int_in(2, 64, "a side in pixels"), default=DEFAULT_CENTRE, metavar="PX",
                    help=f"side of the centre region the attributes and the truth use (default {DEFAULT_CENTRE}, "
                         f"the paper's)")
-    p.add_argument("--workers", type=int, default=None, help="parallel datasets (default: one per core)")
+    p.add_argument("--workers", type=WORKERS, default=None, help="parallel datasets (default: one per core)")
     p.add_argument("--format", choices=reader_formats(), default="parquet", dest="shard_format",
                    help="shard format to read where a dataset has both (default: parquet); "
                         "cached cell tables are kept per format")
@@ -85,10 +85,6 @@ def run(args: argparse.Namespace) -> int:
         print(f"ablate: wrote {args.out / 'ablation.md'}, {args.out / 'claims.md'} again from "
               f"{args.out / 'ablation.csv'}", file=sys.stderr)
         return 0
-    if args.workers is not None and args.workers < 1:
-        raise BodyxError(f"--workers must be >= 1, got {args.workers}")
-    if args.max_frames is not None and args.max_frames < 1:
-        raise BodyxError(f"--max-frames must be >= 1, got {args.max_frames}")
     table = CellTableSettings(
         attributes=tuple(args.attributes), quantizer=table_options.quantizer_spec(args.quantizer),
         attribute_params=table_options.json_object("--attribute-params", args.attribute_params),

@@ -5,23 +5,25 @@ from __future__ import annotations
 import argparse
 import sys
 
+from bodyx.cli import int_in, seed_arg
 from bodyx_eval.ablation import dataset_dirs_and_labels
 from bodyx_eval.attributes import PAPER_ATTRIBUTES
 from bodyx_eval.commands import table_options
-from bodyx_eval.commands.table_options import POLICY_HELP
+from bodyx_eval.commands.table_options import FRAMES, POLICY_HELP, WORKERS
 from bodyx_eval.dense.evaluate import DENSE_CLASSIFIERS, DenseSettings
-from bodyx_eval.errors import BodyxError
 from bodyx_eval.report.io import check_report_dir
 from bodyx_eval.table_settings import DenseTableSettings
 from bodyx_eval.variance import FAILURE_POLICIES, NORMALIZATIONS
+
+PIXELS = int_in(1, 4096, "a size in pixels")   # the table settings check it against the images
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = table_options.add_report_command(
         subparsers, "dense", "dense body image: classify every patch, score masks by IoU -> dense.csv/.md, figures",
         __doc__, "reports/paper/dense")
-    p.add_argument("--patch", type=int, default=8, metavar="PX", help="patch side (default 8, the paper's centre)")
-    p.add_argument("--stride", type=int, default=8, metavar="PX", help="patch spacing (default 8: tiles)")
+    p.add_argument("--patch", type=PIXELS, default=8, metavar="PX", help="patch side (default 8, the paper's centre)")
+    p.add_argument("--stride", type=PIXELS, default=8, metavar="PX", help="patch spacing (default 8: tiles)")
     p.add_argument("--classifiers", nargs="+", default=list(DENSE_CLASSIFIERS), metavar="NAME",
                    help=f"classifiers (default: {' '.join(DENSE_CLASSIFIERS)})")
     # no argparse choices/type: the settings check the value, so a bad one is one error line (exit 2)
@@ -32,12 +34,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--normalization", default=NORMALIZATIONS[0], choices=NORMALIZATIONS,
                    help=f"log-variance scaling (default {NORMALIZATIONS[0]})")
     table_options.register(p, quantizer_help="posture quantizer, as for `ablate`")
-    p.add_argument("--max-fit", type=int, default=20_000, metavar="N",
+    p.add_argument("--max-fit", type=int_in(1, 10**9, "a number of rows"), default=20_000, metavar="N",
                    help="fit each classifier on at most N rows (seeded sample), score all (default 20000)")
-    p.add_argument("--seed", type=int, default=0,
+    p.add_argument("--seed", type=seed_arg, default=0,
                    help="classifiers' random_state and CV folds (no failure policy draws anything)")
-    p.add_argument("--max-frames", type=int, default=None, help="use only the first N frames of each dataset")
-    p.add_argument("--workers", type=int, default=None, help="parallel datasets (default: one per core)")
+    p.add_argument("--max-frames", type=FRAMES, default=None, help="use only the first N frames of each dataset")
+    p.add_argument("--workers", type=WORKERS, default=None, help="parallel datasets (default: one per core)")
     p.add_argument("--rebuild", action="store_true", help="recompute cached tables")
     p.add_argument("--no-figures", action="store_true", help="write dense.csv and dense.md only")
     p.set_defaults(func=run)
@@ -47,9 +49,6 @@ def run(args: argparse.Namespace) -> int:
     from bodyx_eval.dense.report import write_dense_report   # matplotlib loads for this command only
     from bodyx_eval.dense.run import run_dense
 
-    for what, value in (("--workers", args.workers), ("--max-frames", args.max_frames), ("--max-fit", args.max_fit)):
-        if value is not None and value < 1:
-            raise BodyxError(f"{what} must be >= 1, got {value}")
     table = DenseTableSettings(
         attributes=tuple(PAPER_ATTRIBUTES), quantizer=table_options.quantizer_spec(args.quantizer),
         attribute_params=table_options.json_object("--attribute-params", args.attribute_params),

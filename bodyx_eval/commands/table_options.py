@@ -7,10 +7,15 @@ from __future__ import annotations
 
 import argparse
 import json
-from pathlib import Path
 from typing import Any
 
+from bodyx.cli import int_in, path_arg
 from bodyx_eval.errors import BodyxError
+
+# Counts checked as they are parsed (a negative or absurd count is refused before any
+# dataset is opened); the upper bounds only keep a typo from reading as "all of it".
+FRAMES = int_in(1, 10**9, "a number of frames")
+WORKERS = int_in(1, 1024, "a number of worker processes")
 
 POLICY_HELP = ("zero (a failure counts as 0 px), exclude (valid visits only; a cell with too few has no value), "
                "random (each failure a uniform stand-in over the attribute's failure range, disparity "
@@ -24,8 +29,8 @@ def add_report_command(subparsers: argparse._SubParsersAction, name: str, summar
     """A subcommand that reads dataset directories and writes one report directory."""
     p = subparsers.add_parser(name, help=summary, description=" ".join(doc.splitlines()[:2]))
     # nargs="*": none given is the command's own one-line error (or `ablate --report-only`)
-    p.add_argument("datasets", nargs="*", metavar="DIR", help="dataset directories (e.g. one per seed)")
-    p.add_argument("--out", required=True, type=Path, help=f"report directory, e.g. {out_example}")
+    p.add_argument("datasets", nargs="*", type=path_arg, metavar="DIR", help="dataset directories (e.g. one per seed)")
+    p.add_argument("--out", required=True, type=path_arg, help=f"report directory, e.g. {out_example}")
     return p
 
 

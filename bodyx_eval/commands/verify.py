@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from bodyx.cli import path_arg
 from bodyx_eval.dataset import read_manifest
 from bodyx_eval.errors import BodyxError
 from bodyx_eval.verify import CHECKED, DEEP_CHECKED, verify_dataset
@@ -17,7 +18,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description="Check a dataset directory against docs/DATASET.md. Exit 0 when sound, "
         "1 with one line per problem otherwise, 2 when DIR is not a directory.",
     )
-    parser.add_argument("dir", type=Path, metavar="DIR", help="dataset directory (holds manifest.json)")
+    parser.add_argument("dir", type=path_arg, metavar="DIR", help="dataset directory (holds manifest.json)")
     parser.add_argument("--deep", action="store_true",
                         help="also decode every image of every row (reads the whole dataset)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")

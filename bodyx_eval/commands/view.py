@@ -11,12 +11,32 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+from pathlib import Path
 
 import rerun as rr  # for its script options only: the recording's heavy modules load in `run`
 
+from bodyx.cli import int_in, int_list_arg, path_arg
 from bodyx_eval.errors import BodyxError
 
 LIVE = ("connect", "serve", "stdout", "spawn")
+
+VOXEL_MIN_M, VOXEL_MAX_M = 1e-3, 10.0
+"""--voxel's range (0 aside). open3d refuses a voxel smaller than the cloud's extent over
+2**31 ("voxel_size is too small": 20 m / 2**31 = 9.3e-9 m for the tiny preset's far
+plane) and a voxel under a millimetre merges nothing at these cameras' depth resolution;
+over 10 m one voxel swallows a whole scene."""
+
+
+def voxel_arg(text: str) -> float:
+    """--voxel: 0 (no downsampling) or a size in metres in VOXEL_MIN_M..VOXEL_MAX_M."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if value == 0 or (math.isfinite(value) and VOXEL_MIN_M <= value <= VOXEL_MAX_M):
+        return value
+    raise argparse.ArgumentTypeError(f"expected a voxel size in metres in {VOXEL_MIN_M:g}..{VOXEL_MAX_M:g} "
+                                     f"or 0 (no downsampling), got {text!r}")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -29,13 +49,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "FILE.rrd and open it with `rerun FILE`, or show it live with rerun's --connect, --serve "
         "or --spawn.",
     )
-    parser.add_argument("dataset", metavar="DIR", help="dataset directory (with manifest.json)")
-    parser.add_argument("--out", metavar="FILE.rrd", help="recording to write (the same as --save)")
-    parser.add_argument("--results", metavar="REPORT_DIR", help="report directory written by `bodyx-eval ablate`")
-    parser.add_argument("--max-frames", type=int, metavar="N", help="record only the first N frames")
-    parser.add_argument("--episodes", metavar="LIST", help="comma-separated episode indices, e.g. 0,2,5")
-    parser.add_argument("--voxel", type=float, default=0.05, metavar="M", help="point-cloud voxel size in metres (default 0.05)")
+    parser.add_argument("dataset", type=path_arg, metavar="DIR", help="dataset directory (with manifest.json)")
+    parser.add_argument("--out", type=path_arg, metavar="FILE.rrd", help="recording to write (the same as --save)")
+    parser.add_argument("--results", type=path_arg, metavar="REPORT_DIR", help="report directory written by `bodyx-eval ablate`")
+    parser.add_argument("--max-frames", type=int_in(1, 10**9, "a number of frames"), metavar="N", help="record only the first N frames")
+    parser.add_argument("--episodes", type=int_list_arg, metavar="LIST", help="comma-separated episode indices, e.g. 0,2,5")
+    parser.add_argument("--voxel", type=voxel_arg, default=0.05, metavar="M",
+                        help=f"point-cloud voxel size in metres, {VOXEL_MIN_M:g}..{VOXEL_MAX_M:g}, or 0 for none (default 0.05)")
     rr.script_add_args(parser)
+    for action in parser._actions:   # rerun's --save is a plain string: the same check as --out
+        if action.dest == "save":
+            action.type = path_arg
     parser.add_argument("--spawn", action="store_true",
                         help="open a new native viewer (the default without another destination)")
     parser.set_defaults(func=run)
@@ -44,10 +68,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from bodyx_eval.view import recording  # open3d and the evaluation code load only for this command
 
-    if not math.isfinite(args.voxel) or args.voxel < 0:
-        raise BodyxError(f"--voxel {args.voxel}: expected a voxel size in metres >= 0 (0: no downsampling)")
     out = _file_destination(args)
-    episodes = _episodes(args.episodes)
+    episodes = args.episodes
     if out is not None:
         counts = recording.build_recording(args.dataset, out, results=args.results, max_frames=args.max_frames,
                                            episodes=episodes, voxel_m=args.voxel)  # fmt: skip
@@ -59,7 +81,7 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _file_destination(args: argparse.Namespace) -> str | None:
+def _file_destination(args: argparse.Namespace) -> Path | None:
     """The file to write, or None to stream; refuses an impossible or ambiguous choice."""
     chosen = [f"--{name}" for name in ("out", "save") if getattr(args, name) is not None]
     chosen += [f"--{name}" for name in LIVE if getattr(args, name)]
@@ -75,15 +97,3 @@ def _file_destination(args: argparse.Namespace) -> str | None:
 
 def _counted(counts: dict[str, int]) -> str:
     return f"{counts['frames']} frames, {counts['evaluation_entities']} evaluation entities"
-
-
-def _episodes(text: str | None) -> list[int] | None:
-    if text is None:
-        return None
-    try:
-        episodes = [int(part) for part in text.split(",") if part.strip()]
-    except ValueError:
-        raise BodyxError(f"--episodes {text!r}: expected comma-separated integers, e.g. 0,2,5") from None
-    if not episodes:
-        raise BodyxError(f"--episodes {text!r}: expected at least one episode index")
-    return episodes

@@ -4,16 +4,25 @@ Everything is checked before the first byte is sent (the dataset must open and p
 checksums; the results folder must hold what a recording shows). A recording goes either
 to a file (`build_recording`) or, as rerun's example scripts do, wherever rerun's script
 options say (`stream_recording`: a spawned viewer, `--connect`, `--serve`, `--stdout`).
-A file goes to a temporary name that replaces `out` only once rerun has flushed it, so a
-failed or interrupted run never leaves a file that looks like a finished recording.
+A file is written by this process, not by rerun: rerun's file sink writes into a pipe,
+and a thread copies the pipe into a temporary file that replaces `out` only once rerun
+has closed the sink and the bytes are on disk. A failed write (disk full, a file-size
+limit: Python ignores SIGXFSZ, so it is an `OSError`) stops the recording at the next
+logging call, is one line and exit 1, and leaves no file. Written directly, rerun's
+writer thread would log the error, stop reading its bounded queue, and block the logging
+thread for good.
 """
 from __future__ import annotations
 
 import argparse
+import errno
+import io
 import os
+import threading
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import rerun as rr
 import rerun.blueprint as rrb
@@ -105,27 +114,106 @@ def build_recording(
     Raises `BodyxError` for bad input, before anything is written.
     """
     out = Path(out)
+    _check_destination(out)   # a recording that cannot be written is not worth reading a dataset for
+    source = open_source(dataset_dir, results=results, max_frames=max_frames, episodes=episodes)
+    rec = rr.RecordingStream(APPLICATION_ID)
+    with atomic_path(out) as tmp, open(tmp, "wb", buffering=0) as file:   # unbuffered: close has nothing left to fail on
+        sink = PipedFile(rec, file, out)
+        try:
+            sink.start(source.blueprint())
+            counts = log_source(sink, source, voxel_m=voxel_m, progress=progress)  # type: ignore[arg-type]
+        finally:
+            sink.close()   # on every path: rerun's sink closed and the copy done before the file is
+    return counts
+
+
+def _check_destination(out: Path) -> None:
+    """Refuse, before the dataset is read, a recording path nothing can be written to:
+    not .rrd, a directory, or under a file or an unwritable directory. Creates nothing
+    (a missing parent is made when the recording is written, as `ablate --out` does)."""
     if out.suffix != ".rrd":
         raise BodyxError(f"{out}: expected an output path ending in .rrd")
     if out.is_dir():
         raise BodyxError(f"{out}: is a directory; expected a recording file to write")
-    try:   # the destination first: a recording that cannot be written is not worth reading a dataset for
-        out.parent.mkdir(parents=True, exist_ok=True)
-        probe = out.with_name(f".{out.name}.write-test-{os.getpid()}")
-        probe.write_bytes(b"")
-        probe.unlink()
-    except OSError as exc:
-        raise BodyxError(f"{out}: cannot write there ({exc.strerror})") from None
-    source = open_source(dataset_dir, results=results, max_frames=max_frames, episodes=episodes)
-    rec = rr.RecordingStream(APPLICATION_ID)
-    with atomic_path(out) as tmp:
+    existing = next(parent for parent in out.absolute().parents if parent.exists())
+    if not existing.is_dir():
+        raise BodyxError(f"{out}: cannot write there ({existing} is not a directory)")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise BodyxError(f"{out}: cannot write there (permission denied in {existing})")
+
+
+class PipedFile:
+    """rerun's file sink pointed at a pipe whose bytes this process copies into `file`.
+
+    It offers what `log_source` calls (`log`, `send_columns`, `send_recording_name`) and
+    raises, after the call in which the copy failed, an `OSError` naming `out`. After a
+    failed write the copy goes on reading and dropping the bytes, so that rerun's writer
+    never blocks on a full pipe and `close` returns.
+    """
+
+    def __init__(self, rec: rr.RecordingStream, file: io.RawIOBase, out: Path) -> None:
+        self._rec, self._file, self._out = rec, file, out
+        self._error: OSError | None = None
+        read_end, self._write_end = os.pipe()
+        self._copy = threading.Thread(target=self._copy_pipe, args=(read_end,), name="rrd-copy", daemon=True)
+        self._copy.start()
+
+    def start(self, layout: rrb.Blueprint) -> None:
+        """Open rerun's sink on the pipe, with `layout` as the recording's default."""
+        try:   # rerun opens its own descriptor of the write end (/dev/fd: Linux and macOS) before save returns
+            self._rec.save(f"/dev/fd/{self._write_end}", default_blueprint=layout)
+        finally:   # rerun's is then the only write end: its close is the copy's end of file
+            os.close(self._write_end)
+
+    def log(self, *args: Any, **kwargs: Any) -> None:
+        self._rec.log(*args, **kwargs)
+        self._check()
+
+    def send_columns(self, *args: Any, **kwargs: Any) -> None:
+        self._rec.send_columns(*args, **kwargs)
+        self._check()
+
+    def send_recording_name(self, name: str) -> None:
+        self._rec.send_recording_name(name)
+        self._check()
+
+    def close(self) -> None:
+        """Close rerun's sink (it sends its last batches and the footer), wait for the copy,
+        and put the file on disk; raises the copy's `OSError`, if any."""
+        self._rec.disconnect()
+        self._copy.join()
+        self._check()
         try:
-            rec.save(tmp, default_blueprint=source.blueprint())
-            counts = log_source(rec, source, voxel_m=voxel_m, progress=progress)
-            rec.flush()
-        finally:
-            rec.disconnect()
-    return counts
+            self._file.flush()
+            os.fsync(self._file.fileno())
+        except OSError as exc:
+            raise self._failed(exc) from None
+
+    def _copy_pipe(self, read_end: int) -> None:
+        with open(read_end, "rb", buffering=0) as pipe:
+            while chunk := pipe.read(1 << 20):
+                if self._error is None:
+                    try:
+                        self._write_all(chunk)
+                    except OSError as exc:
+                        self._error = exc
+
+    def _write_all(self, chunk: bytes) -> None:
+        """An unbuffered write may be short (the last bytes under a size limit): the rest is
+        written again, which then raises the limit's OSError."""
+        view = memoryview(chunk)
+        while view:
+            written = self._file.write(view)
+            if not written:   # a regular file blocks, never returns None; 0 would loop for ever
+                raise OSError(errno.EIO, "the file took no bytes")
+            view = view[written:]
+
+    def _check(self) -> None:
+        if self._error is not None:
+            raise self._failed(self._error) from None
+
+    def _failed(self, exc: OSError) -> OSError:
+        return OSError(exc.errno, f"{self._out}: cannot write the recording ({exc.strerror}); no file was left")
 
 
 def stream_recording(
