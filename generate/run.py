@@ -80,7 +80,8 @@ def check_output(out: Path, resume: bool) -> dict | None:
                               "(it stopped that early); pass --resume to start it over, or choose another --out")
         with DatasetLock(out, OutputError):   # not while a live run owns these files
             for path in leftovers:
-                path.rmdir() if path.is_dir() else path.unlink()
+                if path.name != LOCK:   # held right now; removing it would race a waiter
+                    path.rmdir() if path.is_dir() else path.unlink()
     if record is not None and not resume:
         what = "a finished bodyx dataset" if MANIFEST in entries else "an unfinished bodyx run"
         raise OutputError(f"--out '{out}' already holds {what}; pass --resume to keep and complete it, or choose another --out")
