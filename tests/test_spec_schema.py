@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
 from bodyx.schema.spec import MAX_POINTS, MAX_SEEDS
@@ -336,13 +336,26 @@ def _section(keys: list[str]):
     return st.dictionaries(key, VALUES, max_size=4)
 
 
+COUNTS = st.one_of(st.integers(0, 6), st.lists(st.integers(0, 6), max_size=3))
+PLAUSIBLE_EVALUATE = st.fixed_dictionaries({}, optional={   # near-valid values, so points reach check_plan
+    "episodes": COUNTS,
+    "grid_bins": st.one_of(COUNTS, st.lists(st.lists(st.integers(0, 6), max_size=4), max_size=2)),
+    "centre": st.one_of(st.integers(0, 80), st.lists(st.integers(0, 80), max_size=2)),
+    "failure_policy": st.lists(st.sampled_from(["zero", "exclude", "random", "random@8", "random@0"]), max_size=3),
+    "attributes": st.lists(st.sampled_from(["disparity", "luminance", "chroma", "edge", "match_failure"]),
+                           min_size=1, max_size=3, unique=True),
+    "classifiers": st.lists(st.sampled_from(["paper", "chance", "lda-oracle"]), min_size=1, max_size=2, unique=True),
+})
+PLAUSIBLE_AXES = st.dictionaries(
+    st.sampled_from(["texture.coarse_block_px", "camera.width", "episodes", "robot.arm_moves"]),
+    st.lists(st.one_of(st.integers(1, 200), st.booleans()), min_size=1, max_size=3), max_size=2)
 SPECS = st.fixed_dictionaries({}, optional={
-    "preset": st.one_of(st.sampled_from(["tiny", "paper", "nowhere"]), VALUES),
+    "preset": st.one_of(st.sampled_from(["tiny", "paper", "moving-arm", "nowhere"]), VALUES),
     "seeds": st.one_of(st.integers(-2, 3), st.lists(st.integers(-1, 2**33), max_size=3), VALUES),
     "set": st.one_of(_section(GENERATOR_KEYS), VALUES),
-    "axes": st.one_of(st.dictionaries(st.sampled_from(GENERATOR_KEYS), st.lists(VALUES, max_size=3), max_size=2),
-                      VALUES),
-    "evaluate": st.one_of(_section([*EVALUATOR_FIXED, *EVALUATOR_AXES]), VALUES),
+    "axes": st.one_of(PLAUSIBLE_AXES, st.dictionaries(st.sampled_from(GENERATOR_KEYS), st.lists(VALUES, max_size=3),
+                                                      max_size=2), VALUES),
+    "evaluate": st.one_of(PLAUSIBLE_EVALUATE, _section([*EVALUATOR_FIXED, *EVALUATOR_AXES]), VALUES),
     "bogus": VALUES,
 })
 
@@ -362,6 +375,7 @@ def test_fuzzed_specs_exit_0_1_or_2_without_a_traceback(capsys, spec, date):
         rc = sweep_main([str(root / "spec.toml"), "--out", str(root / "out"), "--datasets", str(root / "store"),
                          "--only-existing", "--serial", "--quiet"])
         err = capsys.readouterr().err
+        event(f"exit {rc}")
         assert rc in (0, 1, 2) and "Traceback" not in err, (text, err)
         if rc == 2:
             assert err.count("\n") == 1 and err.startswith("bodyx-sweep: error: "), (text, err)
