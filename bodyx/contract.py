@@ -85,6 +85,21 @@ def column(name: str) -> Column:
     return COLUMNS[COLUMN_NAMES.index(name)]
 
 
+# Every image cell of a Parquet shard (and every colour image of an MCAP shard) is a PNG:
+# a reader checks these eight bytes before it decodes, so a JPEG (or anything else OpenCV
+# would happily decode) is refused instead of scored.
+IMAGE_CODEC = "png"
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+# Mask values: 0 is the world, every other value must be a key of the manifest's robot.parts.
+WORLD_LABEL = 0
+MASK_COLUMNS = tuple(name for name in IMAGE_COLUMNS if name.endswith("_mask"))
+
+
+def mask_labels(parts: dict[str, object]) -> tuple[int, ...]:
+    """The mask values a dataset may hold: the world's and its robot.parts keys, sorted."""
+    return tuple(sorted({WORLD_LABEL, *(int(k) for k in parts)}))
+
+
 # ----------------------------------------------------------------------------- MCAP
 LEFT_FRAME, RIGHT_FRAME, WORLD_FRAME = "left_camera", "right_camera", "world"
 

@@ -11,6 +11,11 @@ and masks are PNG-encoded (lossless, so they decode to the same arrays as Parque
 A damaged file is an input error, never a short read: CRCs are validated, the message
 count of every topic must equal the manifest's rows, every frame must carry every topic
 it was asked for, and a file cut short (no footer, a torn chunk) raises `BodyxError`.
+Every frame's `/bodyx/frame` record must carry the manifest's episode for the shard and
+its own frame index, and every image is checked against the contract as it is decoded
+(`bodyx_eval.readers.base`), as from Parquet. `verify --deep` also reads every record of
+the file in order with mcap's `StreamReader` (data section CRC, message indexes, the
+records the seeking reader skips) and decodes every message of every topic.
 """
 from __future__ import annotations
 
@@ -23,13 +28,16 @@ from typing import Any
 
 import cv2
 import numpy as np
+from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 from foxglove_schemas_protobuf.JointStates_pb2 import JointStates
 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
 from google.protobuf.message import DecodeError
 from mcap.exceptions import McapError
 from mcap.reader import McapReader, make_reader
-from mcap.stream_reader import CRCValidationError
+from mcap.records import Channel, Message, Schema
+from mcap.stream_reader import CRCValidationError, StreamReader
 from zstandard import ZstdError
 
 from bodyx.contract import (
@@ -42,9 +50,19 @@ from bodyx.contract import (
     RECORD_COLUMNS,
     URDF_ATTACHMENT,
 )
+from bodyx.contract import column as contract_column
 from bodyx_eval.errors import BodyxError
 from bodyx_eval.readers import READERS
-from bodyx_eval.readers.base import FrameSource, decode_image
+from bodyx_eval.readers.base import (
+    FrameSource,
+    ImageContract,
+    check_episode,
+    check_image,
+    check_png_header,
+    decode_image,
+    first_line,
+    frame_where,
+)
 
 # What a damaged MCAP raises inside the mcap library: its own errors, struct errors from
 # a record cut in half, CRC mismatches, torn zstd chunks, torn protobuf messages, and
@@ -71,7 +89,9 @@ class McapFrameSource(FrameSource):
             yield {name: frame[name] for name in wanted}
 
     def joints(self) -> np.ndarray:
-        rows = [parts["joints"] for parts in self._messages({JOINTS_TOPIC: "joints"})]
+        """The joint angles of every frame; the frame records are read too, so that each
+        frame's episode is checked against the manifest's."""
+        rows = [parts["joints"] for parts in self._messages({FRAME_TOPIC: "_record", JOINTS_TOPIC: "joints"})]
         return np.stack(rows).astype(np.float64) if rows else np.zeros((0, self.n_joints))
 
     @classmethod
@@ -93,21 +113,21 @@ class McapFrameSource(FrameSource):
             for key in ("schema_version", "robot", "cameras"):
                 if header.get(key) != manifest.get(key):
                     problems.append(f"{path}: metadata {MANIFEST_METADATA!r} {key} differs from manifest.json")
+            if header.get("episode") != shard["episode"]:
+                problems.append(f"{path}: metadata {MANIFEST_METADATA!r} episode is {header.get('episode')!r}, "
+                                f"the manifest's shard says {shard['episode']}")
             previous_frame, previous_t = -1, -1
-            for frame in source.iter_frames(["t_ns", "joints"]):
-                if frame["episode"] != int(shard["episode"]) or frame["frame"] <= previous_frame or frame["t_ns"] < previous_t:
+            for frame in source.iter_frames(["t_ns", "joints"]):   # the reader checks each frame's episode
+                if frame["frame"] <= previous_frame or frame["t_ns"] < previous_t:
                     problems.append(
                         f"{path}: episode {frame['episode']} frame {frame['frame']} (t_ns {frame['t_ns']}) out of "
-                        f"order after frame {previous_frame}; the manifest says episode {shard['episode']}"
+                        f"order after frame {previous_frame}"
                     )
                     break
                 previous_frame, previous_t = frame["frame"], frame["t_ns"]
-            size = (manifest.get("cameras", {}).get("height"), manifest.get("cameras", {}).get("width"))
-            first = next(source.iter_frames(list(IMAGE_COLUMNS)), None)
-            for column in IMAGE_COLUMNS if first is not None else ():
-                if first[column].shape[:2] != size:
-                    shape = first[column].shape
-                    problems.append(f"{path} frame 0: {column} is {shape[1]}x{shape[0]}, the manifest's cameras say {size[1]}x{size[0]}")
+            # the first frame's images, decoded and checked against the contract by the reader
+            source.images = ImageContract.from_manifest(manifest)
+            next(source.iter_frames(list(IMAGE_COLUMNS)), None)
         except BodyxError as exc:
             problems.append(str(exc))
         except _DAMAGE as exc:
@@ -143,10 +163,24 @@ class McapFrameSource(FrameSource):
             missing = sorted(t for t, c in topics.items() if c not in parts)
             raise BodyxError(f"{self.path}: frame {sequence} lacks {', '.join(missing)}")
 
+    @classmethod
+    def deep_check(cls, path: Path, shard: dict[str, Any], manifest: dict[str, Any], limit: int) -> list[str]:
+        """Every record of the file read in order by mcap's StreamReader (magic, data
+        section CRC, chunk CRCs, message indexes: what the seeking reader never reads)
+        and every message of every topic decoded by its schema; then every frame through
+        the reader, every image checked against the contract."""
+        problems = stream_problems(path)
+        return problems or super().deep_check(path, shard, manifest, limit)
+
     def _decode(self, column: str, data: bytes, sequence: int, encoded: bool = False) -> Any:
-        where = f"{self.path} frame {sequence}"
+        where = frame_where(self.path, self.shard["episode"], sequence)
         if column == "_record":
-            return json.loads(data)
+            record = _frame_record(where, data)
+            check_episode(self.path, self.shard, record["episode"], record["frame"])
+            if record["frame"] != sequence:
+                raise BodyxError(f"{where} topic {FRAME_TOPIC}: expected frame {sequence} (the message's "
+                                 f"sequence), got frame {record['frame']}")
+            return record
         if column == "joints":
             joints = JointStates.FromString(data).joints
             if len(joints) != self.n_joints:
@@ -156,8 +190,12 @@ class McapFrameSource(FrameSource):
             image = CompressedImage.FromString(data)
             if image.format != "png":
                 raise BodyxError(f"{where}: {column} is {image.format!r}, expected 'png'")
-            return image.data if encoded else decode_image(column, image.data, where)
+            if encoded:
+                check_png_header(column, image.data, where, self.images)
+                return image.data
+            return decode_image(column, image.data, where, self.images)
         raw = _decode_raw(where, column, RawImage.FromString(data))
+        check_image(column, raw, where, self.images, codec=f"{IMAGE_TOPICS[column].encoding} RawImage")
         return _png16(raw, where) if encoded else raw
 
 
@@ -211,6 +249,77 @@ def _check_channels(path: Path, reader: McapReader, schemas: dict[str, str], row
         count = summary.statistics.channel_message_counts.get(channel.id, 0)
         if count != rows:
             raise BodyxError(f"{path}: channel {topic!r} has {count} messages, the manifest says {rows} rows")
+
+
+# How `deep_check` decodes each schema's messages: protobuf classes, and the JSON record.
+_PROTOBUF = {"foxglove.CompressedImage": CompressedImage, "foxglove.RawImage": RawImage,
+             "foxglove.CameraCalibration": CameraCalibration, "foxglove.FrameTransforms": FrameTransforms,
+             "foxglove.JointStates": JointStates}
+
+
+def stream_problems(path: Path) -> list[str]:
+    """Read every record of an MCAP file in order, CRCs validated (mcap's StreamReader,
+    magic not skipped, so the data section CRC is checked too), and decode every message
+    by its channel's schema. One line at the first problem: after a torn record nothing
+    later can be located. A record can be no longer than the file, so a damaged record
+    length fails at once instead of asking for gigabytes."""
+    schemas: dict[int, str] = {}
+    channels: dict[int, tuple[str, str]] = {}
+    messages = 0
+    try:
+        with open(path, "rb") as f:
+            reader = StreamReader(f, skip_magic=False, validate_crcs=True,
+                                  record_size_limit=max(path.stat().st_size, 1))
+            for record in reader.records:
+                if isinstance(record, Schema):
+                    schemas[record.id] = record.name
+                elif isinstance(record, Channel):
+                    if record.schema_id not in schemas:
+                        return [f"{path}: channel {record.topic!r} names schema {record.schema_id}, which no "
+                                f"schema record before it defines"]
+                    channels[record.id] = (record.topic, schemas[record.schema_id])
+                elif isinstance(record, Message):
+                    if record.channel_id not in channels:
+                        return [f"{path}: message {messages} is on channel {record.channel_id}, "
+                                f"which no channel record before it defines"]
+                    topic, schema = channels[record.channel_id]
+                    where = f"{path}: message {messages} (topic {topic}, sequence {record.sequence})"
+                    if schema in _PROTOBUF:
+                        _PROTOBUF[schema].FromString(record.data)
+                    else:
+                        _frame_record(where, record.data)
+                    messages += 1
+    except BodyxError as exc:
+        return [str(exc)]
+    except (*_DAMAGE, ValueError) as exc:   # CRCValidationError and mcap's record errors are ValueErrors
+        return [f"{path}: damaged MCAP record after {messages} messages "
+                f"({type(exc).__name__}: {first_line(exc)}; mcap's StreamReader)"]
+    return []
+
+
+def _frame_record(where: str, data: bytes) -> dict[str, Any]:
+    """A `/bodyx/frame` JSON record, its fields' types and lengths checked against the
+    contract (FRAME_RECORD_SCHEMA), so that no later lookup can fail on it."""
+    try:
+        record = json.loads(data)
+    except (ValueError, UnicodeDecodeError):
+        raise BodyxError(f"{where} topic {FRAME_TOPIC}: expected a JSON object, got {len(data)} bytes "
+                         f"that are not JSON") from None
+    if not isinstance(record, dict):
+        raise BodyxError(f"{where} topic {FRAME_TOPIC}: expected a JSON object, got {type(record).__name__}")
+    for name in RECORD_COLUMNS:
+        value, spec = record.get(name), contract_column(name)
+        if spec.kind == "int":
+            ok = isinstance(value, int) and not isinstance(value, bool)
+            expected = "an integer"
+        else:
+            ok = isinstance(value, list) and len(value) == spec.length and all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
+            expected = f"{spec.length} numbers"
+        if not ok:
+            raise BodyxError(f"{where} topic {FRAME_TOPIC} field {name}: expected {expected}, "
+                             f"got {json.dumps(value)[:60]}")
+    return record
 
 
 def _record_value(name: str, record: dict[str, Any]) -> Any:

@@ -1,5 +1,6 @@
 """Parquet shards (`frames/episode-NNNNNN.parquet`): read a few rows at a time, checked
-against the contract's Arrow schema (`bodyx.parquet`)."""
+against the contract's Arrow schema (`bodyx.parquet`), every row's episode against the
+manifest and every decoded image against the contract (`bodyx_eval.readers.base`)."""
 from __future__ import annotations
 
 from collections.abc import Iterable, Iterator, Sequence
@@ -10,11 +11,19 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from bodyx.contract import IMAGE_COLUMNS, INT_COLUMNS, LIST_COLUMNS, PARQUET_SCHEMA_METADATA_KEY
+from bodyx.contract import COLUMN_NAMES, IMAGE_COLUMNS, INT_COLUMNS, LIST_COLUMNS, PARQUET_SCHEMA_METADATA_KEY
 from bodyx.parquet import arrow_schema
 from bodyx_eval.errors import BodyxError
 from bodyx_eval.readers import READERS
-from bodyx_eval.readers.base import FrameSource, decode_image, first_line
+from bodyx_eval.readers.base import (
+    FrameSource,
+    ImageContract,
+    check_episode,
+    check_png_header,
+    decode_image,
+    first_line,
+    frame_where,
+)
 
 _UNREADABLE = (OSError, pa.ArrowException)   # what a damaged file raises, e.g. a failed page checksum
 
@@ -36,10 +45,17 @@ class ParquetFrameSource(FrameSource):
         return _open(self.path, self.buffer_bytes)
 
     def _check_columns(self, pf: pq.ParquetFile, columns: Iterable[str]) -> None:
-        have = set(pf.schema_arrow.names)
-        missing = [c for c in columns if c not in have]
+        """The columns to read exist with the contract's types, and the row count is the
+        manifest's: once per file, so the per-row code can trust what it converts."""
+        schema = pf.schema_arrow
+        missing = [c for c in columns if c not in schema.names]
         if missing:
             raise BodyxError(f"{self.path}: missing column(s) {', '.join(missing)} (docs/DATASET.md)")
+        expected = arrow_schema(self.n_joints)
+        for name in columns:
+            got, want = schema.field(name).type, expected.field(name).type
+            if not got.equals(want):
+                raise BodyxError(f"{self.path}: column {name} is {got}, expected {want} (docs/DATASET.md)")
         if pf.metadata.num_rows != int(self.shard["rows"]):
             raise BodyxError(f"{self.path}: {pf.metadata.num_rows} rows, the manifest says {self.shard['rows']}")
 
@@ -50,13 +66,19 @@ class ParquetFrameSource(FrameSource):
             self._check_columns(pf, wanted)
             try:
                 for batch in pf.iter_batches(batch_size=self.batch_rows, columns=wanted):
-                    decoded = {name: _column_values(name, batch.column(name)) for name in wanted}
+                    decoded = {name: _column_values(self.path, name, batch.column(name), row) for name in wanted}
                     for i in range(batch.num_rows):
+                        episode, index = decoded["episode"][i], decoded["frame"][i]
+                        check_episode(self.path, self.shard, episode, index)
+                        where = frame_where(self.path, episode, index)
                         frame: dict[str, Any] = {}
                         for name in wanted:
                             value = decoded[name][i]
-                            if name in IMAGE_COLUMNS and name not in encoded:
-                                value = decode_image(name, value, f"{self.path} row {row}")
+                            if name in IMAGE_COLUMNS:
+                                if name in encoded:
+                                    check_png_header(name, value, where, self.images)
+                                else:
+                                    value = decode_image(name, value, where, self.images)
                             frame[name] = value
                         row += 1
                         yield frame
@@ -64,18 +86,21 @@ class ParquetFrameSource(FrameSource):
                 raise BodyxError(f"{self.path}: unreadable at row {row} ({first_line(exc)})") from None
 
     def joints(self) -> np.ndarray:
+        """The joints column, each row's episode checked against the manifest's."""
+        columns = ["episode", "frame", "joints"]
         with self._open() as pf:
-            self._check_columns(pf, ["joints"])
+            self._check_columns(pf, columns)
             try:
-                table = pf.read(columns=["joints"])
+                table = pf.read(columns=columns)
             except _UNREADABLE as exc:
                 raise BodyxError(f"{self.path}: unreadable joints column ({first_line(exc)})") from None
-        values = _column_values("joints", table.column("joints").combine_chunks())
-        if values.shape[1:] != (self.n_joints,):
-            raise BodyxError(
-                f"{self.path}: joints has {values.shape[1:]} values per row, the manifest lists {self.n_joints} joints"
-            )
-        return values.astype(np.float64)
+        episode, frame = (table.column(c).combine_chunks() for c in ("episode", "frame"))
+        for name, array in (("episode", episode), ("frame", frame)):
+            _column_values(self.path, name, array, 0)   # nulls are refused there
+        wrong = np.flatnonzero(episode.to_numpy() != int(self.shard["episode"]))
+        if len(wrong):
+            check_episode(self.path, self.shard, int(episode[wrong[0]].as_py()), frame[wrong[0]].as_py())
+        return _column_values(self.path, "joints", table.column("joints").combine_chunks(), 0).astype(np.float64)
 
     @classmethod
     def check(cls, path: Path, shard: dict[str, Any], manifest: dict[str, Any]) -> list[str]:
@@ -87,6 +112,41 @@ class ParquetFrameSource(FrameSource):
         with pf:
             return _check_content(pf, path, shard, manifest)
 
+    @classmethod
+    def deep_check(cls, path: Path, shard: dict[str, Any], manifest: dict[str, Any], limit: int) -> list[str]:
+        """Every column of every row read with page checksums verified (a damaged page
+        of `joints` or `T_world_left` fails there), each row's episode and every image
+        decoded and checked; goes on past a bad cell, up to `limit` problems. An
+        unreadable page ends the shard (nothing after it can be located)."""
+        source = cls(path, shard, len(manifest.get("robot", {}).get("joints", [])),
+                     ImageContract.from_manifest(manifest))
+        problems: list[str] = []
+        row = 0
+        try:
+            with source._open() as pf:
+                source._check_columns(pf, COLUMN_NAMES)
+                for batch in pf.iter_batches(batch_size=cls.batch_rows, columns=list(COLUMN_NAMES)):
+                    decoded = {n: _column_values(path, n, batch.column(n), row) for n in COLUMN_NAMES}
+                    for i in range(batch.num_rows):
+                        episode, index = decoded["episode"][i], decoded["frame"][i]
+                        where = frame_where(path, episode, index)
+                        checks = [lambda: check_episode(path, shard, episode, index)]
+                        checks += [lambda n=n: decode_image(n, decoded[n][i], where, source.images)
+                                   for n in IMAGE_COLUMNS]
+                        for check in checks:
+                            try:
+                                check()
+                            except BodyxError as exc:
+                                problems.append(str(exc))
+                        row += 1
+                        if len(problems) >= limit:
+                            return problems + [f"{path}: stopped after {len(problems)} problems (row {row - 1})"]
+        except _UNREADABLE as exc:
+            problems.append(f"{path}: unreadable at row {row} ({first_line(exc)})")
+        except BodyxError as exc:
+            problems.append(str(exc))
+        return problems
+
 
 def _open(path: Path, buffer_bytes: int) -> pq.ParquetFile:
     try:
@@ -95,13 +155,21 @@ def _open(path: Path, buffer_bytes: int) -> pq.ParquetFile:
         raise BodyxError(f"{path}: not a readable Parquet file ({first_line(exc)})") from None
 
 
-def _column_values(name: str, array: pa.Array) -> Any:
-    """A batch's column as per-row Python/numpy values (lists -> one 2-D array)."""
+def _column_values(path: Path, name: str, array: pa.Array, first_row: int) -> Any:
+    """A batch's column as per-row Python/numpy values (lists -> one 2-D array). The type
+    was checked against the contract (`_check_columns`); a null cell, which the type
+    allows but the contract does not, is refused here naming its row."""
+    if array.null_count:
+        row = first_row + int(np.flatnonzero(array.is_null().to_numpy(zero_copy_only=False))[0])
+        raise BodyxError(f"{path}: row {row} column {name}: expected a value, got null")
     if name in LIST_COLUMNS:
-        width = array.type.list_size if pa.types.is_fixed_size_list(array.type) else None
+        if pa.types.is_fixed_size_list(array.type):
+            if array.values.null_count:
+                raise BodyxError(f"{path}: rows {first_row}.. column {name}: expected numbers, got a null item")
+            flat = array.flatten().to_numpy(zero_copy_only=False)
+            return flat.reshape(len(array), array.type.list_size)
         flat = array.flatten().to_numpy(zero_copy_only=False)
-        if width is None:  # a variable-size list: only valid if every row has the same length
-            width = len(flat) // max(len(array), 1)
+        width = len(flat) // max(len(array), 1)
         return flat.reshape(len(array), width)
     if name in INT_COLUMNS:
         return [int(v) for v in array.to_numpy(zero_copy_only=False)]
@@ -131,7 +199,7 @@ def _check_content(pf: pq.ParquetFile, path: Path, shard: dict[str, Any], manife
     if rows > 1 and (np.diff(t_ns) < 0).any():
         problems.append(f"{path}: t_ns decreases between rows")
     if rows:
-        problems += _check_first_images(pf, path, manifest.get("cameras", {}))
+        problems += _check_first_images(pf, path, manifest, int(episode[0]), int(frame[0]))
     return problems
 
 
@@ -157,21 +225,18 @@ def _schema_problems(pf: pq.ParquetFile, path: Path, manifest: dict[str, Any]) -
     return problems
 
 
-def _check_first_images(pf: pq.ParquetFile, path: Path, cameras: dict[str, Any]) -> list[str]:
+def _check_first_images(pf: pq.ParquetFile, path: Path, manifest: dict[str, Any], episode: int,
+                        frame: int) -> list[str]:
+    """Row 0's images decoded and checked against the contract (the reader's own check)."""
     problems = []
     try:
         first = next(pf.iter_batches(batch_size=1, columns=list(IMAGE_COLUMNS)))
     except _UNREADABLE as exc:   # e.g. a page that fails its checksum
         return [f"{path}: row 0's images are unreadable ({first_line(exc)})"]
-    size = (cameras.get("height"), cameras.get("width"))
+    contract = ImageContract.from_manifest(manifest)
     for name in IMAGE_COLUMNS:
         try:
-            image = decode_image(name, first.column(name)[0].as_py(), f"{path} row 0")
+            decode_image(name, first.column(name)[0].as_py(), frame_where(path, episode, frame), contract)
         except BodyxError as exc:
             problems.append(str(exc))
-            continue
-        if image.shape[:2] != size:
-            problems.append(
-                f"{path} row 0: {name} is {image.shape[1]}x{image.shape[0]}, the manifest's cameras say {size[1]}x{size[0]}"
-            )
     return problems
