@@ -22,7 +22,7 @@ from bodyx_eval.errors import BodyxError
 from bodyx_sweep.report import read_rows, write_report
 from bodyx_sweep.runner import cluster_client, plan_sweep, run_dask, run_serial
 from bodyx_sweep.spec import load_spec
-from bodyx_sweep.store import adopt
+from bodyx_sweep.store import adopt, manifest_config
 from generate.config import RENDERERS
 from generate.run import resolve_renderer
 
@@ -119,6 +119,8 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if args.scheduler is not None:
         reach_scheduler(args.scheduler)
+    for dataset in args.adopt:   # every one read first: a bad one refused before any is linked
+        manifest_config(dataset)
     for dataset in args.adopt:
         print(f"bodyx-sweep: adopted {dataset} as {adopt(dataset, args.datasets)}", file=sys.stderr)
     renderer = resolve_renderer(args.renderer)

@@ -58,6 +58,8 @@ EVALUATOR_FIXED = ("attributes", "classifiers", "subsets", "seed", "min_valid")
 DEFAULT_EVALUATOR = {"failure_policy": list(FAILURE_POLICIES), "normalization": [NORMALIZATIONS[0]]}
 MAX_DATASETS = 10_000
 """Datasets (generator points x seeds) of one sweep: each is a render of minutes."""
+MAX_CELL_ID = 2**63 - 1
+"""The grid's cells are numbered by a 64-bit integer (numpy's ravel_multi_index)."""
 MAX_SCORES = 100_000
 """Score tasks (points x seeds) of one sweep: the plan lists each before anything runs."""
 CLAIM_SUBSETS: tuple[tuple[str, ...], ...] = (
@@ -301,13 +303,17 @@ def table_problem(cfg: GeneratorConfig, table: CellTableSettings) -> str | None:
         return (f"evaluate.episodes: the first {len(table.episodes)} episodes, but this point's datasets have "
                 f"{cfg.episodes} (config key 'episodes')")
     bins = table.quantizer.get("bins") if isinstance(table.quantizer, dict) else None
-    if isinstance(bins, (list, tuple)):
+    if bins is not None:
         n_varying = varying_joints(cfg)
-        if len(bins) != n_varying:
+        if isinstance(bins, (list, tuple)) and len(bins) != n_varying:
             return (f"evaluate.grid_bins: {len(bins)} per-joint bin counts {list(bins)}, but {n_varying} joints "
                     f"vary in this point's datasets (the 2 head joints"
                     f"{', and the 4 arm joints with robot.arm_moves' if cfg.robot.arm_moves else ''}); "
                     f"give {n_varying} counts or one")
+        cells = math.prod(bins) if isinstance(bins, (list, tuple)) else bins ** n_varying
+        if cells > MAX_CELL_ID:
+            return (f"evaluate.grid_bins: {bins} bins over {n_varying} varying joints make {cells} posture cells; "
+                    f"a cell id is a 64-bit integer (at most {MAX_CELL_ID})")
     cameras = camera_record(cfg)
     try:
         region = CentreRegion.centred(cfg.camera.width, cfg.camera.height, table.centre)

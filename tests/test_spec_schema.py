@@ -34,9 +34,10 @@ from tests.conftest import ROOT, run_generate
 FUZZ_EXAMPLES = int(os.environ.get("BODYX_FUZZ_EXAMPLES", "25"))
 
 
-def refused(tmp_path: Path, capsys, text: str, *extra: str, code: int = 2, name: str = "bad.toml") -> str:
+def refused(tmp_path: Path, capsys, text: str, *extra: str, code: int = 2, name: str = "bad.toml",
+            spec_named: bool = True) -> str:
     """Run bodyx-sweep in-process on a spec `text`; assert the exit code, one line on stderr
-    naming the spec file (for input errors), and that neither --out nor the store exists."""
+    naming the spec file (for a spec's errors), and that neither --out nor the store exists."""
     spec = tmp_path / name
     spec.write_text(text)
     out, store = tmp_path / "out", tmp_path / "store"
@@ -46,7 +47,7 @@ def refused(tmp_path: Path, capsys, text: str, *extra: str, code: int = 2, name:
     assert rc == code, err
     assert len(lines) == 1 and lines[0].startswith("bodyx-sweep: error: "), lines
     assert "Traceback" not in err
-    if code == 2:
+    if spec_named:
         assert name in lines[0], lines
     assert not out.exists() and not store.exists()
     return lines[0]
@@ -380,3 +381,21 @@ def test_fuzzed_specs_exit_0_1_or_2_without_a_traceback(capsys, spec, date):
         if rc == 2:
             assert err.count("\n") == 1 and err.startswith("bodyx-sweep: error: "), (text, err)
             assert not (root / "out").exists() and not (root / "store").exists(), text
+
+
+def test_a_grid_too_fine_for_64_bit_cell_ids_is_refused_before_any_render(tmp_path, capsys):
+    """10**10 bins on each of 2 joints is 10**20 cells: numpy's ravel_multi_index raised a
+    ValueError traceback at the first table, after the render."""
+    line = refused(tmp_path, capsys, 'preset = "tiny"\n[evaluate]\ngrid_bins = 10000000000\n')
+    assert "evaluate.grid_bins" in line and "64-bit" in line, line
+    (tmp_path / "ok.toml").write_text('preset = "tiny"\n[evaluate]\ngrid_bins = 3000000000\n')
+    load_spec(tmp_path / "ok.toml")   # 9e18 cells still fit, and the quantizer takes them
+
+
+def test_a_bad_adopt_is_refused_before_any_dataset_is_linked(tmp_path, capsys, tiny_dataset):
+    """The first --adopt is a real dataset, the second is not one: neither is linked, the
+    store is not created."""
+    (tmp_path / "not-a-dataset").mkdir()
+    line = refused(tmp_path, capsys, 'preset = "tiny"\n', "--serial", "--only-existing", "--adopt",
+                   str(tiny_dataset), str(tmp_path / "not-a-dataset"), spec_named=False)
+    assert "--adopt" in line and "not-a-dataset" in line, line
