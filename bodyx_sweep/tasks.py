@@ -5,6 +5,10 @@ so the same call runs in-process (the serial path) or on any Dask worker. Each f
 looks for its own result, keyed by content, and returns it if it is there: a killed
 sweep rerun redoes only what is missing. Results are written atomically, so a task that
 dies leaves nothing half-written under a final name.
+
+A dataset and a cell table in the store are made only under their `StoreLock`, so two
+sweeps sharing a store render each dataset once: the second waits for the first (its
+bar shows the episodes the first finishes) and then reads what the first made.
 """
 from __future__ import annotations
 
@@ -12,12 +16,15 @@ import hashlib
 import json
 import multiprocessing as mp
 import shutil
+import sys
+import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 import pandas as pd
+from tqdm import tqdm
 
 from bodyx.files import atomic_path
 from bodyx_eval.ablation import (AblationSettings, evaluate_table, load_or_build_table, plan_table,
@@ -25,11 +32,14 @@ from bodyx_eval.ablation import (AblationSettings, evaluate_table, load_or_build
 from bodyx_eval.cells import CellTable
 from bodyx_eval.errors import BodyxError
 from bodyx_sweep.spec import GeneratorPoint, cell_value
-from bodyx_sweep.store import dataset_path, is_complete
+from bodyx_sweep.store import (POLL_SECONDS, StoreLock, dataset_path, episodes_rendered, is_complete,
+                               written_by_live_run)
+from generate.config import GeneratorConfig
 from generate.manifest import PROGRESS
 from generate.run import generate
 
 ROWS = "rows"
+NOTICE_SECONDS = 30.0   # a sweep waiting for another run's dataset says so this often
 Report = Callable[[int], None]
 
 
@@ -37,11 +47,45 @@ def _quiet(n: int) -> None:
     """The default progress sink: drop the counts."""
 
 
+class _Waiting:
+    """While a sweep waits for a dataset another live run is rendering: one line on stderr
+    at the start and every NOTICE_SECONDS (naming the holder), and the episodes that run
+    finishes counted on this sweep's render bar, so the bar moves while the sweep waits."""
+
+    def __init__(self, out: Path, cfg: GeneratorConfig, on_frames: Report) -> None:
+        self.out, self.cfg, self.on_frames = out, cfg, on_frames
+        self.seen: int | None = None   # episodes finished when the wait began, then since counted
+        self.said = -NOTICE_SECONDS
+
+    def __call__(self, waited: float, holder: str) -> None:
+        if waited - self.said >= NOTICE_SECONDS or self.seen is None:
+            self.said = waited
+            tqdm.write(f"bodyx-sweep: {self.out.name} is being rendered by {holder}; waiting for it "
+                       f"({episodes_rendered(self.out)}/{self.cfg.episodes} episodes, {waited:.0f} s)",
+                       file=sys.stderr)
+        self.count(episodes_rendered(self.out))
+
+    def count(self, episodes: int) -> None:
+        if self.seen is None:
+            self.seen = episodes
+        elif episodes > self.seen:
+            self.on_frames((episodes - self.seen) * self.cfg.frames_per_episode)
+            self.seen = episodes
+
+    def finished(self) -> None:
+        """The other run finished the dataset: its episodes not yet counted are counted now."""
+        if self.seen is not None:
+            self.count(self.cfg.episodes)
+
+
 def generate_dataset(point: GeneratorPoint, seed: int, renderer: str, store: str,
                      on_frames: Report = _quiet) -> str:
     """Render the point's dataset for `seed` into the store unless it is there; return its
-    path. A killed run's partial dataset is resumed (the generator keeps finished
-    episodes); a directory a kill left before the generator's first record is removed."""
+    path. It is written only under its StoreLock: a dataset another live sweep is
+    rendering is waited for, then used as that sweep left it (finished, or resumed here
+    if that sweep died). A killed run's partial dataset is resumed (the generator keeps
+    finished episodes); a directory a kill left before the generator's first record is
+    removed, only while holding its lock and while no generator holds the directory's own."""
     cfg = point.config(seed, renderer)
     out = dataset_path(Path(store), cfg)
     if is_complete(out):
@@ -49,10 +93,22 @@ def generate_dataset(point: GeneratorPoint, seed: int, renderer: str, store: str
     if mp.current_process().daemon:
         raise BodyxError("this Dask worker runs as a daemon process and cannot start the generator's "
                          "render processes; start workers with DASK_DISTRIBUTED__WORKER__DAEMON=False")
-    if out.is_dir() and not (out / PROGRESS).is_file() and not out.is_symlink():
-        shutil.rmtree(out)
-    generate(cfg, out, workers=1, resume=True, progress=False, on_frames=on_frames)
-    return str(out)
+    waiting = _Waiting(out, cfg, on_frames)
+    started = time.monotonic()
+    while True:
+        with StoreLock(Path(store), out.name, on_wait=waiting):
+            if is_complete(out):   # another run finished it while this one waited
+                waiting.finished()
+                return str(out)
+            if not written_by_live_run(out):
+                if out.is_dir() and not (out / PROGRESS).is_file() and not out.is_symlink():
+                    shutil.rmtree(out)
+                generate(cfg, out, workers=1, resume=True, progress=False, on_frames=on_frames)
+                return str(out)
+        # A generator outside the store's locks (bodyx-generate --out into the store) holds the
+        # directory: wait for it as for a sweep, with the lock released so it is not held idle.
+        waiting(time.monotonic() - started, "a bodyx-generate run outside this sweep")
+        time.sleep(POLL_SECONDS)
 
 
 @dataclass(frozen=True)
@@ -69,7 +125,8 @@ def build_table(dataset: str, settings: AblationSettings, store: str) -> TableRe
     """The dataset's cell table under `settings` (cached in the store, shared by every
     sweep and every failure policy and normalization of this one)."""
     plan = plan_table(Path(dataset), Path(store), settings)
-    load_or_build_table(plan, settings, _quiet)   # no bar of its own: the sweep counts tasks
+    with StoreLock(Path(store), f"cache-{plan.table_path.name}"):   # another sweep building it finishes first
+        load_or_build_table(plan, settings, _quiet)   # no bar of its own: the sweep counts tasks
     return TableRef(str(plan.table_path), plan.key, plan.scene, dataset)
 
 
