@@ -288,3 +288,18 @@ def test_fuzz_main_exits_0_1_or_2_without_a_traceback(pairs):
         argv = ["--preset", "tiny", "--quiet", "--out", str(blocker / "out"),
                 *[x for k, v in pairs for x in ("--set", f"{k}={v}")]]
         assert main(argv) in (0, 1, 2)
+
+
+STORE = ROOT / "datasets" / "store"
+
+
+@pytest.mark.skipif(not STORE.is_dir(), reason="no sweep store here")
+def test_every_store_entry_is_still_at_its_address():
+    """The sweep store is keyed by the config's hash: each stored dataset, resolved from
+    its manifest by today's code, names the directory it is stored under."""
+    from bodyx_sweep.store import dataset_name, manifest_config
+
+    entries = [d for d in sorted(STORE.iterdir()) if (d / "manifest.json").is_file()]
+    if not entries:
+        pytest.skip("the store holds no finished dataset")
+    assert [dataset_name(manifest_config(d)) for d in entries] == [d.name for d in entries]
