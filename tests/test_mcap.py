@@ -553,3 +553,131 @@ def test_the_summary_crc_is_checked(shard, tmp_path):
     bad.write_bytes(bytes(data))
     problems = McapFrameSource.check(bad, {"rows": info.rows, "episode": 0}, HEADER)
     assert any("summary.mcap: the summary section fails its CRC" in p for p in problems), problems
+
+
+# ------------------------------------------- the contract checked as frames are read
+def _jpeg(image: np.ndarray) -> bytes:
+    ok, data = cv2.imencode(".jpg", image)
+    assert ok
+    return data.tobytes()
+
+
+def _label_9(frame: EncodedFrame) -> bytes:
+    mask = _decode(frame.left_mask).copy()
+    mask[0, :3] = 9   # no part has 9 (HEADER's parts are 1 and 2)
+    return _png(mask)
+
+
+_RGB = f"expected a {W}x{H} PNG of uint8 (3 channels)"
+MCAP_DAMAGES = {
+    "rgb_jpeg": ("left_rgb", lambda f: _jpeg(_decode(f.left_rgb)), f"{_RGB}, got JPEG bytes"),
+    "rgb_small": ("right_rgb", lambda f: _png(np.zeros((H, W - 1, 3), np.uint8)),
+                  f"{_RGB}, got a {W - 1}x{H} PNG of uint8 (3 channels)"),
+    "depth_small": ("left_depth", lambda f: _png(np.zeros((H - 1, W), np.uint16)),
+                    f"expected a {W}x{H} 16UC1 RawImage of uint16 (1 channel), "
+                    f"got a {W}x{H - 1} 16UC1 RawImage of uint16 (1 channel)"),
+    "mask_label_9": ("left_mask", _label_9,
+                     "expected mask values 0, 1, 2 (0 = world, the rest robot.parts keys), got 9 (3 px)"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(MCAP_DAMAGES))
+def test_every_mcap_image_is_checked_against_the_contract_as_it_is_decoded(tmp_path, case):
+    from dataclasses import replace
+
+    from bodyx_eval.readers.base import ImageContract
+
+    column, damage, said = MCAP_DAMAGES[case]
+    frames = synthetic_frames(episode=0, n=6)
+    frames[3] = replace(frames[3], **{column: damage(frames[3])})
+    info = write_shard(tmp_path, frames)
+    path, shard = tmp_path / info.path, {"rows": info.rows, "episode": 0}
+    line = f"{path}: episode 0 frame 3 column {column}: {said}"
+    source = McapFrameSource(path, shard, len(JOINT_NAMES), ImageContract.from_manifest(HEADER))
+    with pytest.raises(BodyxError) as exc:
+        list(source.iter_frames([column]))
+    assert str(exc.value) == line
+    assert McapFrameSource.check(path, shard, HEADER) == []          # frame 0 is sound
+    assert McapFrameSource.deep_check(path, shard, HEADER, 10) == [line]
+
+
+def test_an_mcap_shard_of_another_episode_is_refused_by_its_frame_records(shard):
+    path, frames, info = shard
+    listed_as = {"rows": info.rows, "episode": 1}            # the manifest says episode 1; the file holds 0
+    line = f"{path}: episode 0 frame 0 column episode: expected 1 (the manifest's episode for this shard), got 0"
+    source = McapFrameSource(path, listed_as, len(JOINT_NAMES))
+    with pytest.raises(BodyxError) as exc:
+        list(source.iter_frames(["left_rgb"]))
+    assert str(exc.value) == line
+    with pytest.raises(BodyxError) as exc:
+        source.joints()
+    assert str(exc.value) == line
+    problems = McapFrameSource.check(path, listed_as, HEADER)
+    assert f"{path}: metadata 'bodyx.manifest' episode is 0, the manifest's shard says 1" in problems
+    assert line in problems
+
+
+def _records(data: bytes) -> list[tuple[int, int, int]]:
+    """(offset, opcode, length) of the data section's records, walked by hand."""
+    records, offset = [], 8
+    while True:
+        opcode, length = struct.unpack_from("<BQ", data, offset)
+        records.append((offset, opcode, length))
+        if opcode == 0x0F:   # DataEnd
+            return records
+        offset += 9 + length
+
+
+def _length(opcode: int, change: int):
+    def damage(data: bytearray) -> None:
+        offset, _, length = next(r for r in _records(bytes(data)) if r[1] == opcode)
+        struct.pack_into("<Q", data, offset + 1, length + change)
+    return damage
+
+
+def _flip_message_index(data: bytearray) -> None:
+    offset = next(r for r in _records(bytes(data)) if r[1] == 0x07)[0]
+    for k in range(offset + 9, offset + 13):
+        data[k] ^= 0xFF
+
+
+DATA_SECTION_DAMAGES = {
+    "header_length": _length(0x01, 3),
+    "header_opcode": lambda data: data.__setitem__(8, 0x55),
+    "chunk_length_short": _length(0x06, -5),
+    "chunk_length_long": _length(0x06, 1000),
+    "message_index_length": _length(0x07, 7),
+    "message_index_body": _flip_message_index,
+}
+
+
+@pytest.mark.parametrize("case", sorted(DATA_SECTION_DAMAGES))
+def test_deep_verify_reads_every_mcap_record_like_mcaps_stream_reader(shard, tmp_path, case):
+    """Damage in the data section that the seeking reader never reads (the header, a
+    chunk's record length, a message index): mcap's own StreamReader fails on the file,
+    so `--deep` must too, in one line naming it."""
+    path, _, info = shard
+    data = bytearray(path.read_bytes())
+    DATA_SECTION_DAMAGES[case](data)
+    bad = tmp_path / f"{case}.mcap"
+    bad.write_bytes(bytes(data))
+    with pytest.raises(Exception), open(bad, "rb") as f:   # the damage is real: mcap itself refuses the file
+        for _ in StreamReader(f, skip_magic=False, validate_crcs=True).records:
+            pass
+    problems = McapFrameSource.deep_check(bad, {"rows": info.rows, "episode": 0}, HEADER, 10)
+    assert len(problems) == 1 and problems[0].startswith(f"{bad}: damaged MCAP record"), problems
+    assert "mcap's StreamReader" in problems[0] and "\n" not in problems[0]
+
+
+def test_verify_deep_finds_a_resealed_mcap_data_section_damage(both_formats, tmp_path):
+    copy = Path(shutil.copytree(both_formats, tmp_path / "copy"))
+    manifest = json.loads((copy / "manifest.json").read_text())
+    index, entry = next((i, s) for i, s in enumerate(manifest["shards"]) if s["format"] == "mcap")
+    path = copy / entry["path"]
+    data = bytearray(path.read_bytes())
+    _length(0x06, -5)(data)
+    path.write_bytes(bytes(data))
+    manifest["shards"][index].update(sha256=sha256_file(path), bytes=path.stat().st_size)
+    (copy / "manifest.json").write_text(json.dumps(manifest))
+    problems = verify_dataset(copy, deep=True)
+    assert len(problems) == 1 and problems[0].startswith(f"{path}: damaged MCAP record"), problems
