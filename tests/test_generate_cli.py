@@ -107,6 +107,15 @@ def _fails(args, tmp_path) -> str:
     (["--format", ""], "formats"),
     (["--set", "noise.sensor_sigma=inf"], "expected a finite number, got inf"),
     (["--set", "camera.baseline=nan"], "expected a finite number, got nan"),
+    (["--seed", "-1"], "--seed: expected a seed in 0..4294967295"),
+    (["--seed", "4294967296"], "--seed: expected a seed in 0..4294967295"),
+    (["--set", "seed=4294967296"], "config key 'seed': expected a seed in 0..4294967295"),
+    (["--set", "frame_period_ns=5e18"], "config key 'frame_period_ns'"),
+    (["--set", "preset=bogus"], "use --preset NAME"),
+    (["--set", "preset=static"], "use --preset NAME"),
+    (["--set", "camera={width = 5}"], "'camera' is a section"),
+    (["--frames-per-episode", "0"], "--frames-per-episode: expected"),
+    (["--workers", "x"], "--workers: expected a worker count in 1..256"),
 ])
 def test_bad_input_is_one_line_exit_2(args, expect, tmp_path):
     out = tmp_path / "never"
@@ -127,6 +136,25 @@ def test_a_config_file_that_is_not_toml_text_is_one_line(kind, expect, tmp_path)
     line = _fails(["--config", str(config), "--out", str(out)], tmp_path)
     assert expect in line and str(config) in line
     assert not out.exists()
+
+
+@pytest.mark.parametrize("out", ["", "bad-\udcff"])
+def test_an_empty_or_non_utf8_out_is_one_line(out, tmp_path):
+    """A real argv: the non-UTF-8 byte arrives as a surrogate escape and is printed escaped."""
+    proc = subprocess.run([sys.executable, "-m", "generate.cli", "--out", os.fsencode(out)], cwd=tmp_path,
+                          capture_output=True)
+    lines = proc.stderr.decode("utf-8").strip().splitlines()
+    assert proc.returncode == 2 and len(lines) == 1 and "argument --out" in lines[0], proc.stderr
+    assert os.listdir(tmp_path) == []
+
+
+def test_set_is_applied_after_the_flags(tmp_path):
+    """`--set episodes=2 --episodes 1` makes 2 episodes: --set is applied last (README)."""
+    out = tmp_path / "o"
+    run_generate("--preset", "tiny", "--out", str(out), "--set", "episodes=2", "--episodes", "1",
+                 "--frames-per-episode", "2", "--width", "32", "--height", "24", "--set", "world.n_objects=1")
+    m = json.loads((out / "manifest.json").read_text())
+    assert m["config"]["episodes"] == 2 and m["totals"]["episodes"] == 2
 
 
 def test_foreign_directory_is_left_alone(tmp_path):
