@@ -3,7 +3,10 @@ included, leaves no process behind, and `--resume` finishes it to the bytes of a
 uninterrupted run.
 
     python benchmarks/kill_resume.py --kills 40    # the recorded run (reports/bench/kill_resume.json)
-    python benchmarks/kill_resume.py --kills 4     # a check that it works (about 4 minutes here)
+    python benchmarks/kill_resume.py --kills 4     # a check that it works (5.5 min on 2 busy cores)
+
+The 40-kill run takes about 70 s a kill on 2 busy cores (the uninterrupted tiny run took
+46 s there): some 45 minutes; less on a quiet machine.
 
 The tests kill at chosen moments (tests/test_orphans.py: four kills in the pool's
 start-up; tests/test_generate_cli.py, tests/test_generate_lifecycle.py: mid-episode);
@@ -12,7 +15,8 @@ this repeats kills at moments drawn from a seeded generator, in two halves:
   first shard file (`frames/*.tmp`, just before the first frame is written): the window
   in which a worker has not yet armed its parent-death signal (bodyx.lifecycle). The
   delay after the first worker is uniform over the start-up time measured in the
-  uninterrupted run; whether the kill did land before the first shard file is recorded.
+  uninterrupted run, cut short if this run opens its first shard file sooner (then the
+  kill comes as it opens it); whether the kill did land before that file is recorded.
 - later: a uniform moment between the end of start-up and KILL_BEFORE of the
   uninterrupted run's time (before its first shard, mid-episode, between episodes, near
   its end; a run that finished first is counted as such).
@@ -100,7 +104,10 @@ def trial(out: Path, phase: str, delay: float, reference: dict[str, str]) -> dic
     the first spawned worker (phase "start-up") or from the run's start ("later")."""
     proc = start(out)
     seen = wait_for_children(proc, is_spawned) if phase == "start-up" else set()
-    watched = kill_and_watch(proc, seen, delay, before_kill=lambda: opened_a_shard(out))
+    # A start-up kill comes at its drawn moment or when the first shard file appears,
+    # whichever is first: this run's start-up may be shorter than the measured one.
+    watched = kill_and_watch(proc, seen, delay, before_kill=lambda: opened_a_shard(out),
+                             cut_short=(lambda: opened_a_shard(out)) if phase == "start-up" else (lambda: False))
     result = {"phase": phase, "delay_s": delay, "killed_while_running": watched["running_at_kill"],
               "before_first_shard": not watched["before_kill"], "processes_seen": watched["seen"],
               "episodes_done_at_kill": episodes_done(out), "finished_at_kill": (out / "manifest.json").exists(),

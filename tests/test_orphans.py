@@ -78,14 +78,16 @@ def wait_for_children(proc: subprocess.Popen, want, timeout: float = 120.0) -> s
 
 
 def kill_and_watch(proc: subprocess.Popen, seen: set[psutil.Process], delay: float,
-                   before_kill: Callable[[], object] = lambda: None) -> dict:
-    """Keep collecting `proc`'s descendants for `delay` seconds, SIGKILL `proc` alone (as
-    an OOM killer or `kill -9` would), then wait up to SETTLE_S for every process of the
-    run to die. Returns what was seen (`before_kill`: what that callable said just before
-    the kill, for the benchmark's record); `left` lists the survivors (then killed, so that
-    one failing trial does not disturb the next)."""
+                   before_kill: Callable[[], object] = lambda: None,
+                   cut_short: Callable[[], bool] = lambda: False) -> dict:
+    """Keep collecting `proc`'s descendants for `delay` seconds (or until `cut_short()`
+    says the moment to kill has come), SIGKILL `proc` alone (as an OOM killer or `kill -9`
+    would), then wait up to SETTLE_S for every process of the run to die. Returns what was
+    seen (`before_kill`: what that callable said just before the kill, for the benchmark's
+    record); `left` lists the survivors (then killed, so that one failing trial does not
+    disturb the next)."""
     end = time.monotonic() + delay
-    while time.monotonic() < end:
+    while time.monotonic() < end and not cut_short():
         seen.update(descendants(proc.pid))
         time.sleep(0.01)
     seen.update(descendants(proc.pid))
