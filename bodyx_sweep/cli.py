@@ -20,7 +20,7 @@ from pathlib import Path
 from bodyx.cli import int_in, path_arg, run_cli
 from bodyx_eval.errors import BodyxError
 from bodyx_sweep.report import read_rows, write_report
-from bodyx_sweep.runner import cluster_client, plan_sweep, run_dask, run_serial
+from bodyx_sweep.runner import cluster_client, exit_interrupted, plan_sweep, run_dask, run_serial
 from bodyx_sweep.spec import load_spec
 from bodyx_sweep.store import adopt, manifest_config
 from generate.config import RENDERERS
@@ -147,8 +147,11 @@ def main(argv: list[str] | None = None) -> int:
     """Exit 0 done, 1 the machine failed (a disk, an unreachable scheduler), 2 bad input,
     130 Ctrl-C: each one line on stderr (`bodyx.cli.run_cli`)."""
     args = build_parser().parse_args(argv)
-    return run_cli("bodyx-sweep", lambda: run(args),
+    code = run_cli("bodyx-sweep", lambda: run(args),
                    interrupted="interrupted; run the same command again to finish (finished tasks are kept)")
+    if code == 130 and argv is None:   # the program's own Ctrl-C, not a caller's: exit now (runner.exit_interrupted)
+        exit_interrupted(code)
+    return code
 
 
 if __name__ == "__main__":

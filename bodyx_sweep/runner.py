@@ -24,16 +24,19 @@ from __future__ import annotations
 
 import logging
 import os
+import signal
 import sys
+import threading
 import time
 import uuid
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import pandas as pd
+import psutil
 from tqdm import tqdm
 
 from bodyx_sweep.spec import GeneratorPoint, Point, SweepSpec
@@ -42,6 +45,7 @@ from bodyx_sweep.tasks import TableRef, build_table, generate_dataset, generate_
 
 PRIORITY_RESULTS = 10   # a stored dataset's table and score tasks go before any render
 POLL_SECONDS = 0.25     # how often the driver updates the bars
+CLOSE_SECONDS = 1.0     # a LocalCluster whose workers were killed closes within this (else it is left to exit)
 
 
 @dataclass
@@ -202,13 +206,39 @@ def _bars(plan: SweepPlan, progress: bool) -> Iterator[tuple[tqdm, tqdm]]:
         frames.close()
 
 
+def exit_interrupted(code: int = 130) -> NoReturn:
+    """End the process at once after a Ctrl-C whose line is printed: flush the streams and
+    skip the interpreter's teardown. By then nothing is left for it to do for the sweep
+    (every result is on disk, written atomically; the cluster is closed and its workers
+    killed; the generator stopped its render processes itself), and freeing the modules a
+    sweep imports took 1.7 s on a loaded 2-core machine, most of a Ctrl-C's latency
+    (benchmarks/sweep_interrupt.py). For a program's `main` only: it never returns."""
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):   # a closed or broken stream: nothing more can be said
+            pass
+    os._exit(code)
+
+
 @contextmanager
 def cluster_client(scheduler: str | None, workers: int | None) -> Iterator[Any]:
     """A Client of the cluster at `scheduler`, or of a LocalCluster sized to this machine:
     one single-threaded worker process per core (rendering and stereo matching are
     CPU-bound and hold the GIL in C). Workers are not daemons, because a generate task
-    starts the generator's own render processes; the cluster is closed on exit, so no
-    worker outlives the sweep."""
+    starts the generator's own render processes.
+
+    Ctrl-C is the driver's alone, as in the generator's and the evaluator's pools: the
+    worker processes are started with SIGINT ignored (a disposition a spawned Python
+    keeps, and hands on to the render processes it starts), so the terminal's Ctrl-C,
+    sent to the whole process group, reaches only the driver and no worker prints a
+    KeyboardInterrupt traceback. (A Ctrl-C in the second or so the cluster takes to start
+    is therefore ignored.) When the block raises, Ctrl-C or a task's error, the worker
+    processes and everything they started are SIGKILLed at once and the cluster closed
+    with distributed's log handlers silenced: a graceful close would first wait for the
+    running render, and each nanny would log its worker's death. Finished tasks' results
+    are on disk already; a killed render resumes. On a normal exit the cluster is closed
+    as usual. Either way no worker outlives the sweep."""
     import dask
     from distributed import Client, LocalCluster
 
@@ -218,6 +248,88 @@ def cluster_client(scheduler: str | None, workers: int | None) -> Iterator[Any]:
         return
     n = workers or os.cpu_count() or 1
     with dask.config.set({"distributed.worker.daemon": False, "distributed.scheduler.work-stealing": True}):
-        with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address="127.0.0.1:0",
-                          host="127.0.0.1", silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
-            yield client
+        with _interrupts_ignored_by_children():
+            _start_resource_tracker_quietly()
+            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                   dashboard_address="127.0.0.1:0", host="127.0.0.1",
+                                   silence_logs=logging.CRITICAL)   # a task's error is the driver's to report
+        try:
+            with Client(cluster) as client:
+                yield client
+        except BaseException:
+            _stop_now(cluster)
+            raise
+        cluster.close()
+
+
+def _start_resource_tracker_quietly() -> None:
+    """Start multiprocessing's resource tracker (unless it runs already) with its stderr on
+    /dev/null. Spawned workers share the driver's tracker, and so do the render pools
+    they start; a worker SIGKILLed by `_stop_now` leaves its queues' semaphores registered,
+    and the tracker, which unlinks them when the driver exits, would also print a
+    "leaked semaphore objects" warning under the sweep's last line."""
+    from multiprocessing import resource_tracker
+
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    saved = os.dup(2)
+    try:
+        os.dup2(devnull, 2)
+        resource_tracker.ensure_running()
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+        os.close(devnull)
+
+
+@contextmanager
+def _interrupts_ignored_by_children() -> Iterator[None]:
+    """SIGINT ignored while the block starts processes, so they start ignoring it; the
+    driver's own handler is back when the block ends. Only the main thread may set a
+    handler: from another thread the block runs unchanged."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+async def _no_restarts(cluster: Any) -> None:
+    """On the cluster's loop: every nanny closes, instead of starting a new worker, when its
+    worker process dies."""
+    for nanny in list(cluster.workers.values()):
+        nanny.close_gracefully(reason="bodyx-sweep-stopping")
+
+
+def _stop_now(cluster: Any) -> None:
+    """SIGKILL every worker process of `cluster` and its descendants (render processes,
+    encoders), then close the cluster with distributed's log handlers silenced."""
+    victims: list[psutil.Process] = []
+    for nanny in list(cluster.workers.values()):
+        pid = getattr(getattr(nanny, "process", None), "pid", None)
+        if pid is None:
+            continue
+        try:
+            worker = psutil.Process(pid)
+            victims += [*worker.children(recursive=True), worker]
+        except psutil.Error:
+            continue
+    cluster.sync(_no_restarts, cluster)   # a nanny restarts a worker that dies, unless told it is closing
+    for process in victims:
+        try:
+            process.kill()
+        except psutil.Error:
+            pass
+    handlers = [h for h in logging.getLogger("distributed").handlers if isinstance(h, logging.StreamHandler)]
+    levels = [h.level for h in handlers]
+    for handler in handlers:
+        handler.setLevel(logging.CRITICAL + 1)
+    try:
+        cluster.close(timeout=CLOSE_SECONDS)
+    except BaseException:   # a close cut short: the workers are dead already, the loop thread ends with us
+        pass
+    finally:
+        for handler, level in zip(handlers, levels):
+            handler.setLevel(level)

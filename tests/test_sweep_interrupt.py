@@ -1,0 +1,82 @@
+"""Ctrl-C of a real `bodyx-sweep` on a LocalCluster, sent as a terminal sends it (SIGINT
+to the whole process group): exit 130 with the resume line, no traceback from the
+driver, a nanny, a worker or a render process, and no process of the sweep left.
+How fast it exits is measured by benchmarks/sweep_interrupt.py, not asserted here."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import psutil
+import pytest
+
+from bodyx_sweep.store import episodes_rendered
+from generate.manifest import PROGRESS
+from tests.conftest import ROOT
+
+SPEC = """
+preset = "tiny"
+seeds = 1
+[set]
+"robot.postures" = "lattice"
+"robot.lattice" = [4, 3]
+frames_per_episode = 40
+[evaluate]
+classifiers = ["paper"]
+grid_bins = [[4, 3]]
+"""
+
+
+def rendering(store: Path) -> bool:
+    """The generator has written its first progress record: its render pool is starting."""
+    return any(store.glob(f"*/{PROGRESS}"))
+
+
+def one_episode_done(store: Path) -> bool:
+    """An episode is finished and the render pool is busy with the next."""
+    return any(episodes_rendered(d) >= 1 for d in store.glob("tiny-*"))
+
+
+def in_session(sid: int) -> list[psutil.Process]:
+    """Live (not zombie) processes of session `sid`: the sweep and all it started."""
+    found = []
+    for process in psutil.process_iter():
+        try:
+            if os.getsid(process.pid) == sid and process.status() != psutil.STATUS_ZOMBIE:
+                found.append(process)
+        except (ProcessLookupError, PermissionError, psutil.Error):
+            continue
+    return found
+
+
+@pytest.mark.parametrize("moment", [rendering, one_episode_done], ids=["render-pool-starting", "mid-render"])
+def test_ctrl_c_exits_130_without_a_traceback_and_leaves_no_process(tmp_path, moment):
+    spec, store = tmp_path / "spec.toml", tmp_path / "store"
+    spec.write_text(SPEC)
+    proc = subprocess.Popen([sys.executable, "-m", "bodyx_sweep.cli", str(spec), "--out", str(tmp_path / "out"),
+                             "--datasets", str(store), "--workers", "1"], cwd=ROOT, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 300
+        while not moment(store) and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert proc.poll() is None and moment(store), "the sweep never reached the moment to interrupt"
+        started = [p for p in psutil.Process(proc.pid).children(recursive=True)]
+        assert started, "a LocalCluster sweep runs its tasks in worker processes"
+        os.killpg(proc.pid, signal.SIGINT)   # what the terminal does on Ctrl-C
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130, err[-3000:]
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err, err[-3000:]
+    assert err.rstrip().splitlines()[-1].startswith("bodyx-sweep: interrupted"), err[-3000:]
+    deadline = time.monotonic() + 30   # killed processes are gone once their parents or init reap them
+    while (left := in_session(proc.pid)) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not left, [p.cmdline() for p in left]
+    assert not [p for p in started if p.is_running() and p.status() != psutil.STATUS_ZOMBIE]
