@@ -134,8 +134,9 @@ def start_generate(out: Path, *extra: str) -> subprocess.Popen:
 
 def test_a_kill_in_the_generators_pool_start_up_leaves_no_process_and_resumes(tmp_path):
     """Four kills at seeded random moments 0-1.5 s after the first spawned worker appears
-    (before the change, 5 of 7 such kills left workers rendering on); then the last run's
-    directory resumes to the uninterrupted run's shards and passes `verify`."""
+    (with die_with_parent reading getppid() itself, as at a0534e4, this test failed: one
+    of the four kills left a worker rendering on); then the last run's directory resumes to the
+    uninterrupted run's shards, with no `.tmp` left, and passes `verify`."""
     rng = random.Random(1338)
     reports = []
     for i in range(4):
