@@ -16,6 +16,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from bodyx.errors import InputError
+from bodyx.files import sha256_file
 from bodyx.schema.manifest import Progress, record_problems, schema_major, schema_problems
 from bodyx_eval.cli import main as eval_main
 from bodyx_eval.dataset import Dataset
@@ -24,6 +25,7 @@ from bodyx_eval.verify import verify_dataset
 from conftest import ROOT, edit_manifest
 from generate.config import build_config
 from generate.errors import ConfigError
+from generate.manifest import PROGRESS
 from generate.run import _kept_shards, check_output
 from test_manifest import set_in
 
@@ -204,11 +206,17 @@ def fuzz_copy(tiny_dataset, tmp_path_factory) -> Path:
 
 @settings(max_examples=int(os.environ.get("BODYX_FUZZ_EXAMPLES", "25")), deadline=None,
           suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
-@given(edits=st.lists(st.tuples(st.integers(0, 10**6), JSON_VALUES, st.booleans()), min_size=1, max_size=3))
-def test_fuzz_a_mutated_manifest_is_refused_in_one_line_by_both_halves(fuzz_copy, tiny_dataset, capsys, edits):
+@given(edits=st.lists(st.tuples(st.integers(0, 10**6), JSON_VALUES, st.booleans()), min_size=1, max_size=3),
+       as_progress=st.booleans())
+def test_fuzz_a_mutated_manifest_is_refused_in_one_line_by_both_halves(fuzz_copy, tiny_dataset, capsys, edits,
+                                                                       as_progress):
+    """`as_progress`: the mutated record is an unfinished run's `.progress.json` (no manifest)."""
     manifest = json.loads((tiny_dataset / "manifest.json").read_text())
-    mutated = _mutate(manifest, edits)
-    (fuzz_copy / "manifest.json").write_text(json.dumps(mutated, allow_nan=True))
+    (fuzz_copy / "manifest.json").unlink(missing_ok=True)
+    (fuzz_copy / PROGRESS).unlink(missing_ok=True)
+    mutated = _mutate(_progress(manifest) if as_progress else manifest, edits)
+    record_file = fuzz_copy / (PROGRESS if as_progress else "manifest.json")
+    record_file.write_text(json.dumps(mutated, allow_nan=True))
     # the evaluator: verify lists problems (1) or passes (0); nothing escapes
     code = eval_main(["verify", str(fuzz_copy), "--no-progress"])
     out = capsys.readouterr()
@@ -222,8 +230,16 @@ def test_fuzz_a_mutated_manifest_is_refused_in_one_line_by_both_halves(fuzz_copy
         kept = _kept_shards(fuzz_copy, record, cfg)
     except InputError as exc:
         assert isinstance(exc, ConfigError) and "\n" not in str(exc)
-        assert str(fuzz_copy / "manifest.json") in str(exc) or "different config" in str(exc)
+        assert str(record_file) in str(exc) or "different config" in str(exc)
     else:
         assert set(kept) <= set(range(cfg.episodes))
         assert all(s["path"] == f"frames/episode-{e:06d}.parquet" for e, i in kept.items() for s in i["shards"])
-    assert sorted(os.listdir(fuzz_copy)) == sorted(os.listdir(tiny_dataset))   # reading removed nothing
+    assert _same_but_the_record(fuzz_copy, tiny_dataset)
+
+
+def _same_but_the_record(copy: Path, original: Path) -> bool:
+    """Reading a record removed and changed nothing: every shard and asset as rendered."""
+    def files(root: Path) -> dict[str, str]:
+        return {str(p.relative_to(root)): sha256_file(p) for p in root.rglob("*")
+                if p.is_file() and p.name not in ("manifest.json", PROGRESS)}
+    return files(copy) == files(original)
