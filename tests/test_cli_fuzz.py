@@ -34,7 +34,7 @@ GENERATE_OPTIONS = ["--preset", "--seed", "--episodes", "--frames-per-episode", 
 EVAL_COMMANDS = {
     "verify": ["--deep", "--no-progress"],
     "ablate": ["--attributes", "--classifiers", "--quantizer", "--failure-policy", "--normalization", "--seed",
-               "--max-frames", "--workers", "--format", "--centre", "--min-valid", "--figures", "--first-episodes",
+               "--max-frames", "--workers", "--format", "--centre", "--min-valid", "--figures", "--episodes",
                "--attribute-params"],
     "dense": ["--patch", "--stride", "--classifiers", "--failure-policy", "--normalization", "--quantizer",
               "--max-fit", "--seed", "--max-frames", "--workers", "--attribute-params"],
