@@ -21,10 +21,11 @@ from bodyx_eval.errors import BodyxError
 LIVE = ("connect", "serve", "stdout", "spawn")
 
 VOXEL_MIN_M, VOXEL_MAX_M = 1e-3, 10.0
-"""--voxel's range (0 aside). open3d refuses a voxel smaller than the cloud's extent over
-2**31 ("voxel_size is too small": 20 m / 2**31 = 9.3e-9 m for the tiny preset's far
-plane) and a voxel under a millimetre merges nothing at these cameras' depth resolution;
-over 10 m one voxel swallows a whole scene."""
+"""--voxel's range (0 aside). open3d raises "voxel_size is too small" below the cloud's
+extent / 2**31 (9.3e-9 m for the tiny preset's 20 m far plane). A voxel under 1 mm merges
+no points: depth is stored in whole millimetres, and the cloud keeps every 2nd pixel,
+1.6 mm apart already at the tiny preset's 5 cm near plane (Z * 2 / fx, fx = 62 px). Over
+10 m one voxel holds most of a scene."""
 
 
 def voxel_arg(text: str) -> float:
