@@ -1,4 +1,4 @@
-"""The manifest's typed schema and its paths (bodyx_eval.manifest): a wrong type is one
+"""The manifest's typed schema and its paths (bodyx.schema.manifest): a wrong type is one
 line naming the field, in verify and in every reader alike; a path that leaves the
 dataset is refused before anything is opened."""
 from __future__ import annotations

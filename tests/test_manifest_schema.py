@@ -95,6 +95,14 @@ def test_the_superscript_version_is_one_line_and_exit_1_from_the_verify_cli(copy
     assert "Traceback" not in out.err and '"MAJOR.MINOR"' in out.out
 
 
+def test_a_manifest_nested_too_deeply_is_one_line_from_verify(copy, capsys):
+    """json.loads raised RecursionError, which read_manifest let out as a traceback."""
+    (copy / "manifest.json").write_text("[" * 100_000 + "]" * 100_000)
+    assert eval_main(["verify", str(copy), "--no-progress"]) == 1
+    out = capsys.readouterr()
+    assert "Traceback" not in out.err and "manifest.json: not valid JSON (maximum recursion depth" in out.out
+
+
 def test_a_duplicated_shard_and_one_beyond_the_episodes_are_refused(copy):
     edit_manifest(copy, lambda m: m["shards"].append(dict(m["shards"][1])))
     assert any("shards[3]: episode 1 already has a parquet shard (shards[1])" in p for p in verify_dataset(copy))

@@ -18,7 +18,7 @@ import pytest
 
 from bodyx.files import sha256_file
 from bodyx_eval.verify import verify_dataset
-from conftest import ROOT, edit_manifest, run_generate
+from conftest import ROOT, edit_manifest
 from generate.cli import main as generate_main
 from generate.lifecycle import DatasetLock
 from generate.manifest import PROGRESS
@@ -67,8 +67,10 @@ DAMAGED = [
     ("pybullet-a-string", "edit", _set("pybullet", "x"), 'pybullet: expected an object, got "x"'),
     ("per-episode-a-list", "edit", _set("totals.per_episode_body_at_centre", [1, 2]),
      "totals.per_episode_body_at_centre: expected an object, got [1, 2]"),
+    ("nested-too-deeply", "text", "[" * 100_000 + "]" * 100_000, "is not a JSON manifest record (nested too deeply)"),
     ("not-utf-8", "bytes", '{"schema_version": "größe"}'.encode("latin-1"), "is not UTF-8 text"),
-    ("an-absolute-shard-path", "edit", _set("shards[0].path", "/etc/hostname"), "shards[0].path: '/etc/hostname' is absolute"),
+    ("an-absolute-shard-path", "edit", _set("shards[0].path", "/etc/hostname"),
+     "shards[0].path: '/etc/hostname' is absolute"),
     ("a-dotdot-shard-path", "edit", _set("shards[1].path", "../copy/frames/episode-000001.parquet"),
      "shards[1].path: '../copy/frames/episode-000001.parquet' contains '..'"),
     ("a-misplaced-shard-path", "edit", _set("shards[1].path", "frames/episode-000002.parquet"),
@@ -91,6 +93,16 @@ def test_a_damaged_manifest_is_one_line_exit_2_and_says_how_to_proceed(copy, cap
     assert str(manifest) in lines[0] and says in lines[0], lines
     assert "remove it and --resume" in lines[0] and "another --out" in lines[0]
     assert snapshot(copy) == before
+
+
+@pytest.mark.parametrize("kind", ["fifo", "directory"])
+def test_a_record_that_is_not_a_regular_file_is_refused_without_reading_it(copy, capsys, kind):
+    """A FIFO would block the read forever."""
+    manifest = copy / "manifest.json"
+    manifest.unlink()
+    os.mkfifo(manifest) if kind == "fifo" else manifest.mkdir()
+    code, lines = resume(copy, capsys, "--resume")
+    assert code == 2 and len(lines) == 1 and f"'{manifest}' is not a regular file" in lines[0], lines
 
 
 def test_a_damaged_resume_record_is_one_line_too(copy, capsys):
@@ -182,5 +194,6 @@ def test_a_run_whose_first_write_failed_resumes_from_scratch(tiny_dataset, tmp_p
     assert snapshot(out) == {k: v for k, v in snapshot(tiny_dataset).items() if k != "manifest.json"} | {
         "manifest.json": sha256_file(out / "manifest.json")}
     mine = json.loads((out / "manifest.json").read_text())["shards"]
-    assert [s["sha256"] for s in mine] == [s["sha256"] for s in json.loads((tiny_dataset / "manifest.json").read_text())["shards"]]
+    reference = json.loads((tiny_dataset / "manifest.json").read_text())["shards"]
+    assert [s["sha256"] for s in mine] == [s["sha256"] for s in reference]
     assert verify_dataset(out) == []

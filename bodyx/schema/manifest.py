@@ -45,6 +45,7 @@ MAX_FRAMES_PER_EPISODE = 1_000_000  # and frames_per_episode in 1..1000000
 MAX_BYTES = 2**53                   # the largest integer every JSON reader holds exactly
 MAX_FOCAL_PX = 1e6
 MAX_IMAGE_PX = 65_535
+MAX_RECORD_BYTES = 2**30            # 100000 episodes of a few formats need well under 100 MB
 SEED_MAX = 2**32 - 1                # bodyx.cli.SEED_MAX (numpy's SeedSequence range)
 PROGRESS_KEYS = ("schema_version", "generator", "config", "config_sha256", "seed", "pybullet", "robot",
                  "cameras", "episodes")
@@ -326,6 +327,10 @@ def schema_problems(manifest: dict[str, Any], root: Path, where: Path) -> list[s
 def read_record(path: Path, kind: Literal["manifest", "progress"], root: Path) -> dict[str, Any]:
     """The record at `path`, checked against the schema; InputError (one line naming the
     file and the first problem) when it is not UTF-8 JSON or breaks the schema."""
+    if not path.is_file():   # a directory, a FIFO (reading it would wait forever), a device
+        raise InputError(f"'{path}' is not a regular file; expected a JSON {kind} record")
+    if path.stat().st_size > MAX_RECORD_BYTES:
+        raise InputError(f"'{path}' is {path.stat().st_size} bytes; a {kind} record is at most {MAX_RECORD_BYTES}")
     try:
         data = json.loads(path.read_bytes().decode("utf-8"))
     except UnicodeDecodeError as exc:
