@@ -38,7 +38,7 @@ def read_manifest(root: Path) -> dict[str, Any]:
         raise BodyxError(f"{path}: missing; a directory without a manifest is not a (finished) dataset")
     try:
         manifest = json.loads(path.read_text(encoding="utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:   # RecursionError: nested too deeply
+    except (ValueError, RecursionError) as exc:   # not UTF-8, not JSON, a 4300+ digit integer, nested too deeply
         raise BodyxError(f"{path}: not valid JSON ({exc})") from None
     if not isinstance(manifest, dict):
         raise BodyxError(f"{path}: expected a JSON object at the top level")

@@ -95,12 +95,17 @@ def test_the_superscript_version_is_one_line_and_exit_1_from_the_verify_cli(copy
     assert "Traceback" not in out.err and '"MAJOR.MINOR"' in out.out
 
 
-def test_a_manifest_nested_too_deeply_is_one_line_from_verify(copy, capsys):
-    """json.loads raised RecursionError, which read_manifest let out as a traceback."""
-    (copy / "manifest.json").write_text("[" * 100_000 + "]" * 100_000)
+@pytest.mark.parametrize("text, says", [
+    ("[" * 100_000 + "]" * 100_000, "not valid JSON (maximum recursion depth"),
+    ('{"seed": ' + "1" * 5000 + "}", "not valid JSON (Exceeds the limit (4300 digits)"),
+], ids=["nested-too-deeply", "a-5000-digit-integer"])
+def test_a_manifest_json_cannot_parse_is_one_line_from_verify(copy, capsys, text, says):
+    """json.loads raised RecursionError, or ValueError for an integer of more than 4300
+    digits, which read_manifest let out as a traceback."""
+    (copy / "manifest.json").write_text(text)
     assert eval_main(["verify", str(copy), "--no-progress"]) == 1
     out = capsys.readouterr()
-    assert "Traceback" not in out.err and "manifest.json: not valid JSON (maximum recursion depth" in out.out
+    assert "Traceback" not in out.err and f"manifest.json: {says}" in out.out
 
 
 def test_a_duplicated_shard_and_one_beyond_the_episodes_are_refused(copy):

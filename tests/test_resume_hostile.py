@@ -68,6 +68,7 @@ DAMAGED = [
     ("per-episode-a-list", "edit", _set("totals.per_episode_body_at_centre", [1, 2]),
      "totals.per_episode_body_at_centre: expected an object, got [1, 2]"),
     ("nested-too-deeply", "text", "[" * 100_000 + "]" * 100_000, "is not a JSON manifest record (nested too deeply)"),
+    ("a-5000-digit-integer", "text", '{"seed": ' + "1" * 5000 + "}", "is not valid JSON (Exceeds the limit (4300 digits)"),
     ("not-utf-8", "bytes", '{"schema_version": "größe"}'.encode("latin-1"), "is not UTF-8 text"),
     ("an-absolute-shard-path", "edit", _set("shards[0].path", "/etc/hostname"),
      "shards[0].path: '/etc/hostname' is absolute"),

@@ -335,8 +335,8 @@ def read_record(path: Path, kind: Literal["manifest", "progress"], root: Path) -
         data = json.loads(path.read_bytes().decode("utf-8"))
     except UnicodeDecodeError as exc:
         raise InputError(f"'{path}' is not UTF-8 text (byte {exc.start}); expected a JSON {kind} record") from None
-    except json.JSONDecodeError as exc:
-        raise InputError(f"'{path}' is not valid JSON ({exc})") from None
+    except ValueError as exc:   # JSONDecodeError, or an integer of more than 4300 digits
+        raise InputError(f"'{path}' is not valid JSON ({str(exc).partition(';')[0]})") from None
     except RecursionError:
         raise InputError(f"'{path}' is not a JSON {kind} record (nested too deeply)") from None
     found = record_problems(data, root, kind)
