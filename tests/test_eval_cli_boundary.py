@@ -99,7 +99,8 @@ def test_ablate_out_empty_is_refused_not_the_current_directory(tiny_dataset, tmp
     (["dense", "--stride", "99999"], "argument --stride: expected a size in pixels in 1..4096, got 99999"),
     (["dense", "--max-fit", "0"], "argument --max-fit: expected a number of rows in 1..1000000000, got 0"),
     (["dense", "--workers", "2000"], "argument --workers: expected a number of worker processes in 1..1024"),
-    (["dense", "--max-frames", "1e3"], "argument --max-frames: expected a number of frames in 1..1000000000, got '1e3'"),
+    (["dense", "--max-frames", "1e3"], "argument --max-frames: expected a number of frames in 1..1000000000, "
+                                       "got '1e3'"),
 ])  # fmt: skip
 def test_counts_out_of_range_are_one_line_at_parse_time(tiny_dataset, tmp_path, capsys, argv, message):
     out = tmp_path / "r"
@@ -132,7 +133,8 @@ def test_view_out_under_a_missing_directory_creates_it_as_ablate_does(tiny_datas
     assert main(["view", str(tiny_dataset), "--out", str(out), "--max-frames", "2", "--voxel", "0.001"]) == 0
     assert f"wrote {out}: 2 frames" in capsys.readouterr().err
     frames = [chunk for chunk in rc.RrdReader(out).store().stream() if chunk.entity_path == "/world/left_camera/rgb"]
-    assert sum(chunk.to_record_batch().num_rows for chunk in frames) == 2   # 1 mm voxels (the lower bound): open3d accepts them
+    # 1 mm voxels, the lower bound: open3d accepts them
+    assert sum(chunk.to_record_batch().num_rows for chunk in frames) == 2
     assert sorted(p.name for p in out.parent.iterdir()) == ["x.rrd"]
 
 

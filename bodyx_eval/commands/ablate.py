@@ -50,7 +50,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=seed_arg, default=0,
                    help="classifiers' random_state and CV folds (no failure policy draws anything)")
     p.add_argument("--max-frames", type=FRAMES, default=None, help="use only the first N frames of each dataset")
-    p.add_argument("--episodes", type=int_in(1, 10**6, "a number of episodes"), default=None, metavar="K", dest="first_episodes",
+    p.add_argument("--episodes", type=int_in(1, 10**6, "a number of episodes"), default=None, metavar="K",
+                   dest="first_episodes",
                    help="use only the first K episodes (world changes) of each dataset")
     p.add_argument("--centre", type=int_in(2, 64, "a side in pixels"), default=DEFAULT_CENTRE, metavar="PX",
                    help=f"side of the centre region the attributes and the truth use (default {DEFAULT_CENTRE}, "

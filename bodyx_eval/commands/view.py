@@ -52,11 +52,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("dataset", type=path_arg, metavar="DIR", help="dataset directory (with manifest.json)")
     parser.add_argument("--out", type=path_arg, metavar="FILE.rrd", help="recording to write (the same as --save)")
-    parser.add_argument("--results", type=path_arg, metavar="REPORT_DIR", help="report directory written by `bodyx-eval ablate`")
-    parser.add_argument("--max-frames", type=int_in(1, 10**9, "a number of frames"), metavar="N", help="record only the first N frames")
-    parser.add_argument("--episodes", type=int_list_arg, metavar="LIST", help="comma-separated episode indices, e.g. 0,2,5")
+    parser.add_argument("--results", type=path_arg, metavar="REPORT_DIR",
+                        help="report directory written by `bodyx-eval ablate`")
+    parser.add_argument("--max-frames", type=int_in(1, 10**9, "a number of frames"), metavar="N",
+                        help="record only the first N frames")
+    parser.add_argument("--episodes", type=int_list_arg, metavar="LIST",
+                        help="comma-separated episode indices, e.g. 0,2,5")
     parser.add_argument("--voxel", type=voxel_arg, default=0.05, metavar="M",
-                        help=f"point-cloud voxel size in metres, {VOXEL_MIN_M:g}..{VOXEL_MAX_M:g}, or 0 for none (default 0.05)")
+                        help=f"point-cloud voxel size in metres, {VOXEL_MIN_M:g}..{VOXEL_MAX_M:g}, "
+                             f"or 0 for none (default 0.05)")
     rr.script_add_args(parser)
     for action in parser._actions:   # rerun's --save is a plain string: the same check as --out
         if action.dest == "save":

@@ -117,7 +117,8 @@ def build_recording(
     _check_destination(out)   # a recording that cannot be written is not worth reading a dataset for
     source = open_source(dataset_dir, results=results, max_frames=max_frames, episodes=episodes)
     rec = rr.RecordingStream(APPLICATION_ID)
-    with atomic_path(out) as tmp, open(tmp, "wb", buffering=0) as file:   # unbuffered: close has nothing left to fail on
+    # unbuffered: the copy writes whole chunks, and closing the file has nothing left to fail on
+    with atomic_path(out) as tmp, open(tmp, "wb", buffering=0) as file:
         sink = PipedFile(rec, file, out)
         try:
             sink.start(source.blueprint())
