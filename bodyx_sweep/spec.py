@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import stat
 import tomllib
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -58,6 +59,10 @@ EVALUATOR_FIXED = ("attributes", "classifiers", "subsets", "seed", "min_valid")
 DEFAULT_EVALUATOR = {"failure_policy": list(FAILURE_POLICIES), "normalization": [NORMALIZATIONS[0]]}
 MAX_DATASETS = 10_000
 """Datasets (generator points x seeds) of one sweep: each is a render of minutes."""
+MAX_SPEC_BYTES = 1 << 20
+MAX_DEPTH = 16
+"""Nesting of lists and tables in a spec (the deepest setting, `[evaluate] grid_bins =
+[[16, 10]]`, is 3 deep from the file's top)."""
 MAX_CELL_ID = 2**63 - 1
 """The grid's cells are numbered by a 64-bit integer (numpy's ravel_multi_index)."""
 MAX_SCORES = 100_000
@@ -164,20 +169,42 @@ def _text(v: Any) -> str:
 
 
 def load_spec(path: str | Path) -> SweepSpec:
-    """Read and check a spec file; every problem is one SpecError naming file and key."""
+    """Read and check a spec file; every problem is one SpecError naming file and key.
+    Only a regular file of at most `MAX_SPEC_BYTES` is read (a FIFO or /dev/zero would
+    never end)."""
     path = Path(path)
     try:
+        if path.exists() and not path.is_dir() and not stat.S_ISREG(path.stat().st_mode):   # before open: a
+            raise SpecError(f"sweep spec '{path}' is not a regular file; expected a TOML file")   # FIFO blocks it
         with open(path, "rb") as f:
-            data = tomllib.load(f)
+            raw = f.read(MAX_SPEC_BYTES + 1)
     except FileNotFoundError:
         raise SpecError(f"sweep spec '{path}' does not exist") from None
     except IsADirectoryError:
         raise SpecError(f"sweep spec '{path}' is a directory; expected a TOML file") from None
     except (NotADirectoryError, PermissionError) as exc:
         raise SpecError(f"sweep spec '{path}' cannot be read ({exc.strerror})") from None
+    if len(raw) > MAX_SPEC_BYTES:
+        raise SpecError(f"sweep spec '{path}' is larger than {MAX_SPEC_BYTES} bytes; a spec is a short TOML file")
+    try:
+        data = tomllib.loads(raw.decode("utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise SpecError(f"sweep spec '{path}': not valid TOML ({exc})") from None
+    except RecursionError:
+        raise SpecError(f"sweep spec '{path}': not valid TOML (nested too deeply)") from None
     return parse_spec(data, path)
+
+
+def nesting_depth(data: Any) -> int:
+    """How deeply lists and tables nest in `data` (a scalar is 0), found without recursion,
+    so that no depth reaches Python's recursion limit."""
+    deepest, stack = 0, [(data, 0)]
+    while stack:
+        value, depth = stack.pop()
+        if isinstance(value, (list, dict)):
+            deepest = max(deepest, depth + 1)
+            stack.extend((v, depth + 1) for v in (value.values() if isinstance(value, dict) else value))
+    return deepest
 
 
 def parse_spec(data: dict[str, Any], path: Path = Path("<spec>")) -> SweepSpec:
@@ -186,6 +213,9 @@ def parse_spec(data: dict[str, Any], path: Path = Path("<spec>")) -> SweepSpec:
     def fail(key: str, what: str) -> SpecError:
         return SpecError(f"sweep spec '{path}': {key}: {what}")
 
+    if nesting_depth(data) > MAX_DEPTH:
+        raise SpecError(f"sweep spec '{path}': lists and tables nest more than {MAX_DEPTH} deep; "
+                        "no setting needs that")
     try:
         raw = SpecFile.model_validate(data)
     except ValidationError as exc:

@@ -399,3 +399,22 @@ def test_a_bad_adopt_is_refused_before_any_dataset_is_linked(tmp_path, capsys, t
     line = refused(tmp_path, capsys, 'preset = "tiny"\n', "--serial", "--only-existing", "--adopt",
                    str(tiny_dataset), str(tmp_path / "not-a-dataset"), spec_named=False)
     assert "--adopt" in line and "not-a-dataset" in line, line
+
+
+@pytest.mark.parametrize("depth, words", [(17, "nest more than 16 deep"), (5000, "nested too deeply")])
+def test_a_deeply_nested_value_is_one_line_not_a_recursion_error(tmp_path, capsys, depth, words):
+    """5000 levels used to be a RecursionError traceback inside tomllib, 900 one inside
+    the spec's own flattening."""
+    line = refused(tmp_path, capsys, f'preset = "tiny"\n[set]\nx = {"[" * depth}1{"]" * depth}\n')
+    assert words in line, line
+
+
+def test_a_spec_that_is_not_a_regular_file_or_too_large_is_refused_without_reading_it(tmp_path, capsys):
+    """/dev/zero and a FIFO no one writes to would be read forever."""
+    os.mkfifo(tmp_path / "fifo.toml")
+    for spec in ("/dev/zero", str(tmp_path / "fifo.toml")):
+        rc = sweep_main([spec, "--out", str(tmp_path / "out"), "--serial", "--quiet"])
+        err = capsys.readouterr().err
+        assert rc == 2 and err.count("\n") == 1 and "not a regular file" in err and spec in err, err
+    line = refused(tmp_path, capsys, 'preset = "tiny"\n' + "#" * (1 << 20) + "\n")
+    assert "larger than 1048576 bytes" in line, line
