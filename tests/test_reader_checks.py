@@ -11,8 +11,10 @@ from __future__ import annotations
 
 import json
 import shutil
+import struct
 import subprocess
 import sys
+import zlib
 from pathlib import Path
 from typing import Callable
 
@@ -26,7 +28,7 @@ from bodyx.files import sha256_file
 from bodyx_eval.dataset import Dataset
 from bodyx_eval.errors import BodyxError
 from bodyx_eval.readers import decode_image
-from bodyx_eval.readers.base import ImageContract, check_png_header
+from bodyx_eval.readers.base import ImageContract, check_png
 from bodyx_eval.verify import verify_dataset
 from conftest import ROOT, edit_manifest
 
@@ -93,6 +95,48 @@ DAMAGES = {
     "mask_rgba": ("right_mask", lambda im: png(np.dstack([im, im, im, im]).astype(np.uint8)),
                   f"{EXPECT_16}, got a 96x72 PNG of uint8 (4 channels)"),
 }
+
+
+def _cut(image: np.ndarray) -> bytes:
+    data = png(image)
+    return data[: len(data) // 2]
+
+
+def _idat_flipped(image: np.ndarray) -> bytes:
+    data = bytearray(png(image))
+    start = bytes(data).index(b"IDAT") + 40    # inside the first IDAT chunk's compressed data
+    for k in range(start, start + 8):
+        data[k] ^= 0xFF
+    return bytes(data)
+
+
+def _claims_huge(image: np.ndarray) -> bytes:
+    """A valid PNG whose IHDR (CRC recomputed) claims 100000x100000: refused from the header."""
+    data = bytearray(png(image))
+    struct.pack_into(">II", data, 16, 100_000, 100_000)
+    struct.pack_into(">I", data, 29, zlib.crc32(bytes(data[12:29])))
+    return bytes(data)
+
+
+# Cells libpng would complain about on stderr before OpenCV gives up: refused first, in one line.
+BROKEN_PNGS = {
+    "cut": (_cut, "got a PNG cut short ("),
+    "idat_crc": (_idat_flipped, "got a PNG whose 'IDAT' chunk fails its CRC"),
+    "huge_header": (_claims_huge, "got a 100000x100000 PNG of uint8 (3 channels)"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BROKEN_PNGS))
+def test_a_broken_png_is_one_line_and_nothing_else_on_stderr(copy, capfd, case):
+    damage, said = BROKEN_PNGS[case]
+    shard = replace_cell(copy, "left_rgb", damage)
+    capfd.readouterr()
+    with pytest.raises(BodyxError) as exc:
+        for _ in Dataset.open(copy).iter_frames(["left_rgb"]):
+            pass
+    assert str(exc.value).startswith(f"{shard}: episode {EPISODE} frame {_frame_of_row(copy)} column left_rgb: "
+                                     f"{EXPECT_RGB}, {said}"), str(exc.value)
+    assert capfd.readouterr().err == ""          # no libpng line from C before ours
 
 
 def _frame_of_row(root: Path) -> int:
@@ -179,17 +223,17 @@ def test_deep_verify_reads_every_column_with_its_page_checksums(copy, column):
 
 
 def test_the_png_header_and_the_decoded_array_agree(tiny_dataset):
-    """`check_png_header` (no decode) accepts exactly what `decode_image` accepts on
+    """`check_png` (no decode) accepts exactly what `decode_image` accepts on
     generated cells, and names the same wrong size for a damaged one."""
     contract = ImageContract.from_manifest(json.loads((tiny_dataset / "manifest.json").read_text()))
     table = pq.read_table(shard_file(tiny_dataset, 0), columns=IMAGES).slice(0, 2)
     for name in IMAGES:
         for cell in table.column(name).to_pylist():
-            check_png_header(name, cell, "x", contract)
+            check_png(name, cell, "x", contract)
             decode_image(name, cell, "x", contract)
     small = png(np.zeros((72, 95), np.uint16))
     messages = []
-    for check in (check_png_header, decode_image):
+    for check in (check_png, decode_image):
         with pytest.raises(BodyxError) as exc:
             check("left_depth", small, "x", contract)
         messages.append(str(exc.value))

@@ -11,6 +11,7 @@ dtype, and for masks one `max()` (and a `bincount` only when the labels are not 
 from __future__ import annotations
 
 import struct
+import zlib
 from abc import ABC, abstractmethod
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
@@ -28,6 +29,8 @@ _OTHER_CODECS = ((b"\xff\xd8\xff", "JPEG"), (b"GIF8", "GIF"), (b"BM", "BMP"), (b
                  (b"MM\x00*", "TIFF"), (b"RIFF", "RIFF/WebP"), (b"\x00\x00\x00\x0cjP", "JPEG 2000"))
 # A PNG's IHDR chunk right after the signature: length 13, b"IHDR", width, height, bit depth, colour type.
 _IHDR = struct.Struct(">I4sIIBB")
+_CHUNK = struct.Struct(">I4s")   # every chunk: data length, type; then the data and a CRC-32 of type + data
+_CRC = struct.Struct(">I")
 # PNG colour type -> channels as OpenCV's IMREAD_UNCHANGED gives them (palette -> BGR).
 _PNG_CHANNELS = {0: 1, 2: 3, 3: 3, 4: 2, 6: 4}
 
@@ -85,13 +88,38 @@ def _fail(name: str, where: str, contract: ImageContract, got: str, codec: str =
     return BodyxError(f"{prefix}: expected {contract.expected(name, codec)}, got {got}")
 
 
-def check_png_header(name: str, data: bytes, where: str = "", contract: ImageContract = ImageContract()) -> None:
-    """The PNG signature and the IHDR chunk's size, bit depth and channels against the
-    contract, without decoding: the check for an image passed on as bytes (`encoded`).
-    Mask values cannot be seen without decoding, so they are checked only by `decode_image`."""
+def _broken_chunk(data: bytes) -> str | None:
+    """What is wrong with a PNG's chunks (None: every chunk complete and passing its CRC,
+    through IEND). libpng prints its own line to stderr before OpenCV gives up on a cut
+    or damaged PNG; walking the chunks first refuses those in our one line instead. A
+    loop over a few dozen chunks and a C CRC-32 (~3 GB/s): about 1 % of a decode."""
+    view, offset, end = memoryview(data), len(PNG_SIGNATURE), len(data)
+    while True:
+        if offset + _CHUNK.size + _CRC.size > end:
+            return f"a PNG cut short ({end} bytes, no IEND chunk)"
+        length, kind = _CHUNK.unpack_from(data, offset)
+        stop = offset + _CHUNK.size + length
+        if stop + _CRC.size > end:
+            return f"a PNG cut short ({end} bytes, a {kind.decode('latin-1')!r} chunk of {length})"
+        if zlib.crc32(view[offset + 4:stop]) != _CRC.unpack_from(data, stop)[0]:
+            return f"a PNG whose {kind.decode('latin-1')!r} chunk fails its CRC"
+        if kind == b"IEND":
+            return None
+        offset = stop + _CRC.size
+
+
+def check_png(name: str, data: bytes, where: str = "", contract: ImageContract = ImageContract()) -> None:
+    """A PNG's bytes against the contract without decoding them: the signature, every
+    chunk complete with its CRC, and the IHDR chunk's size, bit depth and channels. The
+    whole check for an image passed on as bytes (`encoded`), and run by `decode_image`
+    before it decodes, so a header claiming 100000x100000 is refused before OpenCV
+    allocates it. Mask values cannot be seen without decoding: `decode_image` checks them."""
     other = _not_png(data)
     if other is not None:
         raise _fail(name, where, contract, other)
+    broken = _broken_chunk(data)
+    if broken is not None:
+        raise _fail(name, where, contract, broken)
     try:
         length, kind, width, height, depth, colour = _IHDR.unpack_from(data, len(PNG_SIGNATURE))
     except struct.error:
@@ -136,15 +164,13 @@ def decode_image(name: str, data: bytes, where: str = "", contract: ImageContrac
     """PNG bytes of an image column -> array: RGB HxWx3 uint8, or HxW uint16 (depth mm,
     masks), checked against the contract (`check_image`) before it is returned.
 
-    The PNG signature is checked first (OpenCV decodes JPEG, BMP, ... just as readily);
+    The PNG itself is checked first (`check_png`: OpenCV decodes JPEG, BMP, ... just as readily);
     IMREAD_UNCHANGED keeps an 8-bit or 3-channel depth what it is, so it fails the dtype
     check instead of being converted. cv2 decodes colour as BGR; the contract's images
     are RGB, so they are swapped here, once, for every frame source.
     """
     contract = contract if contract is not None else ImageContract()
-    other = _not_png(data)
-    if other is not None:
-        raise _fail(name, where, contract, other)
+    check_png(name, data, where, contract)
     image = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
     if image is None:
         raise _fail(name, where, contract, f"a PNG that does not decode ({len(data)} bytes)")

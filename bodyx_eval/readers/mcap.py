@@ -58,7 +58,7 @@ from bodyx_eval.readers.base import (
     ImageContract,
     check_episode,
     check_image,
-    check_png_header,
+    check_png,
     decode_image,
     first_line,
     frame_where,
@@ -191,7 +191,7 @@ class McapFrameSource(FrameSource):
             if image.format != "png":
                 raise BodyxError(f"{where}: {column} is {image.format!r}, expected 'png'")
             if encoded:
-                check_png_header(column, image.data, where, self.images)
+                check_png(column, image.data, where, self.images)
                 return image.data
             return decode_image(column, image.data, where, self.images)
         raw = _decode_raw(where, column, RawImage.FromString(data))

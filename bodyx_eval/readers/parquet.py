@@ -19,7 +19,7 @@ from bodyx_eval.readers.base import (
     FrameSource,
     ImageContract,
     check_episode,
-    check_png_header,
+    check_png,
     decode_image,
     first_line,
     frame_where,
@@ -76,7 +76,7 @@ class ParquetFrameSource(FrameSource):
                             value = decoded[name][i]
                             if name in IMAGE_COLUMNS:
                                 if name in encoded:
-                                    check_png_header(name, value, where, self.images)
+                                    check_png(name, value, where, self.images)
                                 else:
                                     value = decode_image(name, value, where, self.images)
                             frame[name] = value
