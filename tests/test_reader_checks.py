@@ -249,3 +249,38 @@ def test_mask_labels_that_are_not_contiguous_are_checked_by_value():
     mask[2, 3] = 2
     with pytest.raises(BodyxError, match=r"^x column left_mask: expected mask values 0, 1, 3 .*got 2 \(1 px\)$"):
         decode_image("left_mask", png(mask), "x", contract)
+
+
+def _rewrite(root: Path, change: Callable[[pa.Table], pa.Table]) -> Path:
+    shard = shard_file(root, EPISODE)
+    pq.write_table(change(pq.read_table(shard)), shard, write_page_checksum=True)
+    reseal(root, EPISODE)
+    return shard
+
+
+def _null_at(table: pa.Table, name: str, row: int) -> pa.Table:
+    values = table.column(name).to_pylist()
+    values[row] = None
+    i = table.schema.get_field_index(name)
+    return table.set_column(i, table.schema.field(i), pa.array(values, table.schema.field(i).type))
+
+
+@pytest.mark.parametrize("name", ["left_mask", "t_ns", "T_world_left"])
+def test_a_null_cell_is_one_line_naming_its_row(copy, name):
+    """The Arrow types allow nulls, the contract does not: a null is refused, not converted."""
+    shard = _rewrite(copy, lambda t: _null_at(t, name, ROW))
+    with pytest.raises(BodyxError) as exc:
+        list(Dataset.open(copy).iter_frames([name], episodes=[EPISODE]))
+    assert str(exc.value) == f"{shard}: row {ROW} column {name}: expected a value, got null"
+
+
+def test_a_column_of_another_type_is_refused_before_a_row_is_read(copy):
+    def as_doubles(table: pa.Table) -> pa.Table:
+        i = table.schema.get_field_index("base_pose")
+        return table.set_column(i, "base_pose", pa.array(table.column(i).to_pylist(), pa.list_(pa.float64())))
+
+    shard = _rewrite(copy, as_doubles)
+    with pytest.raises(BodyxError) as exc:
+        list(Dataset.open(copy).iter_frames(["base_pose"], episodes=[EPISODE]))
+    assert str(exc.value).startswith(f"{shard}: column base_pose is list<")
+    assert "expected fixed_size_list<" in str(exc.value) and "[3]" in str(exc.value)

@@ -162,15 +162,14 @@ def _column_values(path: Path, name: str, array: pa.Array, first_row: int) -> An
     if array.null_count:
         row = first_row + int(np.flatnonzero(array.is_null().to_numpy(zero_copy_only=False))[0])
         raise BodyxError(f"{path}: row {row} column {name}: expected a value, got null")
-    if name in LIST_COLUMNS:
-        if pa.types.is_fixed_size_list(array.type):
-            if array.values.null_count:
-                raise BodyxError(f"{path}: rows {first_row}.. column {name}: expected numbers, got a null item")
-            flat = array.flatten().to_numpy(zero_copy_only=False)
-            return flat.reshape(len(array), array.type.list_size)
+    if name in LIST_COLUMNS:   # a fixed_size_list (`_check_columns`): one 2-D array
+        if array.values.null_count:
+            row = first_row + int(np.flatnonzero(array.values.is_null().to_numpy(zero_copy_only=False))[0]
+                                  // array.type.list_size)
+            raise BodyxError(f"{path}: row {row} column {name}: expected {array.type.list_size} numbers, "
+                             f"got a null item")
         flat = array.flatten().to_numpy(zero_copy_only=False)
-        width = len(flat) // max(len(array), 1)
-        return flat.reshape(len(array), width)
+        return flat.reshape(len(array), array.type.list_size)
     if name in INT_COLUMNS:
         return [int(v) for v in array.to_numpy(zero_copy_only=False)]
     return array.to_pylist()
