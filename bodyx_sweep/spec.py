@@ -61,8 +61,8 @@ MAX_DATASETS = 10_000
 """Datasets (generator points x seeds) of one sweep: each is a render of minutes."""
 MAX_SPEC_BYTES = 1 << 20
 MAX_DEPTH = 16
-"""Nesting of lists and tables in a spec (the deepest setting, `[evaluate] grid_bins =
-[[16, 10]]`, is 3 deep from the file's top)."""
+"""Nesting of lists and tables in a spec, the file's own table counted (the deepest
+setting, `[evaluate] grid_bins = [[16, 10]]`, is 4 deep)."""
 MAX_CELL_ID = 2**63 - 1
 """The grid's cells are numbered by a 64-bit integer (numpy's ravel_multi_index)."""
 MAX_SCORES = 100_000
@@ -167,15 +167,15 @@ def _text(v: Any) -> str:
     return str(v)
 
 
-
 def load_spec(path: str | Path) -> SweepSpec:
     """Read and check a spec file; every problem is one SpecError naming file and key.
     Only a regular file of at most `MAX_SPEC_BYTES` is read (a FIFO or /dev/zero would
     never end)."""
     path = Path(path)
     try:
-        if path.exists() and not path.is_dir() and not stat.S_ISREG(path.stat().st_mode):   # before open: a
-            raise SpecError(f"sweep spec '{path}' is not a regular file; expected a TOML file")   # FIFO blocks it
+        # checked before open, which blocks on a FIFO until someone writes to it
+        if path.exists() and not path.is_dir() and not stat.S_ISREG(path.stat().st_mode):
+            raise SpecError(f"sweep spec '{path}' is not a regular file; expected a TOML file")
         with open(path, "rb") as f:
             raw = f.read(MAX_SPEC_BYTES + 1)
     except FileNotFoundError:
