@@ -196,8 +196,7 @@ def test_a_shard_copied_over_another_episode_is_refused_by_its_rows(copy):
     with pytest.raises(BodyxError) as exc:
         dataset.joints(episodes=[EPISODE])
     assert str(exc.value) == line
-    assert any(str(shard) in p and "episode" in p for p in verify_dataset(copy))
-    assert line in verify_dataset(copy, deep=True)
+    assert verify_dataset(copy) == verify_dataset(copy, deep=True) == [line]   # the reader's line, once
 
 
 @pytest.mark.parametrize("column", ["joints", "base_pose", "T_world_left"])
@@ -265,13 +264,15 @@ def _null_at(table: pa.Table, name: str, row: int) -> pa.Table:
     return table.set_column(i, table.schema.field(i), pa.array(values, table.schema.field(i).type))
 
 
-@pytest.mark.parametrize("name", ["left_mask", "t_ns", "T_world_left"])
+@pytest.mark.parametrize("name", ["episode", "left_mask", "t_ns", "T_world_left"])
 def test_a_null_cell_is_one_line_naming_its_row(copy, name):
     """The Arrow types allow nulls, the contract does not: a null is refused, not converted."""
     shard = _rewrite(copy, lambda t: _null_at(t, name, ROW))
+    line = f"{shard}: row {ROW} column {name}: expected a value, got null"
     with pytest.raises(BodyxError) as exc:
         list(Dataset.open(copy).iter_frames([name], episodes=[EPISODE]))
-    assert str(exc.value) == f"{shard}: row {ROW} column {name}: expected a value, got null"
+    assert str(exc.value) == line
+    assert line in verify_dataset(copy, deep=True)
 
 
 def test_a_column_of_another_type_is_refused_before_a_row_is_read(copy):

@@ -99,7 +99,8 @@ class McapFrameSource(FrameSource):
         """The summary section's CRC, channels and schemas, the embedded manifest and URDF,
         every chunk's CRC (by reading every frame record), frame order, and the first
         frame's images."""
-        source = cls(path, shard, len(manifest.get("robot", {}).get("joints", [])))
+        source = cls(path, shard, len(manifest.get("robot", {}).get("joints", [])),
+                     ImageContract.from_manifest(manifest))
         problems: list[str] = summary_crc_problems(path)
         if problems:
             return problems   # cut short or a damaged index: every later check would say so again
@@ -126,8 +127,9 @@ class McapFrameSource(FrameSource):
                     break
                 previous_frame, previous_t = frame["frame"], frame["t_ns"]
             # the first frame's images, decoded and checked against the contract by the reader
-            source.images = ImageContract.from_manifest(manifest)
-            next(source.iter_frames(list(IMAGE_COLUMNS)), None)
+            first = source.iter_frames(list(IMAGE_COLUMNS))
+            next(first, None)
+            first.close()
         except BodyxError as exc:
             problems.append(str(exc))
         except _DAMAGE as exc:

@@ -121,7 +121,7 @@ class ParquetFrameSource(FrameSource):
         source = cls(path, shard, len(manifest.get("robot", {}).get("joints", [])),
                      ImageContract.from_manifest(manifest))
         problems: list[str] = []
-        row = 0
+        row, wrong_episode = 0, False
         try:
             with source._open() as pf:
                 source._check_columns(pf, COLUMN_NAMES)
@@ -130,12 +130,15 @@ class ParquetFrameSource(FrameSource):
                     for i in range(batch.num_rows):
                         episode, index = decoded["episode"][i], decoded["frame"][i]
                         where = frame_where(path, episode, index)
-                        checks = [lambda: check_episode(path, shard, episode, index)]
-                        checks += [lambda n=n: decode_image(n, decoded[n][i], where, source.images)
-                                   for n in IMAGE_COLUMNS]
-                        for check in checks:
+                        try:
+                            if not wrong_episode:
+                                check_episode(path, shard, episode, index)
+                        except BodyxError as exc:   # said once: a copied shard is wrong in every row
+                            problems.append(str(exc))
+                            wrong_episode = True
+                        for name in IMAGE_COLUMNS:   # each cell on its own: one bad image does not hide the next
                             try:
-                                check()
+                                decode_image(name, decoded[name][i], where, source.images)
                             except BodyxError as exc:
                                 problems.append(str(exc))
                         row += 1
@@ -186,13 +189,20 @@ def _check_content(pf: pq.ParquetFile, path: Path, shard: dict[str, Any], manife
         table = pf.read(columns=["episode", "frame", "t_ns"])
     except _UNREADABLE as exc:
         return [f"{path}: unreadable ({first_line(exc)})"]
+    try:   # the reader's own null check, so the comparisons below see integers
+        for name in ("episode", "frame", "t_ns"):
+            _column_values(path, name, table.column(name).combine_chunks(), 0)
+    except BodyxError as exc:
+        return [str(exc)]
     episode = table.column("episode").to_numpy()
     frame = table.column("frame").to_numpy()
     t_ns = table.column("t_ns").to_numpy()
-    if (episode != shard["episode"]).any():
-        problems.append(
-            f"{path}: episode column holds {sorted(set(episode.tolist()))}, the manifest says {shard['episode']}"
-        )
+    wrong = np.flatnonzero(episode != shard["episode"])
+    if len(wrong):   # the reader's own line, for the first row that is wrong
+        try:
+            check_episode(path, shard, int(episode[wrong[0]]), int(frame[wrong[0]]))
+        except BodyxError as exc:
+            problems.append(str(exc))
     if rows > 1 and (np.diff(frame) <= 0).any():
         problems.append(f"{path}: rows are not in increasing frame order")
     if rows > 1 and (np.diff(t_ns) < 0).any():
