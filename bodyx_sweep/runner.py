@@ -248,7 +248,7 @@ def cluster_client(scheduler: str | None, workers: int | None) -> Iterator[Any]:
         return
     n = workers or os.cpu_count() or 1
     with dask.config.set({"distributed.worker.daemon": False, "distributed.scheduler.work-stealing": True}):
-        with _interrupts_ignored_by_children():
+        with _sigint_ignored():   # the workers started here keep ignoring it
             _start_resource_tracker_quietly()
             cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                    dashboard_address="127.0.0.1:0", host="127.0.0.1",
@@ -257,7 +257,8 @@ def cluster_client(scheduler: str | None, workers: int | None) -> Iterator[Any]:
             with Client(cluster) as client:
                 yield client
         except BaseException:
-            _stop_now(cluster)
+            with _sigint_ignored():   # a second Ctrl-C must not cut the killing short
+                _stop_now(cluster)
             raise
         cluster.close()
 
@@ -282,10 +283,10 @@ def _start_resource_tracker_quietly() -> None:
 
 
 @contextmanager
-def _interrupts_ignored_by_children() -> Iterator[None]:
-    """SIGINT ignored while the block starts processes, so they start ignoring it; the
-    driver's own handler is back when the block ends. Only the main thread may set a
-    handler: from another thread the block runs unchanged."""
+def _sigint_ignored() -> Iterator[None]:
+    """SIGINT ignored for the block (processes it starts start ignoring it, and keep
+    doing so); the driver's own handler is back when the block ends. Only the main thread
+    may set a handler: from another thread the block runs unchanged."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -328,7 +329,7 @@ def _stop_now(cluster: Any) -> None:
         handler.setLevel(logging.CRITICAL + 1)
     try:
         cluster.close(timeout=CLOSE_SECONDS)
-    except BaseException:   # a close cut short: the workers are dead already, the loop thread ends with us
+    except Exception:   # a close cut short (a timeout): the workers are dead already, the loop thread ends with us
         pass
     finally:
         for handler, level in zip(handlers, levels):

@@ -55,10 +55,15 @@ class _Waiting:
     def __init__(self, out: Path, cfg: GeneratorConfig, on_frames: Report) -> None:
         self.out, self.cfg, self.on_frames = out, cfg, on_frames
         self.seen: int | None = None   # episodes finished when the wait began, then since counted
+        self.began: float | None = None   # the wait's own clock: it may span several tries of the lock
         self.said = -NOTICE_SECONDS
 
-    def __call__(self, waited: float, holder: str) -> None:
-        if waited - self.said >= NOTICE_SECONDS or self.seen is None:
+    def __call__(self, _tried: float, holder: str) -> None:
+        """A `StoreLock` on_wait: `_tried` (this try's seconds) is ignored for the wait's own clock."""
+        now = time.monotonic()
+        self.began = now if self.began is None else self.began
+        waited = now - self.began
+        if waited - self.said >= NOTICE_SECONDS:
             self.said = waited
             tqdm.write(f"bodyx-sweep: {self.out.name} is being rendered by {holder}; waiting for it "
                        f"({episodes_rendered(self.out)}/{self.cfg.episodes} episodes, {waited:.0f} s)",
@@ -94,7 +99,6 @@ def generate_dataset(point: GeneratorPoint, seed: int, renderer: str, store: str
         raise BodyxError("this Dask worker runs as a daemon process and cannot start the generator's "
                          "render processes; start workers with DASK_DISTRIBUTED__WORKER__DAEMON=False")
     waiting = _Waiting(out, cfg, on_frames)
-    started = time.monotonic()
     while True:
         with StoreLock(Path(store), out.name, on_wait=waiting):
             if is_complete(out):   # another run finished it while this one waited
@@ -107,7 +111,7 @@ def generate_dataset(point: GeneratorPoint, seed: int, renderer: str, store: str
                 return str(out)
         # A generator outside the store's locks (bodyx-generate --out into the store) holds the
         # directory: wait for it as for a sweep, with the lock released so it is not held idle.
-        waiting(time.monotonic() - started, "a bodyx-generate run outside this sweep")
+        waiting(0.0, "a bodyx-generate run outside this sweep")
         time.sleep(POLL_SECONDS)
 
 
@@ -123,10 +127,16 @@ class TableRef:
 
 def build_table(dataset: str, settings: AblationSettings, store: str) -> TableRef:
     """The dataset's cell table under `settings` (cached in the store, shared by every
-    sweep and every failure policy and normalization of this one)."""
+    sweep and every failure policy and normalization of this one). A table still to build
+    is built under its StoreLock, so a second sweep waits and reads it; a cached one is
+    read without the lock (it was written by an atomic rename), so a read-only store
+    serves its tables. No bar of its own: the sweep counts tasks."""
     plan = plan_table(Path(dataset), Path(store), settings)
-    with StoreLock(Path(store), f"cache-{plan.table_path.name}"):   # another sweep building it finishes first
-        load_or_build_table(plan, settings, _quiet)   # no bar of its own: the sweep counts tasks
+    if plan.table_path.is_file():
+        load_or_build_table(plan, settings, _quiet)
+    else:
+        with StoreLock(Path(store), f"cache-{plan.table_path.name}"):
+            load_or_build_table(plan, settings, _quiet)
     return TableRef(str(plan.table_path), plan.key, plan.scene, dataset)
 
 

@@ -17,8 +17,9 @@ from bodyx.errors import InputError
 from bodyx_sweep.runner import plan_sweep
 from bodyx_sweep.spec import load_spec
 from bodyx_sweep.store import LOCKS, StoreLock, dataset_path, is_complete
+from generate.lifecycle import DatasetLock
 from generate.manifest import MANIFEST, PROGRESS
-from generate.run import resolve_renderer
+from generate.run import OutputError, resolve_renderer
 from tests.conftest import ROOT
 
 # One point, one seed: the two sweeps below share its one dataset and its one cell table.
@@ -93,24 +94,28 @@ def test_two_sweeps_started_together_render_the_shared_dataset_once(spec, tmp_pa
     assert not list((store / "cache").glob(".*"))
 
 
-def test_a_directory_another_run_holds_is_never_deleted(spec, tmp_path):
+@pytest.mark.parametrize("holder", ["sweep", "bodyx-generate"])
+def test_a_directory_another_run_holds_is_never_deleted(spec, tmp_path, holder):
     """The probe's race: a dataset directory in the window before the generator's first
     progress record (here: assets only) looks like a dead run's leftovers. While another
-    process holds the dataset's StoreLock, a sweep waits, saying so, and leaves it alone;
-    once the holder lets go without finishing, the sweep clears it and renders."""
+    live run holds it (a sweep: the dataset's StoreLock; a `bodyx-generate --out` into
+    the store: only the directory's own DatasetLock), a sweep waits, saying so, and leaves
+    it alone; once the holder lets go without finishing, the sweep clears it and renders."""
     store = tmp_path / "store"
     dataset = the_dataset(spec, store)
     dataset.mkdir(parents=True)
     (dataset / "robot.urdf").write_text("<robot/>")   # what a live run writes before its progress record
     lines: list[str] = []
-    with StoreLock(store, dataset.name):
+    lock = StoreLock(store, dataset.name) if holder == "sweep" else DatasetLock(dataset, OutputError)
+    named = f"pid {os.getpid()}" if holder == "sweep" else "a bodyx-generate run outside this sweep"
+    with lock:
         proc = start(spec, tmp_path / "out", store, "--serial")
         reader = threading.Thread(target=lambda: lines.extend(proc.stderr), daemon=True)
         reader.start()
         deadline = time.monotonic() + 120
         while not any(WAITING in line for line in lines) and proc.poll() is None and time.monotonic() < deadline:
             time.sleep(0.05)
-        assert any(WAITING in line and f"pid {os.getpid()}" in line for line in lines), lines
+        assert any(WAITING in line and named in line for line in lines), lines
         assert (dataset / "robot.urdf").read_text() == "<robot/>" and not (dataset / PROGRESS).exists()
     assert proc.wait(timeout=600) == 0, "".join(lines)[-3000:]
     reader.join(timeout=10)
