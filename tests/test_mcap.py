@@ -472,9 +472,7 @@ def test_ablate_format_reads_that_format_and_caches_a_table_per_format(both_form
     assert rebuilt[parquet_name].shard_formats == ["parquet"]
     assert (out / "cache" / mcap_name).stat().st_mtime_ns == mtime
     capsys.readouterr()
-    with pytest.raises(SystemExit) as exc:
-        main(["ablate", str(both_formats), "--out", str(out), "--format", "hdf5"])
-    assert exc.value.code == 2
+    assert main(["ablate", str(both_formats), "--out", str(out), "--format", "hdf5"]) == 2   # run_cli: one line, no SystemExit
     assert "invalid choice: 'hdf5'" in capsys.readouterr().err
 
 
