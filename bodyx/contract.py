@@ -88,7 +88,6 @@ def column(name: str) -> Column:
 # Every image cell of a Parquet shard (and every colour image of an MCAP shard) is a PNG:
 # a reader checks these eight bytes before it decodes, so a JPEG (or anything else OpenCV
 # would happily decode) is refused instead of scored.
-IMAGE_CODEC = "png"
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 # Mask values: 0 is the world, every other value must be a key of the manifest's robot.parts.
 WORLD_LABEL = 0

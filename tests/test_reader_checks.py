@@ -285,3 +285,12 @@ def test_a_column_of_another_type_is_refused_before_a_row_is_read(copy):
         list(Dataset.open(copy).iter_frames(["base_pose"], episodes=[EPISODE]))
     assert str(exc.value).startswith(f"{shard}: column base_pose is list<")
     assert "expected fixed_size_list<" in str(exc.value) and "[3]" in str(exc.value)
+
+
+def test_docs_state_the_contracts_png_signature_and_mask_rule():
+    from bodyx.contract import PNG_SIGNATURE, mask_labels
+
+    doc = (ROOT / "docs" / "DATASET.md").read_text(encoding="utf-8")
+    assert f"`{PNG_SIGNATURE.hex(' ').upper()}`" in doc
+    assert "`0` and the `parts` keys are the only valid labels" in doc
+    assert mask_labels({"3": {}, "1": {}}) == (0, 1, 3)
