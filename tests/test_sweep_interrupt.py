@@ -80,3 +80,25 @@ def test_ctrl_c_exits_130_without_a_traceback_and_leaves_no_process(tmp_path, mo
         time.sleep(0.1)
     assert not left, [p.cmdline() for p in left]
     assert not [p for p in started if p.is_running() and p.status() != psutil.STATUS_ZOMBIE]
+
+
+def test_a_tasks_bad_input_error_on_the_cluster_is_one_line_and_leaves_no_process(tmp_path):
+    """A task that finds its input unusable only once the data exists (here: free postures
+    visit no lattice cell often enough, known only after rendering) fails on a worker;
+    the driver says so in one line, exit 2, with no worker log or traceback, and the
+    workers are stopped. The dashboard line shows the error came from a task on the
+    cluster, not from the spec's checks before any task."""
+    spec = tmp_path / "free-postures.toml"
+    spec.write_text('preset = "tiny"\nseeds = 1\n[set]\nframes_per_episode = 40\n[evaluate]\nclassifiers = ["paper"]\n')
+    proc = subprocess.run([sys.executable, "-m", "bodyx_sweep.cli", "--quiet", str(spec), "--out", str(tmp_path / "out"),
+                           "--datasets", str(tmp_path / "store"), "--workers", "1"], cwd=ROOT, capture_output=True,
+                          text=True, start_new_session=True, timeout=600)
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2, proc.stderr[-3000:]
+    assert "Dask dashboard" in proc.stderr and "Traceback" not in proc.stderr, proc.stderr[-3000:]
+    assert lines[-1].startswith("bodyx-sweep: error: ") and "min_visits" in lines[-1], lines
+    assert [line for line in lines if not line.startswith("bodyx-sweep: ")] == [], lines
+    deadline = time.monotonic() + 30
+    while (left := in_session(proc.pid)) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not left, [p.cmdline() for p in left]
