@@ -90,12 +90,18 @@ def test_a_tasks_bad_input_error_on_the_cluster_is_one_line_and_leaves_no_proces
     cluster, not from the spec's checks before any task."""
     spec = tmp_path / "free-postures.toml"
     spec.write_text('preset = "tiny"\nseeds = 1\n[set]\nframes_per_episode = 40\n[evaluate]\nclassifiers = ["paper"]\n')
-    proc = subprocess.run([sys.executable, "-m", "bodyx_sweep.cli", "--quiet", str(spec), "--out", str(tmp_path / "out"),
-                           "--datasets", str(tmp_path / "store"), "--workers", "1"], cwd=ROOT, capture_output=True,
-                          text=True, start_new_session=True, timeout=600)
-    lines = proc.stderr.strip().splitlines()
-    assert proc.returncode == 2, proc.stderr[-3000:]
-    assert "Dask dashboard" in proc.stderr and "Traceback" not in proc.stderr, proc.stderr[-3000:]
+    proc = subprocess.Popen([sys.executable, "-m", "bodyx_sweep.cli", "--quiet", str(spec), "--out",
+                             str(tmp_path / "out"), "--datasets", str(tmp_path / "store"), "--workers", "1"],
+                            cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    try:
+        _, err = proc.communicate(timeout=600)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    lines = err.strip().splitlines()
+    assert proc.returncode == 2, err[-3000:]
+    assert "Dask dashboard" in err and "Traceback" not in err, err[-3000:]
     assert lines[-1].startswith("bodyx-sweep: error: ") and "min_visits" in lines[-1], lines
     assert [line for line in lines if not line.startswith("bodyx-sweep: ")] == [], lines
     deadline = time.monotonic() + 30
