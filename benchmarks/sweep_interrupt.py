@@ -29,17 +29,7 @@ from _record import ROOT, default_out, write_record
 from bodyx_sweep.store import episodes_rendered
 from generate.manifest import PROGRESS
 
-SPEC = """
-preset = "tiny"
-seeds = 1
-[set]
-"robot.postures" = "lattice"
-"robot.lattice" = [4, 3]
-frames_per_episode = 40
-[evaluate]
-classifiers = ["paper"]
-grid_bins = [[4, 3]]
-"""
+SPEC = (ROOT / "tests/data/tiny-lattice-sweep.toml").read_text()
 MOMENTS = {
     "pool": lambda store: any(store.glob(f"*/{PROGRESS}")),
     "mid": lambda store: any(episodes_rendered(d) >= 1 for d in store.glob("tiny-*")),

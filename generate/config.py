@@ -144,10 +144,7 @@ def _check_tables(data: dict[str, Any], path: str, prefix: str = "") -> None:
                 continue
             info = leaf(key)
             if info is None:
-                try:
-                    check_key(key)
-                except ConfigError as exc:
-                    raise ConfigError(f"config file '{path}': {exc}") from None
+                _check_key_in(path, key)
             raise ConfigError(f"config file '{path}': config key '{key}': expected {type_name(info)}, got a table")
 
 
@@ -171,11 +168,16 @@ def load_toml(path: Path) -> dict[str, Any]:
     _check_tables(data, str(path))
     flat = flatten(data)
     for key in flat:
-        try:
-            check_key(key)
-        except ConfigError as exc:
-            raise ConfigError(f"config file '{path}': {exc}") from None
+        _check_key_in(str(path), key)
     return flat
+
+
+def _check_key_in(path: str, key: str) -> None:
+    """`check_key`, its error naming the config file the key came from."""
+    try:
+        check_key(key)
+    except ConfigError as exc:
+        raise ConfigError(f"config file '{path}': {exc}") from None
 
 
 def build_config(

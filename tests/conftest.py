@@ -36,6 +36,18 @@ def copy(tiny_dataset, tmp_path) -> Path:
     return Path(shutil.copytree(tiny_dataset, tmp_path / "copy"))
 
 
+@pytest.fixture
+def two_links(tiny_dataset, tmp_path) -> list[Path]:
+    """Two names (symlinks) for the tiny dataset: the evaluator's pool runs one worker per
+    dataset, so two of them start a pool of two without rendering a second dataset."""
+    links = []
+    for name in ("a", "b"):
+        link = tmp_path / name
+        link.symlink_to(tiny_dataset, target_is_directory=True)
+        links.append(link)
+    return links
+
+
 def edit_manifest(root: Path, change) -> None:
     path = root / "manifest.json"
     manifest = json.loads(path.read_text())

@@ -162,23 +162,12 @@ def _shards(root: Path) -> dict[str, bytes]:
     return {str(f.relative_to(root)): f.read_bytes() for f in sorted((root / "frames").iterdir())}
 
 
-@pytest.fixture
-def two_datasets(tiny_dataset, tmp_path) -> list[Path]:
-    """Two names for the tiny dataset: the evaluator's pool runs one worker per dataset."""
-    links = []
-    for name in ("a", "b"):
-        link = tmp_path / name
-        link.symlink_to(tiny_dataset, target_is_directory=True)
-        links.append(link)
-    return links
-
-
-def test_a_kill_in_the_evaluators_pool_start_up_leaves_no_process(two_datasets, tmp_path):
+def test_a_kill_in_the_evaluators_pool_start_up_leaves_no_process(two_links, tmp_path):
     """The evaluator's pool forks, so its start-up window is the moment between fork and
     the initializer: kills at seeded random moments 0-0.5 s after the first worker."""
     rng = random.Random(7)
     for i in range(3):
-        cmd = [sys.executable, "-m", "bodyx_eval.cli", "ablate", *map(str, two_datasets),
+        cmd = [sys.executable, "-m", "bodyx_eval.cli", "ablate", *map(str, two_links),
                "--out", str(tmp_path / f"report{i}"), "--quantizer", '{"name": "grid", "bins": [4, 3]}',
                "--workers", "2", "--figures", "none", "--rebuild"]
         proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,

@@ -49,18 +49,8 @@ def wait_workers(proc: subprocess.Popen, n: int = 2) -> list[psutil.Process]:
     pytest.fail("ablate did not start its workers in time")
 
 
-@pytest.fixture
-def datasets(tiny_dataset, tmp_path) -> list[Path]:
-    links = []
-    for name in ("a", "b"):
-        link = tmp_path / name
-        link.symlink_to(tiny_dataset, target_is_directory=True)
-        links.append(link)
-    return links
-
-
-def test_ctrl_c_stops_ablate_with_130_and_no_traceback(datasets, tmp_path):
-    proc = start(datasets, tmp_path / "r")
+def test_ctrl_c_stops_ablate_with_130_and_no_traceback(two_links, tmp_path):
+    proc = start(two_links, tmp_path / "r")
     workers = wait_workers(proc)
     os.killpg(proc.pid, signal.SIGINT)   # as a terminal's Ctrl-C: the whole process group
     started = time.time()
@@ -71,8 +61,8 @@ def test_ctrl_c_stops_ablate_with_130_and_no_traceback(datasets, tmp_path):
     assert not [p for p in alive if p.status() != psutil.STATUS_ZOMBIE]
 
 
-def test_a_killed_ablate_leaves_no_worker(datasets, tmp_path):
-    proc = start(datasets, tmp_path / "r")
+def test_a_killed_ablate_leaves_no_worker(two_links, tmp_path):
+    proc = start(two_links, tmp_path / "r")
     workers = wait_workers(proc)
     os.kill(proc.pid, signal.SIGKILL)    # the parent alone
     proc.wait()                          # not communicate(): an orphan would hold the pipes open

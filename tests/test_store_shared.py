@@ -23,18 +23,9 @@ from generate.run import OutputError, resolve_renderer
 from tests.conftest import ROOT
 
 # One point, one seed: the two sweeps below share its one dataset and its one cell table.
-SPEC = """
-preset = "tiny"
-seeds = 1
-[set]
-"robot.postures" = "lattice"
-"robot.lattice" = [4, 3]
-frames_per_episode = 40
-[evaluate]
-classifiers = ["paper", "chance"]
-subsets = [["disparity"], ["luminance"]]
+# ([evaluate] is the file's last table: the two lines below extend it)
+SPEC = (ROOT / "tests/data/tiny-lattice-sweep.toml").read_text() + """subsets = [["disparity"], ["luminance"]]
 failure_policy = ["zero"]
-grid_bins = [[4, 3]]
 """
 WAITING = "is being rendered by"   # the line a sweep prints while another run holds its dataset
 

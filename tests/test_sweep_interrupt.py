@@ -18,17 +18,7 @@ from bodyx_sweep.store import episodes_rendered
 from generate.manifest import PROGRESS
 from tests.conftest import ROOT
 
-SPEC = """
-preset = "tiny"
-seeds = 1
-[set]
-"robot.postures" = "lattice"
-"robot.lattice" = [4, 3]
-frames_per_episode = 40
-[evaluate]
-classifiers = ["paper"]
-grid_bins = [[4, 3]]
-"""
+SPEC = (ROOT / "tests/data/tiny-lattice-sweep.toml").read_text()
 
 
 def rendering(store: Path) -> bool:
