@@ -20,6 +20,7 @@ import os
 import sys
 from collections.abc import Callable
 from pathlib import Path
+from typing import NoReturn
 
 from bodyx.errors import InputError
 
@@ -39,7 +40,7 @@ def run_cli(prog: str | Callable[[], str], body: Callable[[], int | None], *,
     try:
         return int(body() or 0)
     except InputError as exc:
-        _say(prog, f"error: {exc}")
+        _say(exc.prog if isinstance(exc, UsageError) else prog, f"error: {exc}")
         return 2
     except KeyboardInterrupt:
         _say(prog, interrupted)
@@ -48,6 +49,25 @@ def run_cli(prog: str | Callable[[], str], body: Callable[[], int | None], *,
         detail = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         _say(prog, f"error: {machine_error(detail)}")
         return 1
+
+
+class UsageError(InputError):
+    """An argument argparse refused, with the (sub-)parser that refused it, so the one
+    error line names the sub-command even though parsing never finished."""
+
+    def __init__(self, prog: str, message: str) -> None:
+        super().__init__(message)
+        self.prog = prog
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """argparse's parser, but a refused argument raises `UsageError` instead of printing
+    the usage block and exiting: bad input is one line through `run_cli`, like every other
+    (`--help` still shows the usage). Sub-parsers are made with the parent's class, so
+    every sub-command behaves the same."""
+
+    def error(self, message: str) -> NoReturn:
+        raise UsageError(self.prog, message)
 
 
 def safe_streams() -> None:

@@ -12,28 +12,9 @@ import argparse
 import importlib
 import sys
 
-from bodyx.cli import run_cli
-from bodyx.errors import InputError
+from bodyx.cli import OneLineParser, run_cli
 
 COMMANDS = ("verify", "ablate", "dense", "view")
-
-
-class UsageError(InputError):
-    """An argument argparse refused, with the (sub-)parser that refused it, so the one
-    error line names the sub-command even though parsing never finished."""
-
-    def __init__(self, prog: str, message: str) -> None:
-        super().__init__(message)
-        self.prog = prog
-
-
-class OneLineParser(argparse.ArgumentParser):
-    """argparse's parser, but a refused argument raises `UsageError` instead of printing
-    the usage block and exiting: bad input is one line (`--help` still shows the usage).
-    Sub-parsers are made with the parent's class, so every sub-command behaves the same."""
-
-    def error(self, message: str) -> None:  # type: ignore[override]
-        raise UsageError(self.prog, message)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -48,11 +29,7 @@ def main(argv: list[str] | None = None) -> int:
     prog = ["bodyx-eval"]   # the sub-command joins it once parsed
 
     def body() -> int:
-        try:
-            args = build_parser().parse_args(argv)   # the help lists the plugins: a broken one is an error here
-        except UsageError as exc:
-            prog[0] = exc.prog
-            raise
+        args = build_parser().parse_args(argv)   # the help lists the plugins: a broken one is an error here
         prog[0] = f"bodyx-eval {args.command}"
         return int(args.func(args) or 0)
 

@@ -17,7 +17,7 @@ import socket
 import sys
 from pathlib import Path
 
-from bodyx.cli import int_in, path_arg, run_cli
+from bodyx.cli import OneLineParser, int_in, path_arg, run_cli
 from bodyx_eval.errors import BodyxError
 from bodyx_sweep.report import read_rows, write_report
 from bodyx_sweep.runner import cluster_client, exit_interrupted, plan_sweep, run_dask, run_serial
@@ -81,7 +81,7 @@ def check_directory(flag: str, path: Path, writable: bool = True) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="bodyx-sweep", description=__doc__.splitlines()[0],
+    p = OneLineParser(prog="bodyx-sweep", description=__doc__.splitlines()[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter,
                                 epilog="\n".join(__doc__.splitlines()[2:]))
     p.add_argument("spec", type=path_arg, help="sweep spec (TOML), e.g. sweeps/gaze-jitter.toml")
@@ -146,8 +146,7 @@ def run(args: argparse.Namespace) -> int:
 def main(argv: list[str] | None = None) -> int:
     """Exit 0 done, 1 the machine failed (a disk, an unreachable scheduler), 2 bad input,
     130 Ctrl-C: each one line on stderr (`bodyx.cli.run_cli`)."""
-    args = build_parser().parse_args(argv)
-    code = run_cli("bodyx-sweep", lambda: run(args),
+    code = run_cli("bodyx-sweep", lambda: run(build_parser().parse_args(argv)),
                    interrupted="interrupted; run the same command again to finish (finished tasks are kept)")
     if code == 130 and argv is None:   # the program's own Ctrl-C, not a caller's: exit now (runner.exit_interrupted)
         exit_interrupted(code)

@@ -31,7 +31,7 @@ import pandas as pd
 from matplotlib.figure import Figure
 from tqdm import tqdm
 
-from bodyx.cli import path_arg, run_cli
+from bodyx.cli import OneLineParser, path_arg, run_cli
 from bodyx_eval.cells import CellTable
 from bodyx_eval.errors import BodyxError
 from bodyx_eval.groundtruth import pure_cells
@@ -206,7 +206,7 @@ def read_per_seed(path: Path) -> pd.DataFrame:
 def main(argv: list[str] | None = None) -> int:
     """Exit 0, 1 (the machine failed a read or write), 2 (bad input) or 130, each one line
     on stderr (`bodyx.cli.run_cli`)."""
-    p = argparse.ArgumentParser(prog="python -m bodyx_sweep.variance_split", description=__doc__.splitlines()[0])
+    p = OneLineParser(prog="python -m bodyx_sweep.variance_split", description=__doc__.splitlines()[0])
     p.add_argument("spec", type=path_arg, help="the sweep's spec, e.g. sweeps/coarse-block.toml")
     p.add_argument("--out", required=True, type=path_arg, help="the sweep's report directory")
     p.add_argument("--datasets", type=path_arg, default=DEFAULT_STORE,
@@ -217,9 +217,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--report-only", action="store_true",
                    help="read no table: write the .md and figure again from --out's per-seed "
                         "variance-split-ATTRIBUTE.csv (as bodyx-sweep --report-only does from sweep.csv)")
-    args = p.parse_args(argv)
 
     def body() -> int:
+        args = p.parse_args(argv)
         spec = load_spec(args.spec)
         if args.report_only:
             seeds = read_per_seed(args.out / f"variance-split-{args.attribute}.csv")

@@ -12,23 +12,14 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
-from typing import NoReturn
 
 from annotated_types import Ge, Le
 
-from bodyx.cli import int_in, path_arg, run_cli, seed_arg
+from bodyx.cli import OneLineParser, int_in, path_arg, run_cli, seed_arg
 from generate.config import PRESETS, RENDERERS, ConfigError, GeneratorConfig, build_config, load_toml
 
 PROG = "bodyx-generate"
 WORKERS_MAX = 256
-
-
-class _Parser(argparse.ArgumentParser):
-    """argparse, but a usage error is a ConfigError: one line and exit 2 through
-    `run_cli`, like every other bad input, instead of the usage block and a bare exit."""
-
-    def error(self, message: str) -> NoReturn:
-        raise ConfigError(message)
 
 
 def _bounded(key: str, what: str):
@@ -42,7 +33,7 @@ def _bounded(key: str, what: str):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = _Parser(prog=PROG, description=__doc__.splitlines()[0],
+    ap = OneLineParser(prog=PROG, description=__doc__.splitlines()[0],
                  epilog="Order (later wins): --preset < --config FILE < the flags above < --set KEY=VALUE.")
     ap.add_argument("--preset", default="paper", help=f"one of: {', '.join(PRESETS)} (default: paper)")
     ap.add_argument("--out", required=True, type=path_arg, help="dataset directory to write")

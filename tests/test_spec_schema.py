@@ -259,10 +259,9 @@ def test_an_unreachable_scheduler_is_one_line_exit_1_within_seconds(tmp_path, ca
 ])
 def test_bad_arguments_are_usage_errors_before_anything(tmp_path, capsys, argv, words):
     (tmp_path / "ok.toml").write_text('preset = "tiny"\n')
-    with pytest.raises(SystemExit) as exit_:
-        sweep_main([str(tmp_path / "ok.toml"), "--out", str(tmp_path / "out"), *argv])
+    rc = sweep_main([str(tmp_path / "ok.toml"), "--out", str(tmp_path / "out"), *argv])
     err = capsys.readouterr().err
-    assert exit_.value.code == 2 and words in err.splitlines()[-1] and "Traceback" not in err
+    assert rc == 2 and err.count("\n") == 1 and words in err and "Traceback" not in err
     assert not (tmp_path / "out").exists()
 
 
@@ -297,9 +296,9 @@ def test_variance_split_refuses_a_bad_spec_in_one_line(tmp_path, capsys):
     assert split_main([str(tmp_path / "bad.toml"), "--out", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and err.startswith("variance_split: error: ") and "axes.x" in err
-    with pytest.raises(SystemExit) as exit_:
-        split_main(["", "--out", str(tmp_path / "out")])
-    assert exit_.value.code == 2
+    assert split_main(["", "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "spec" in err and "empty" in err
 
 
 # ------------------------------------------------------------------ fuzz
