@@ -9,6 +9,10 @@
 - `ignore_interrupts`: the terminal sends Ctrl-C to the whole process group; workers
   ignore it, so the parent alone decides (it stops the pool and exits 130) and no worker
   prints a KeyboardInterrupt traceback.
+- `children_ignore_interrupts`: a spawned worker runs its imports for seconds before its
+  initializer can call `ignore_interrupts`; processes started inside this block begin
+  with Ctrl-C already ignored (an ignored signal stays ignored across exec, and Python
+  then installs no KeyboardInterrupt handler), so no Ctrl-C reaches one mid-import.
 """
 from __future__ import annotations
 
@@ -16,6 +20,9 @@ import ctypes
 import os
 import signal
 import sys
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
 
 PR_SET_PDEATHSIG = 1   # <linux/prctl.h>
 
@@ -49,3 +56,22 @@ def die_with_parent(parent_pid: int) -> None:
 def ignore_interrupts() -> None:
     """Leave Ctrl-C (sent to the whole process group) to the parent, which stops the pool."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+@contextmanager
+def children_ignore_interrupts() -> Iterator[None]:
+    """Start processes inside this block with SIGINT ignored from their first instruction.
+
+    This process ignores SIGINT too while the block runs: only the few milliseconds of
+    fork and exec, since a pool starts its workers as work is submitted. Off the main
+    thread (a generator run inside a Dask worker) signals cannot be changed and the
+    block does nothing; there the cluster's workers already ignore Ctrl-C.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)

@@ -21,7 +21,7 @@ from tqdm import tqdm
 from bodyx.contract import shard_path
 from bodyx.errors import InputError
 from bodyx.files import sha256_file
-from bodyx.lifecycle import die_with_parent, ignore_interrupts
+from bodyx.lifecycle import children_ignore_interrupts, die_with_parent, ignore_interrupts
 from generate import seeds
 from generate.assets import write_assets
 from generate.config import ConfigError, GeneratorConfig
@@ -223,7 +223,8 @@ def _render(cfg: GeneratorConfig, out: Path, record: dict | None, workers: int, 
             pool = ProcessPoolExecutor(max_workers=max(1, min(workers, len(todo))), mp_context=ctx,
                                        initializer=_worker_init, initargs=(queue, os.getpid()))
             try:
-                futures = {pool.submit(_run_episode, cfg, out, e, renderer, head) for e in todo}
+                with children_ignore_interrupts():   # the pool spawns its workers as episodes are submitted
+                    futures = {pool.submit(_run_episode, cfg, out, e, renderer, head) for e in todo}
                 while futures:
                     done, futures = wait(futures, timeout=0.2, return_when=FIRST_COMPLETED)
                     count(queue)

@@ -228,3 +228,24 @@ sys.exit(main(["--quiet", "--preset", "tiny", "--out", {str(out)!r}]))
     assert str(out) in lines[0] and "does not support file locks" in lines[0], lines[0]
     assert os.strerror(errno.ENOLCK) in lines[0]
     assert not (out / "frames").exists() and not (out / ".lock").exists()
+
+
+def test_workers_spawned_inside_the_block_start_with_ctrl_c_ignored():
+    """A spawned worker imports for seconds before its initializer runs: started inside
+    `children_ignore_interrupts` it ignores SIGINT from its first instruction; outside,
+    Python's KeyboardInterrupt handler is in place (the difference the block makes)."""
+    import multiprocessing
+    import signal
+    from concurrent.futures import ProcessPoolExecutor
+
+    from bodyx.lifecycle import children_ignore_interrupts
+
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(1, mp_context=ctx) as pool:
+        with children_ignore_interrupts():
+            inside = pool.submit(signal.getsignal, signal.SIGINT).result(timeout=120)
+    with ProcessPoolExecutor(1, mp_context=ctx) as pool:
+        outside = pool.submit(signal.getsignal, signal.SIGINT).result(timeout=120)
+    assert inside == signal.SIG_IGN
+    assert outside is signal.default_int_handler
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler   # the parent's is restored
