@@ -72,6 +72,9 @@ def one_round(mode: str, moment: str, workers: int, root: Path) -> dict:
             "code": proc.returncode, "tracebacks": err.count("Traceback"), "left": session_alive(proc.pid)}
 
 
+TARGET_S = 2.0   # the budget a Ctrl-C has to exit in: exit_max_over_target above 1 is slower than it
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rounds", type=int, default=3)
@@ -90,6 +93,7 @@ def main() -> None:
             exits = [r["exit_s"] for r in rounds]
             results[f"{mode}-{moment}"] = {
                 "exit_s_median": statistics.median(exits), "exit_s_max": max(exits),
+                "exit_max_over_target": max(exits) / TARGET_S,
                 "all_gone_s_max": max(r["all_gone_s"] for r in rounds),
                 "codes": sorted({r["code"] for r in rounds}),
                 "rounds_with_traceback": sum(r["tracebacks"] > 0 for r in rounds),

@@ -48,7 +48,7 @@ def read_manifest(root: Path) -> dict[str, Any]:
 def manifest_problems(manifest: dict[str, Any], path: Path, keys: Sequence[str] = READER_KEYS) -> list[str]:
     """Everything wrong with the manifest at `path` (empty = usable), one line each: the
     top-level `keys` present, a schema version this reader knows, and the typed schema
-    (bodyx_eval.manifest: every field's type, every path inside the dataset)."""
+    (bodyx.schema.manifest: every field's type, every path inside the dataset)."""
     problems: list[str] = []
     missing = [k for k in keys if k not in manifest]
     if missing:

@@ -1,4 +1,5 @@
-"""The README's reference-report tables, generated from the committed report.
+"""The README's generated blocks: the reference-report tables, from the committed report,
+and the reliability benchmarks' summary, from their records under reports/bench/.
 
     python scripts/readme_tables.py            # rewrite the generated blocks of README.md
     python scripts/readme_tables.py --check    # exit 1 when README.md is out of step
@@ -11,6 +12,7 @@ those tables cannot drift from the report it cites. tests/test_readme_tables.py 
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import re
 import sys
@@ -89,7 +91,28 @@ def verdict_table(result: AblationResult) -> str:
     return "\n".join(lines)
 
 
-BLOCKS = {"reference-sets": sets_table, "reference-verdicts": verdict_table}
+def reliability_benchmarks(_: AblationResult | None = None) -> str:
+    """The kill-and-resume and Ctrl-C benchmarks' records (reports/bench/), in two lines."""
+    bench = ROOT / "reports" / "bench"
+    kills = json.loads((bench / "kill_resume.json").read_text())
+    stop = json.loads((bench / "sweep_interrupt.json").read_text())
+    worst = max(r["exit_s_max"] for r in stop["results"].values())
+    rounds = sum(len(r["rounds"]) for r in stop["results"].values())
+    bad = sum(r["rounds_with_traceback"] + r["rounds_with_process_left"] for r in stop["results"].values())
+    return "\n".join([
+        f"- `benchmarks/kill_resume.py --kills {kills['kills']}`: {kills['passed']}/{kills['kills']} resumed to "
+        f"the uninterrupted run's bytes and passed `verify`; {kills['start_up_kills']} kills timed into the pool's "
+        f"start-up ({kills['start_up_kills_before_first_shard']} of them before the first shard file); "
+        f"{kills['left_alive']} processes left alive in all (`reports/bench/kill_resume.json`).",
+        f"- `benchmarks/sweep_interrupt.py`: Ctrl-C of a sweep ({', '.join(stop['results'])}), {rounds} rounds: "
+        f"every one exit {'/'.join(map(str, sorted({c for r in stop['results'].values() for c in r['codes']})))}, "
+        f"slowest exit {worst:.2f} s ({worst / 2.0:.2f} of the 2 s budget), {bad} rounds with a traceback or a "
+        f"process left (`reports/bench/sweep_interrupt.json`).",
+    ])
+
+
+BLOCKS = {"reference-sets": sets_table, "reference-verdicts": verdict_table,
+          "reliability-benchmarks": reliability_benchmarks}
 
 
 def render(text: str, result: AblationResult) -> str:
