@@ -7,7 +7,7 @@ sensible range, so a wrong one is one line naming the field and what was expecte
 (`cameras.K[0][0]`, `shards[3].path`) before any shard is opened:
 
 - numbers are finite and bounded: the camera mirrors the generator's own validation
-  (generate/config.py `validate`: baseline 0.005..1 m, 0 < near < far <= 65 m, fov
+  (bodyx.schema.config: baseline 0.005..1 m, 0 < near < far <= 65 m, fov
   5..150 degrees), K is a pinhole intrinsic matrix, byte counts fit a JSON number;
 - `schema_version` is "MAJOR.MINOR" in ASCII digits (`"².0"` is text, not a version);
 - a shard's `path` is exactly `bodyx.contract.shard_path(format, episode)`: one rule that
@@ -40,7 +40,7 @@ from bodyx.schema import FiniteFloat, StrictModel, expected, field_name, show
 SCHEMA_VERSION_PATTERN = r"^[0-9]+\.[0-9]+$"      # ASCII digits: str.isdigit() also takes "²"
 FORMAT_PATTERN = r"^[a-z0-9][a-z0-9_-]{0,31}$"   # a format names a directory and a file suffix
 SHA256_PATTERN = r"^[0-9a-f]{64}$"
-MAX_EPISODES = 100_000              # generate/config.py validate: episodes in 1..100000
+MAX_EPISODES = 100_000              # bodyx.schema.config: episodes in 1..100000
 MAX_FRAMES_PER_EPISODE = 1_000_000  # and frames_per_episode in 1..1000000
 MAX_BYTES = 2**53                   # the largest integer every JSON reader holds exactly
 MAX_FOCAL_PX = 1e6
