@@ -13,7 +13,7 @@ REFERENCE_SEEDS ?= 0 1 2 3 4 5 6 7 8 9
 CONTROL_SEEDS ?= 0 1 2
 REFERENCE_OUT ?= reports/paper
 
-.PHONY: demo reference sweeps test test-slow setup sysdeps bench clean
+.PHONY: demo reference sweeps test test-slow test-fuzz setup sysdeps bench clean
 
 setup: $(VENV)/.installed sysdeps
 
@@ -72,6 +72,12 @@ test: setup
 
 test-slow: setup
 	$(PY) -m pytest -q -m slow
+
+# The hypothesis fuzz of every input kind (argv, config, spec, manifest, resume record) with
+# more examples than the fast suite draws (BODYX_FUZZ_EXAMPLES there: 25 by default).
+FUZZ_EXAMPLES ?= 100
+test-fuzz: setup
+	BODYX_FUZZ_EXAMPLES=$(FUZZ_EXAMPLES) $(PY) -m pytest -q -m "not slow" -k fuzz
 
 bench: setup
 	$(PY) benchmarks/generate_overhead.py
