@@ -11,8 +11,8 @@
   prints a KeyboardInterrupt traceback.
 - `children_ignore_interrupts`: a spawned worker runs its imports for seconds before its
   initializer can call `ignore_interrupts`; processes started inside this block begin
-  with Ctrl-C already ignored (an ignored signal stays ignored across exec, and Python
-  then installs no KeyboardInterrupt handler), so no Ctrl-C reaches one mid-import.
+  with SIGINT blocked (a signal mask survives fork and exec), so no Ctrl-C reaches one
+  mid-import, while the parent's own Ctrl-C is only held back until the block ends.
 """
 from __future__ import annotations
 
@@ -20,7 +20,6 @@ import ctypes
 import os
 import signal
 import sys
-import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 
@@ -60,18 +59,21 @@ def ignore_interrupts() -> None:
 
 @contextmanager
 def children_ignore_interrupts() -> Iterator[None]:
-    """Start processes inside this block with SIGINT ignored from their first instruction.
+    """Start processes inside this block with SIGINT blocked from their first instruction.
 
-    This process ignores SIGINT too while the block runs: only the few milliseconds of
-    fork and exec, since a pool starts its workers as work is submitted. Off the main
-    thread (a generator run inside a Dask worker) signals cannot be changed and the
-    block does nothing; there the cluster's workers already ignore Ctrl-C.
+    The block blocks SIGINT in this thread; a process forked (and exec'd) here inherits
+    the blocked mask, so a Ctrl-C never reaches a worker that is still importing, before
+    its initializer has run `ignore_interrupts`. This process loses nothing: a Ctrl-C
+    that arrives while the block runs (the few milliseconds of fork and exec, since a
+    pool starts its workers as work is submitted) stays pending and is delivered, as
+    KeyboardInterrupt, when the block ends. Where signal masks do not exist the block
+    does nothing.
     """
-    if threading.current_thread() is not threading.main_thread():
+    if not hasattr(signal, "pthread_sigmask"):
         yield
         return
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, previous)
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)

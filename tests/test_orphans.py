@@ -230,10 +230,17 @@ sys.exit(main(["--quiet", "--preset", "tiny", "--out", {str(out)!r}]))
     assert not (out / "frames").exists() and not (out / ".lock").exists()
 
 
-def test_workers_spawned_inside_the_block_start_with_ctrl_c_ignored():
+def _sigint_blocked() -> bool:
+    import signal
+
+    return signal.SIGINT in signal.pthread_sigmask(signal.SIG_BLOCK, [])
+
+
+def test_workers_spawned_inside_the_block_start_with_ctrl_c_blocked_and_the_parent_loses_none():
     """A spawned worker imports for seconds before its initializer runs: started inside
-    `children_ignore_interrupts` it ignores SIGINT from its first instruction; outside,
-    Python's KeyboardInterrupt handler is in place (the difference the block makes)."""
+    `children_ignore_interrupts` it has SIGINT blocked from its first instruction; outside
+    it has not (the difference the block makes). A SIGINT sent to the parent inside the
+    block is not lost: it arrives as KeyboardInterrupt when the block ends."""
     import multiprocessing
     import signal
     from concurrent.futures import ProcessPoolExecutor
@@ -243,9 +250,14 @@ def test_workers_spawned_inside_the_block_start_with_ctrl_c_ignored():
     ctx = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(1, mp_context=ctx) as pool:
         with children_ignore_interrupts():
-            inside = pool.submit(signal.getsignal, signal.SIGINT).result(timeout=120)
+            inside = pool.submit(_sigint_blocked)
+        inside = inside.result(timeout=120)
     with ProcessPoolExecutor(1, mp_context=ctx) as pool:
-        outside = pool.submit(signal.getsignal, signal.SIGINT).result(timeout=120)
-    assert inside == signal.SIG_IGN
-    assert outside is signal.default_int_handler
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler   # the parent's is restored
+        outside = pool.submit(_sigint_blocked).result(timeout=120)
+    assert inside and not outside
+    reached = []
+    with pytest.raises(KeyboardInterrupt):
+        with children_ignore_interrupts():
+            os.kill(os.getpid(), signal.SIGINT)
+            reached.append("the block ran on")   # held back: nothing is raised inside the block
+    assert reached and not _sigint_blocked()
