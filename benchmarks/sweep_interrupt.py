@@ -52,7 +52,8 @@ def one_round(mode: str, moment: str, workers: int, root: Path) -> dict:
     where = ["--serial"] if mode == "serial" else ["--workers", str(workers)]
     proc = subprocess.Popen([sys.executable, "-m", "bodyx_sweep.cli", str(spec), "--out", str(root / "out"),
                              "--datasets", str(store), *where], cwd=ROOT, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+                            stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))  # as a terminal's job
     deadline = time.monotonic() + 300
     while not MOMENTS[moment](store) and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.02)

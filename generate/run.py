@@ -105,6 +105,14 @@ def resolve_renderer(requested: str) -> str:
     return "tiny"
 
 
+def _check_same_config(out: Path, record: dict | None, cfg: GeneratorConfig) -> None:
+    """Refuse to resume a record made with another config (its shards would be another
+    dataset's)."""
+    if record and record.get("config_sha256") != config_hash(cfg):
+        raise OutputError(f"--out '{out}' was generated with a different config; "
+                          "use the same preset/options to resume, or choose another --out")
+
+
 def _kept_shards(out: Path, record: dict | None, cfg: GeneratorConfig) -> dict[int, dict]:
     """Episodes from an earlier run whose every shard (one per configured format) is
     present under the contract's name with a matching checksum. Paths are rebuilt from
@@ -112,9 +120,6 @@ def _kept_shards(out: Path, record: dict | None, cfg: GeneratorConfig) -> dict[i
     symlink is redone: a kept shard is a file of this dataset."""
     if not record:
         return {}
-    if record.get("config_sha256") != config_hash(cfg):
-        raise OutputError(f"--out '{out}' was generated with a different config; "
-                          "use the same preset/options to resume, or choose another --out")
     if "episodes" in record:   # a resume record (schema-checked: bodyx.schema.manifest.Progress)
         episodes = {int(k): dict(v) for k, v in record["episodes"].items()}
     else:                      # a finished manifest
@@ -172,6 +177,7 @@ def generate(cfg: GeneratorConfig, out: Path, workers: int = 1, resume: bool = F
     display (a sweep's bar fed from many datasets)."""
     t0 = time.perf_counter()
     record = check_output(out, resume)
+    _check_same_config(out, record, cfg)   # before the lock: a refused run writes nothing, not even .lock
     with DatasetLock(out, OutputError):
         head, episodes = _render(cfg, out, record, workers, progress, on_frames)
         manifest = _manifest(head, episodes, time.perf_counter() - t0)

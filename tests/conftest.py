@@ -4,6 +4,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -11,6 +12,13 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+
+
+def interruptible() -> None:
+    """In the child, before exec: Ctrl-C back to its default. A shell starts background jobs
+    with SIGINT ignored, and Python keeps an ignored SIGINT ignored: run that way (`cmd &`,
+    nohup) the run under test would never see the Ctrl-C this test sends."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def run_generate(*args: str, check: bool = True, **kw) -> subprocess.CompletedProcess:

@@ -170,9 +170,11 @@ def test_existing_dataset_needs_resume(tiny_dataset, tmp_path):
     before = shard_hashes(tiny_dataset)
     line = _fails(["--preset", "tiny", "--out", str(tiny_dataset)], tmp_path)
     assert "--resume" in line
+    listing = sorted(os.listdir(tiny_dataset))
     line = _fails(["--preset", "tiny", "--seed", "5", "--out", str(tiny_dataset), "--resume"], tmp_path)
     assert "different config" in line
     assert shard_hashes(tiny_dataset) == before
+    assert sorted(os.listdir(tiny_dataset)) == listing   # refused before the lock: not even a .lock is left
 
 
 def test_unwritable_output(tmp_path):

@@ -15,18 +15,11 @@ from pathlib import Path
 import psutil
 import pytest
 
-from conftest import ROOT, run_generate
+from conftest import ROOT, interruptible, run_generate
 
 # Long enough that a run which ignored the signal could not finish before the checks'
 # deadlines (tiny frames render at roughly 100-200 per second here).
 LONG = ("--preset", "tiny", "--seed", "0", "--set", "frames_per_episode=3000", "--workers", "2")
-
-
-def interruptible() -> None:
-    """In the child, before exec: Ctrl-C back to its default. A shell starts background jobs
-    with SIGINT ignored, and Python keeps an ignored SIGINT ignored: run that way (`cmd &`,
-    nohup) the run under test would never see the Ctrl-C this test sends."""
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def start(out: Path, *extra: str) -> subprocess.Popen:

@@ -243,6 +243,7 @@ def test_workers_spawned_inside_the_block_start_with_ctrl_c_blocked_and_the_pare
     block is not lost: it arrives as KeyboardInterrupt when the block ends."""
     import multiprocessing
     import signal
+    import threading
     from concurrent.futures import ProcessPoolExecutor
 
     from bodyx.lifecycle import children_ignore_interrupts
@@ -256,8 +257,14 @@ def test_workers_spawned_inside_the_block_start_with_ctrl_c_blocked_and_the_pare
         outside = pool.submit(_sigint_blocked).result(timeout=120)
     assert inside and not outside
     reached = []
-    with pytest.raises(KeyboardInterrupt):
-        with children_ignore_interrupts():
-            os.kill(os.getpid(), signal.SIGINT)
-            reached.append("the block ran on")   # held back: nothing is raised inside the block
+    # Python's own handler, whatever this process inherited (a background job of a
+    # non-interactive shell starts with SIGINT ignored)
+    inherited = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            with children_ignore_interrupts():
+                signal.pthread_kill(threading.main_thread().ident, signal.SIGINT)   # to this thread, which blocks it
+                reached.append("the block ran on")   # held back: nothing is raised inside the block
+    finally:
+        signal.signal(signal.SIGINT, inherited)
     assert reached and not _sigint_blocked()

@@ -17,16 +17,9 @@ import pytest
 from bodyx.registry import Registry
 from bodyx_eval import pool
 from bodyx_eval.errors import BodyxError
-from conftest import ROOT
+from conftest import ROOT, interruptible
 
 GRID = '{"name": "grid", "bins": [4, 3]}'
-
-
-def interruptible() -> None:
-    """In the child, before exec: Ctrl-C back to its default. A shell starts background jobs
-    with SIGINT ignored, and Python keeps an ignored SIGINT ignored: run that way (`cmd &`,
-    nohup) the run under test would never see the Ctrl-C this test sends."""
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def start(datasets: list[Path], out: Path) -> subprocess.Popen:

@@ -16,7 +16,7 @@ import pytest
 
 from bodyx_sweep.store import episodes_rendered
 from generate.manifest import PROGRESS
-from tests.conftest import ROOT
+from tests.conftest import ROOT, interruptible
 
 SPEC = (ROOT / "tests/data/tiny-lattice-sweep.toml").read_text()
 
@@ -49,7 +49,7 @@ def test_ctrl_c_exits_130_without_a_traceback_and_leaves_no_process(tmp_path, mo
     spec.write_text(SPEC)
     proc = subprocess.Popen([sys.executable, "-m", "bodyx_sweep.cli", str(spec), "--out", str(tmp_path / "out"),
                              "--datasets", str(store), "--workers", "1"], cwd=ROOT, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+                            stderr=subprocess.PIPE, text=True, start_new_session=True, preexec_fn=interruptible)
     try:
         deadline = time.monotonic() + 300
         while not moment(store) and proc.poll() is None and time.monotonic() < deadline:
@@ -83,7 +83,7 @@ def test_a_tasks_bad_input_error_on_the_cluster_is_one_line_and_leaves_no_proces
     proc = subprocess.Popen([sys.executable, "-m", "bodyx_sweep.cli", "--quiet", str(spec), "--out",
                              str(tmp_path / "out"), "--datasets", str(tmp_path / "store"), "--workers", "1"],
                             cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
+                            start_new_session=True, preexec_fn=interruptible)
     try:
         _, err = proc.communicate(timeout=600)
     finally:
