@@ -54,6 +54,7 @@ from bodyx_eval.dataset import Dataset
 from bodyx_eval.readers import get_frame_source
 from bodyx_eval.errors import BodyxError
 from bodyx_eval.groundtruth import pure_cells
+from bodyx_eval.identity import dataset_identity
 from bodyx_eval.metrics import METRICS, cell_metrics, mean_and_ci, texture_of_cells
 from bodyx_eval.pool import map_datasets
 from bodyx_eval.separation import INVARIANCE_MAX, STABILITY_MIN, bootstrap_stability, invariance_gap
@@ -163,6 +164,7 @@ class AblationResult:
     rows: list[dict[str, Any]]     # one per dataset × subset × classifier × policy × normalization
     aggregates: list[dict[str, Any]]   # one per scene × subset × classifier × policy × normalization
     scenes: dict[str, str] = field(default_factory=dict)   # dataset -> scene, in order given
+    identities: dict[str, dict[str, str]] = field(default_factory=dict)   # dataset -> bodyx_eval.identity
 
     def tables(self) -> list[CellTable]:
         return [CellTable.load(p) for p in self.table_paths]
@@ -513,7 +515,8 @@ def run_ablation(dataset_dirs: Sequence[str | Path], out: str | Path, settings: 
                            progress, desc="ablate")
     rows = [row for rows in results for row in rows]
     return AblationResult(settings, labels, [p.table_path for p in plans], rows, aggregate(rows),
-                          scenes={label: plan.scene for label, plan in zip(labels, plans)})
+                          scenes={label: plan.scene for label, plan in zip(labels, plans)},
+                          identities={label: dataset_identity(d) for label, d in zip(labels, dirs)})
 
 
 def dataset_dirs_and_labels(dataset_dirs: Sequence[str | Path], command: str) -> tuple[list[Path], list[str]]:
@@ -558,7 +561,8 @@ def settings_record(result: AblationResult, out: Path) -> dict[str, Any]:
     """What `run.json` holds: how the run was made and where each dataset's table is."""
     return {
         "settings": asdict(result.settings),
-        "datasets": [{"name": n, "scene": result.scenes[n], "table": os.path.relpath(p, out)}
+        "datasets": [{"name": n, "scene": result.scenes[n], "table": os.path.relpath(p, out),
+                      **({"identity": result.identities[n]} if n in result.identities else {})}
                      for n, p in zip(result.datasets, result.table_paths)],
         "bodyx": bodyx_eval.__version__,
         "evaluation_code": evaluation_code_version(),

@@ -44,7 +44,8 @@ def write_dense_report(result: DenseResult, out: Path, figures: bool = True) -> 
     rows = pd.DataFrame(result.rows + result.aggregates)
     record = {"settings": asdict(result.settings),
               "datasets": [{"name": n, "table": os.path.relpath(p, out),
-                            "body3d": None if b is None else os.path.relpath(b, out)}
+                            "body3d": None if b is None else os.path.relpath(b, out),
+                            **({"identity": result.identities[n]} if n in result.identities else {})}
                            for n, p, b in zip(result.datasets, result.dense_paths, result.body_paths)]}
     written = [write_csv(out / "dense.csv", rows), write_text(out / "dense.md", dense_markdown(result)),
                write_text(out / "dense.json", json.dumps(record, indent=2) + "\n")]

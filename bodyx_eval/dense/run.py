@@ -27,6 +27,7 @@ from bodyx_eval.ablation import (
     scoring_code_version,
 )
 from bodyx_eval.cells import cell_table_key, code_version
+from bodyx_eval.identity import dataset_identity
 from bodyx_eval.dataset import Dataset
 from bodyx_eval.dense.body3d import FUSED_FRAMES, Body3D, RigidBodyError, body_rows, fuse_body
 from bodyx_eval.dense.evaluate import DenseSettings, aggregate_dense, dense_rows, shown_decisions
@@ -63,6 +64,7 @@ class DenseResult:
     aggregates: list[dict[str, Any]] = field(default_factory=list)
     body_paths: list[Path | None] = field(default_factory=list)   # None: no 3-D body (the arm moves)
     bodies: list[dict[str, Any]] = field(default_factory=list)    # bodyx_eval.dense.body3d.body_rows
+    identities: dict[str, dict[str, str]] = field(default_factory=dict)   # dataset -> bodyx_eval.identity
 
 
 def centre_settings(settings: DenseSettings) -> AblationSettings:
@@ -148,4 +150,5 @@ def run_dense(dataset_dirs: Sequence[str | Path], out: str | Path, settings: Den
     bodies = [row for (_, body), label, plan in zip(results, labels, plans) if body is not None
               for row in body_rows(body, label, plan.centre.scene)]
     return DenseResult(settings, labels, [p.dense_path for p in plans], rows, aggregate_dense(rows),
-                       [p.body_path if body is not None else None for (_, body), p in zip(results, plans)], bodies)
+                       [p.body_path if body is not None else None for (_, body), p in zip(results, plans)], bodies,
+                       {label: dataset_identity(d) for label, d in zip(labels, dirs)})

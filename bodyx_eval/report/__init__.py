@@ -84,7 +84,8 @@ def read_report(out: str | Path) -> AblationResult:
     rows = per_dataset.assign(note=per_dataset["note"].fillna("") if "note" in per_dataset else "").to_dict("records")
     datasets = [d["name"] for d in run["datasets"]]
     return AblationResult(settings, datasets, [out / d["table"] for d in run["datasets"]], rows, aggregate(rows),
-                          scenes={d["name"]: d["scene"] for d in run["datasets"]})
+                          scenes={d["name"]: d["scene"] for d in run["datasets"]},
+                          identities={d["name"]: d["identity"] for d in run["datasets"] if "identity" in d})
 
 
 __all__ = ["read_report", "write_report"]
