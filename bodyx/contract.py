@@ -99,6 +99,23 @@ def mask_labels(parts: dict[str, object]) -> tuple[int, ...]:
     return tuple(sorted({WORLD_LABEL, *(int(k) for k in parts)}))
 
 
+# One RGB colour per mask value, for the images a person looks at: the rerun viewer's
+# AnnotationContext (`bodyx_eval/view/frames.py`) and the MCAP shards' colour-coded masks.
+# Opaque and far apart, so a part is seen at a glance even as a sliver at the image's edge;
+# the world near-black rather than transparent, which showed the (white) view background.
+MASK_WORLD_COLOUR = (30, 30, 30)
+MASK_PART_COLOURS = ((230, 25, 75), (60, 180, 75), (0, 130, 200), (245, 130, 48),
+                     (145, 30, 180), (70, 240, 240), (240, 50, 230), (210, 245, 60))
+
+
+def mask_colour(label: int) -> tuple[int, int, int]:
+    """The RGB colour of mask value `label`: the world's for 0; part k's is the k-th of
+    MASK_PART_COLOURS (cycling past the eighth part)."""
+    if label == WORLD_LABEL:
+        return MASK_WORLD_COLOUR
+    return MASK_PART_COLOURS[(label - 1) % len(MASK_PART_COLOURS)]
+
+
 # ----------------------------------------------------------------------------- MCAP
 LEFT_FRAME, RIGHT_FRAME, WORLD_FRAME = "left_camera", "right_camera", "world"
 
@@ -124,6 +141,13 @@ IMAGE_TOPICS = {
     "left_mask": ImageTopic("/camera/left/mask", LEFT_FRAME, "mono16"),
     "right_mask": ImageTopic("/camera/right/mask", RIGHT_FRAME, "mono16"),
 }
+# A colour-coded copy of each mask for people (a 16-bit mask of labels 0..3 shows black):
+# an 8-bit RGB PNG, each pixel `mask_colour` of the exact mask's value. Readers take the
+# labels from the exact mask only; `verify` checks the copy against it.
+MASK_COLOUR_TOPICS = {
+    "left_mask": ImageTopic("/camera/left/mask_colour", LEFT_FRAME, "png"),
+    "right_mask": ImageTopic("/camera/right/mask_colour", RIGHT_FRAME, "png"),
+}
 CALIBRATION_TOPICS = {LEFT_FRAME: "/camera/left/calibration", RIGHT_FRAME: "/camera/right/calibration"}
 TF_TOPIC = "/tf"
 JOINTS_TOPIC = "/joint_states"
@@ -131,6 +155,18 @@ FRAME_TOPIC = "/bodyx/frame"
 FRAME_RECORD = "bodyx.Frame"
 MANIFEST_METADATA = "bodyx.manifest"
 URDF_ATTACHMENT = "robot.urdf"
+
+# The time base of every MCAP message (log time, publish time and header stamp): a frame's
+# `t_ns` (time since the episode start, as in Parquet) after a fixed epoch, 2000-01-01T00:00:00Z.
+# rerun's MCAP importer makes every such stamp a timestamp since the Unix epoch, so `t_ns`
+# alone showed as 1970-01-01; from this epoch the time of day is the time into the episode.
+# Fixed, not the time of generation, so that shards stay byte-identical for a seed.
+MCAP_EPOCH_NS = 946_684_800_000_000_000
+
+
+def mcap_time(t_ns: int) -> int:
+    """The MCAP stamp (ns since the Unix epoch) of a frame at `t_ns` into its episode."""
+    return MCAP_EPOCH_NS + int(t_ns)
 
 # Every topic of a shard and its schema: one message of each per frame.
 MCAP_SCHEMAS = {
