@@ -38,6 +38,7 @@ import rerun as rr
 from scipy.spatial.transform import Rotation
 from tqdm import tqdm
 
+from bodyx.contract import MASK_PART_COLOURS, MASK_WORLD_COLOUR
 from bodyx_eval.dataset import Dataset
 from bodyx_eval.readers import decode_image
 from bodyx_eval.view import legend
@@ -57,11 +58,9 @@ ENCODED = ("left_rgb", "right_rgb")  # read as PNG bytes and logged as they are
 
 BATCH_FRAMES = 64  # rows per send_columns call: large enough to amortise, small enough for memory
 WORKERS = min(4, os.cpu_count() or 1)
-# Opaque and far apart, so a part is seen at a glance even as a sliver at the image's edge;
-# the world is near-black rather than transparent, which showed the (white) view background.
-WORLD_COLOUR = (30, 30, 30, 255)
-PART_COLOURS = [(230, 25, 75, 255), (60, 180, 75, 255), (0, 130, 200, 255), (245, 130, 48, 255),
-                (145, 30, 180, 255), (70, 240, 240, 255), (240, 50, 230, 255), (210, 245, 60, 255)]
+# The contract's mask colours (the MCAP shards' colour-coded masks use the same), opaque.
+WORLD_COLOUR = (*MASK_WORLD_COLOUR, 255)
+PART_COLOURS = [(*colour, 255) for colour in MASK_PART_COLOURS]
 # tab10: one clearly different colour per joint series.
 JOINT_COLOURS = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189),
                  (140, 86, 75), (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207)]
