@@ -41,6 +41,7 @@ from bodyx_eval.errors import BodyxError
 from bodyx_eval.metrics import texture_of_cells
 from bodyx_eval.report.figures import mosaic, mosaic_layout
 from bodyx_eval.view.legend import log_legend
+from bodyx_eval.view.match import match_entry
 
 ROOT = "evaluation"
 SCATTER_SCALE = 100.0  # z in [0, 1] -> 2D view units; y is flipped so larger variance is up
@@ -145,11 +146,10 @@ def load_report(root: Path, dataset: Dataset) -> Report:
         seed = int(run["settings"]["seed"])
     except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError, ValueError) as exc:
         raise BodyxError(f"{run_file}: not a bodyx report record ({type(exc).__name__}: {exc})") from None
-    if dataset.name not in entries:
-        raise BodyxError(f"{run_file}: no results for dataset '{dataset.name}'; the report has {sorted(entries)}")
-    table_file = root / entries[dataset.name]
+    name = match_entry(run_file, run["datasets"], dataset).name   # by identity, not by folder name
+    table_file = root / entries[name]
     if not table_file.is_file():
-        raise BodyxError(f"{table_file}: missing (the cell table run.json lists for '{dataset.name}')")
+        raise BodyxError(f"{table_file}: missing (the cell table run.json lists for '{name}')")
     table = CellTable.load(table_file)
     extracted = {}
     for subset in PAPER_SETS:
@@ -162,7 +162,7 @@ def load_report(root: Path, dataset: Dataset) -> Report:
         table=table,
         seed=seed,
         extracted=extracted,
-        summary=_summary(root, dataset.name, table),
+        summary=_summary(root, name, table),
         scatter_sets=[(a, b) for a, b in pairs],
     )
 
@@ -176,7 +176,7 @@ def _summary(root: Path, name: str, table: CellTable) -> str:
     if not csv.is_file():
         return "\n".join(lines + [f"(no {csv.name} in {root})"])
     try:
-        rows = pd.read_csv(csv)
+        rows = pd.read_csv(csv, low_memory=False)   # mixed-type columns: one dtype per column, no DtypeWarning
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
         raise BodyxError(f"{csv}: not a readable CSV table ({exc})") from None
     need = {"dataset", "attributes", "classifier"}
