@@ -90,6 +90,7 @@ def run(args: argparse.Namespace) -> int:
         attributes=tuple(args.attributes), quantizer=table_options.quantizer_spec(args.quantizer),
         attribute_params=table_options.json_object("--attribute-params", args.attribute_params),
         max_frames=args.max_frames, centre=args.centre, episodes=first_episodes(args.first_episodes),
+        min_visits=args.min_visits,
     )
     settings = AblationSettings(
         table=table, classifiers=tuple(args.classifiers or ()), seed=args.seed, prefer_format=args.shard_format,

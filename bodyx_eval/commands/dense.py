@@ -52,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
     table = DenseTableSettings(
         attributes=tuple(PAPER_ATTRIBUTES), quantizer=table_options.quantizer_spec(args.quantizer),
         attribute_params=table_options.json_object("--attribute-params", args.attribute_params),
-        max_frames=args.max_frames, patch=args.patch, stride=args.stride,
+        max_frames=args.max_frames, patch=args.patch, stride=args.stride, min_visits=args.min_visits,
     )
     settings = DenseSettings(
         table=table, classifiers=tuple(args.classifiers), failure_policies=tuple(args.failure_policies),

@@ -11,11 +11,13 @@ from typing import Any
 
 from bodyx.cli import int_in, path_arg
 from bodyx_eval.errors import BodyxError
+from bodyx_eval.table_settings import DEFAULT_MIN_VISITS
 
 # Counts checked as they are parsed (a negative or absurd count is refused before any
 # dataset is opened); the upper bounds only keep a typo from reading as "all of it".
 FRAMES = int_in(1, 10**9, "a number of frames")
 WORKERS = int_in(1, 1024, "a number of worker processes")
+VISITS = int_in(1, 10**6, "a number of visits")
 
 POLICY_HELP = ("zero (a failure counts as 0 px), exclude (valid visits only; a cell with too few has no value), "
                "random (each failure a uniform stand-in over the attribute's failure range, disparity "
@@ -36,6 +38,11 @@ def add_report_command(subparsers: argparse._SubParsersAction, name: str, summar
 
 def register(p: argparse.ArgumentParser, quantizer_help: str) -> None:
     p.add_argument("--quantizer", default="grid", help=quantizer_help)
+    p.add_argument("--min-visits", type=VISITS, default=DEFAULT_MIN_VISITS, metavar="N",
+                   help=f"keep only posture cells with at least N visits (default {DEFAULT_MIN_VISITS}); with more "
+                        "varying joints than the head's two (e.g. the `moving-arm` preset) a grid has far more "
+                        "cells than frames: use a coarser quantizer (kmeans chooses its k from the frames) or a "
+                        "lower N")
     p.add_argument("--attribute-params", default="{}", metavar="JSON",
                    help="attributes' parameters, a JSON object of attribute -> object of parameters, "
                         "e.g. '{\"disparity\": {\"matcher\": \"bm\", \"num_disparities\": 64}}' (default: none)")
