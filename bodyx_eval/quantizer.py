@@ -5,7 +5,7 @@ ever sees the uninterpreted joint matrix (frames x N). It finds the joints that 
 the data itself and quantizes those; constant joints (the arm held still) are ignored
 because every cell would share their single value anyway.
 
-    q = get_quantizer("grid")            # or {"name": "kmeans", "k": 100}
+    q = get_quantizer("grid")            # or {"name": "kmeans", "k": 100}; "kmeans": k from the frames
     cells = q.fit_transform(joints)      # (n,) int cell id per frame
 """
 
@@ -203,26 +203,51 @@ class KMeansQuantizer(Quantizer):
     The cells follow where the robot actually looked, so no cell is empty by
     construction, but cells have no grid layout (`grid_shape` is None and `cell_coords`
     is (q, 0)); `cell_centres` gives the codebook vectors.
+
+    `k` None (the default) chooses k from the number of frames n: k = clamp(floor(n /
+    visits_per_cell), 2, MAX_AUTO_K). Then the expected visits of a cell, n / k, are at
+    least `visits_per_cell` (twice the tables' default min_visits of 5, so a cell is
+    dropped only when it gets less than half of its expected share of the frames), and
+    never more than MAX_AUTO_K = 144 cells, the default 12 x 12 grid's count, which a
+    dataset of 1,440 frames or more gets (the `paper` preset's 3,600 do). Only as many
+    varying joints as there are: with the arm moving (6 joints) a 12-bin grid would have
+    12^6 ≈ 3e6 cells, so far more cells than frames that none is visited 5 times.
     """
+
+    MAX_AUTO_K = 144
 
     name = "kmeans"
     fitted = ("centres",)
 
-    def __init__(self, k: int = 144, seed: int = 0, n_init: int = 4, varying_tol: float = DEFAULT_VARYING_TOL) -> None:
+    def __init__(self, k: int | None = None, seed: int = 0, n_init: int = 4, visits_per_cell: int = 10,
+                 varying_tol: float = DEFAULT_VARYING_TOL) -> None:
         super().__init__(varying_tol)
-        for what, value, least in (("k", k, 2), ("seed", seed, 0), ("n_init", n_init, 1)):
+        checks = [("seed", seed, 0), ("n_init", n_init, 1), ("visits_per_cell", visits_per_cell, 1)]
+        for what, value, least in ([("k", k, 2)] if k is not None else []) + checks:
             if not (_is_count(value) and value >= least):
-                raise BodyxError(f"kmeans quantizer: {what} must be an integer >= {least}, got {value!r}")
-        self.k, self.seed, self.n_init = int(k), int(seed), int(n_init)
+                raise BodyxError(f"kmeans quantizer: {what} must be an integer >= {least}"
+                                 f"{' (or null: chosen from the frames)' if what == 'k' else ''}, got {value!r}")
+        self.k = None if k is None else int(k)
+        self.seed, self.n_init, self.visits_per_cell = int(seed), int(n_init), int(visits_per_cell)
         self.centres: np.ndarray | None = None
         self._model: Any = None
+
+    def cells_for(self, n_frames: int) -> int:
+        """The number of cells fitted to `n_frames` frames: `k`, or when it is None the rule
+        of the class docstring."""
+        if self.k is not None:
+            return self.k
+        return int(min(self.MAX_AUTO_K, max(2, n_frames // self.visits_per_cell)))
 
     def _fit(self, varying: np.ndarray) -> None:
         from sklearn.cluster import KMeans
 
-        if len(varying) < self.k:
-            raise BodyxError(f"kmeans quantizer: k={self.k} cells but only {len(varying)} frames")
-        self._model = KMeans(n_clusters=self.k, n_init=self.n_init, random_state=self.seed).fit(varying)
+        k = self.cells_for(len(varying))
+        if len(varying) < k:
+            given = "given" if self.k is not None else "at least 2"
+            raise BodyxError(f"kmeans quantizer: k={k} cells ({given}) but only {len(varying)} frames; "
+                             f"give a smaller k or leave it out to choose it from the frames")
+        self._model = KMeans(n_clusters=k, n_init=self.n_init, random_state=self.seed).fit(varying)
         self.centres = self._model.cluster_centers_
 
     def _transform(self, varying: np.ndarray) -> np.ndarray:

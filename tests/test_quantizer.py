@@ -121,6 +121,23 @@ def test_kmeans_learns_k_cells_reproducibly_without_a_grid():
     assert a.cell_centres(np.arange(10)).shape == (10, 2)
 
 
+@pytest.mark.parametrize("n, expected", [(100, 10), (19, 2), (3600, 144), (1440, 144), (1439, 143)])
+def test_kmeans_without_k_chooses_it_from_the_frames(n, expected):
+    """k = clamp(n // visits_per_cell, 2, 144): the expected visits per cell n / k reach
+    visits_per_cell (10), and a long dataset gets the 12 x 12 grid's 144 cells."""
+    q = get_quantizer({"name": "kmeans", "n_init": 1})
+    ids = q.fit_transform(joints_with([0, 1, 2, 3, 4, 5], n=n))
+    assert len(set(ids.tolist())) == expected == len(q.centres)
+    assert n / expected >= min(10, n / 2)
+    assert q.config()["k"] is None   # rebuilt from its config, it chooses again from the same frames
+
+
+def test_kmeans_visits_per_cell_sets_the_chosen_k():
+    q = get_quantizer({"name": "kmeans", "visits_per_cell": 25, "n_init": 1})
+    q.fit(joints_with([0, 1], n=500))
+    assert len(q.centres) == 20
+
+
 def test_quantizer_input_errors_are_one_line():
     with pytest.raises(BodyxError, match="no joint varies"):
         get_quantizer("grid").fit(np.ones((10, 4)))
@@ -138,6 +155,7 @@ def test_quantizer_input_errors_are_one_line():
     ({"name": "grid", "cell_width": "wide"}, "cell_width"), ({"name": "grid", "cell_width": float("nan")}, "cell_width"),
     ({"name": "grid", "varying_tol": None}, "varying_tol"), ({"name": "kmeans", "k": "many"}, "k"),
     ({"name": "kmeans", "n_init": 0}, "n_init"), ({"name": "grid", "binz": 3}, "binz"),
+    ({"name": "kmeans", "k": 1}, "k"), ({"name": "kmeans", "visits_per_cell": 0}, "visits_per_cell"),
 ])
 def test_bad_quantizer_parameters_are_one_error_naming_the_field(spec, field):
     with pytest.raises(BodyxError, match=field):
