@@ -138,6 +138,15 @@ def _shown_values(point: Point, shown: tuple[Axis, ...]) -> list[str]:
 
 
 # ------------------------------------------------------------------ figures
+HEAT_RANGE = (0.0, 1.0)
+"""The heat maps' colour scale: the whole range of balanced accuracy, the same in every
+sweep's figure (a reader compares heat maps across sweeps), centred on chance (0.5) with a
+diverging map, so a set below chance (0.38 under `exclude`) reads apart from one at chance;
+a scale from 0.5 would paint every value below it alike."""
+HEAT_CMAP = "RdBu"
+CHANCE = 0.5
+
+
 def _positions(axis: Axis) -> tuple[np.ndarray, list[str], bool]:
     """x positions of an axis's values: the values themselves when numeric, else 0..k-1."""
     numeric = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in axis.values)
@@ -167,34 +176,57 @@ def _values_key(spec: SweepSpec, chosen: dict[str, Any]) -> tuple:
     return tuple((a.name, chosen.get(a.name, fixed[a.name])) for a in spec.axes)
 
 
-def line_figure(spec: SweepSpec, results: list[PointResult], axis: Axis) -> Figure:
+def _has_data(got: list[dict[str, Any] | None], metric: str) -> bool:
+    return any(g is not None and np.isfinite(float(g[metric])) for g in got)
+
+
+def _set_name(subset: tuple[str, ...]) -> str:
+    return "+".join(SHORT.get(p, p) for p in subset)
+
+
+def _combo_label(combo: dict[str, Any]) -> str:
+    """A figure row's label, one axis a line, so it stays within its row's height."""
+    return "\n".join(f"{k}={cell_value(v)}" for k, v in combo.items())
+
+
+def line_figure(spec: SweepSpec, results: list[PointResult], axis: Axis) -> Figure | None:
     """Metric vs one axis, a line with its interval band per paper attribute set; one row of
-    panels per combination of the other swept axes."""
+    panels per combination of the other swept axes that has data. A set is drawn, and named
+    in the legend, only where it has data (a sweep may score fewer sets than the paper's);
+    None when no point of the figure has any (nothing to draw)."""
     table = _lookup(results)
-    combos = _others(spec, (axis.name,))[:MAX_PANEL_ROWS]
     x, labels, numeric = _positions(axis)
+    combos = []
+    for combo in _others(spec, (axis.name,)):
+        got = {label: [table.get((_values_key(spec, {**combo, axis.name: v}), label)) for v in axis.values]
+               for label in map(subset_label, PAPER_SETS)}
+        if any(_has_data(g, m) for g in got.values() for m, _ in LINE_METRICS):
+            combos.append((combo, got))
+    combos = combos[:MAX_PANEL_ROWS]
+    if not combos:
+        return None
     fig, axes = plt.subplots(len(combos), len(LINE_METRICS), figsize=(3.4 * len(LINE_METRICS), 2.7 * len(combos)),
-                             squeeze=False, sharex=True, sharey=True)
-    ns = set()
-    for r, (row, combo) in enumerate(zip(axes, combos)):
+                             squeeze=False, sharex=True, sharey=True, layout="constrained")
+    ns, handles = set(), {}
+    for r, (row, (combo, got)) in enumerate(zip(axes, combos)):
         for ax, (metric, title) in zip(row, LINE_METRICS):
             for i, subset in enumerate(PAPER_SETS):
-                label = subset_label(subset)
-                got = [table.get((_values_key(spec, {**combo, axis.name: v}), label)) for v in axis.values]
-                ns.update(g["n"] for g in got if g)
-                mean = np.array([g[metric] if g else np.nan for g in got], dtype=float)
-                low = np.array([g[f"{metric}_ci_low"] if g else np.nan for g in got], dtype=float)
-                high = np.array([g[f"{metric}_ci_high"] if g else np.nan for g in got], dtype=float)
-                colour = SUBSET_COLOURS[i % len(SUBSET_COLOURS)]
-                ax.plot(x, mean, "o-", color=colour, markersize=3.5, linewidth=1.3,
-                        label="+".join(SHORT.get(p, p) for p in subset))
+                mine = got[subset_label(subset)]
+                if not _has_data(mine, metric):
+                    continue
+                ns.update(g["n"] for g in mine if g)
+                mean, low, high = (np.array([g[key] if g else np.nan for g in mine], dtype=float)
+                                   for key in (metric, f"{metric}_ci_low", f"{metric}_ci_high"))
+                colour = SUBSET_COLOURS[i % len(SUBSET_COLOURS)]   # by the set's place: the same in every figure
+                line, = ax.plot(x, mean, "o-", color=colour, markersize=3.5, linewidth=1.3, label=_set_name(subset))
                 ax.fill_between(x, low, high, color=colour, alpha=0.15, linewidth=0)
+                handles.setdefault(i, line)
             ax.set_ylim(-0.02, 1.02)
             ax.grid(linewidth=0.3)
             if r == 0:
                 ax.set_title(title, fontsize=9)
             if ax is row[0] and combo:
-                ax.set_ylabel(", ".join(f"{k}={cell_value(v)}" for k, v in combo.items()), fontsize=8)
+                ax.set_ylabel(_combo_label(combo), fontsize=8)
         crowded = sum(len(label) for label in labels) > 40   # long category names: slanted, not overlapping
         for ax in row:
             ax.set_xticks(x, labels, fontsize=8, rotation=35 if crowded else 0, ha="right" if crowded else "center")
@@ -202,42 +234,58 @@ def line_figure(spec: SweepSpec, results: list[PointResult], axis: Axis) -> Figu
                 ax.set_xlim(x[0] - 0.4, x[-1] + 0.4)
     for ax in axes[-1]:
         ax.set_xlabel(axis.name, fontsize=9)
-    handles, names = axes[0][0].get_legend_handles_labels()
-    fig.legend(handles, names, loc="lower center", ncol=len(names), frameon=False, fontsize=8)
+    shown = [handles[i] for i in sorted(handles)]
+    fig.legend(shown, [h.get_label() for h in shown], loc="outside lower center", ncol=len(shown), frameon=False,
+               fontsize=8)
     n = "n = " + "/".join(str(v) for v in sorted(ns)) + " seeds per point"
     fig.suptitle(f"sweep `{spec.path.stem}`, classifier `{CLASSIFIER}`: mean and 95 % bootstrap band over seeds ({n}); "
                  "D disparity, L luminance, C chroma, E edge", fontsize=9)
-    fig.tight_layout(rect=(0, 0.05, 1, 0.97))
     return fig
 
 
 def heat_figure(spec: SweepSpec, results: list[PointResult], x_axis: Axis, y_axis: Axis,
-                rest: dict[str, Any]) -> Figure:
-    """Balanced accuracy over two axes, one panel per paper attribute set."""
+                rest: dict[str, Any]) -> Figure | None:
+    """Balanced accuracy over two axes, one panel per paper attribute set that has data
+    there, on the fixed scale `HEAT_RANGE`; None when no set has any."""
     table = _lookup(results)
-    fig, axes = plt.subplots(1, len(PAPER_SETS), figsize=(3.3 * len(PAPER_SETS), 3.2), squeeze=False)
-    image = None
-    for ax, subset in zip(axes[0], PAPER_SETS):
-        label = subset_label(subset)
+    grids = {}
+    for subset in PAPER_SETS:
         grid = np.full((len(y_axis.values), len(x_axis.values)), np.nan)
         for i, yv in enumerate(y_axis.values):
             for j, xv in enumerate(x_axis.values):
-                got = table.get((_values_key(spec, {**rest, x_axis.name: xv, y_axis.name: yv}), label))
+                got = table.get((_values_key(spec, {**rest, x_axis.name: xv, y_axis.name: yv}), subset_label(subset)))
                 grid[i, j] = got[HEAT_METRIC] if got else np.nan
-        image = ax.imshow(grid, vmin=0.5, vmax=1.0, cmap="viridis", origin="lower", aspect="auto")
+        if np.isfinite(grid).any():
+            grids[subset] = grid
+    if not grids:
+        return None
+    fig, axes = plt.subplots(1, len(grids), figsize=(3.0 * len(grids) + 1.4, 3.2), squeeze=False, sharey=True,
+                             layout="constrained")
+    cmap = plt.get_cmap(HEAT_CMAP)
+    image = None
+    for ax, (subset, grid) in zip(axes[0], grids.items()):
+        image = ax.imshow(grid, vmin=HEAT_RANGE[0], vmax=HEAT_RANGE[1], cmap=cmap, origin="lower", aspect="auto")
         for (i, j), v in np.ndenumerate(grid):
             if np.isfinite(v):
-                ax.text(j, i, f"{v:.2f}", ha="center", va="center", fontsize=7,
-                        color="white" if v < 0.75 else "black")
+                ax.text(j, i, f"{v:.2f}", ha="center", va="center", fontsize=7, color=_text_colour(cmap(image.norm(v))))
         ax.set_xticks(range(len(x_axis.values)), [str(cell_value(v)) for v in x_axis.values], fontsize=8)
         ax.set_yticks(range(len(y_axis.values)), [str(cell_value(v)) for v in y_axis.values], fontsize=8)
+        ax.tick_params(axis="y", labelleft=ax is axes[0][0])
         ax.set_xlabel(x_axis.name, fontsize=8)
-        ax.set_title("+".join(SHORT.get(p, p) for p in subset), fontsize=9)
+        ax.set_title(_set_name(subset), fontsize=9)
     axes[0][0].set_ylabel(y_axis.name, fontsize=8)
-    fig.colorbar(image, ax=axes[0].tolist(), shrink=0.85, label=f"{HEAT_METRIC} (mean over seeds)")
+    fig.colorbar(image, ax=axes[0].tolist(), shrink=0.85,
+                 label=f"{HEAT_METRIC} (mean over seeds)\nfixed scale {HEAT_RANGE[0]:g}–{HEAT_RANGE[1]:g}, "
+                       f"white = chance ({CHANCE:g})")
     where = ", ".join(f"{k}={cell_value(v)}" for k, v in rest.items())
     fig.suptitle(f"sweep `{spec.path.stem}`, classifier `{CLASSIFIER}`" + (f" ({where})" if where else ""), fontsize=9)
     return fig
+
+
+def _text_colour(rgba: tuple[float, ...]) -> str:
+    """Black on a light cell, white on a dark one (relative luminance of the cell's colour)."""
+    r, g, b = rgba[:3]
+    return "black" if 0.2126 * r + 0.7152 * g + 0.0722 * b > 0.45 else "white"
 
 
 def write_figures(spec: SweepSpec, results: list[PointResult], out: Path) -> list[Path]:
@@ -246,12 +294,15 @@ def write_figures(spec: SweepSpec, results: list[PointResult], out: Path) -> lis
         return paths
     for axis in spec.swept:
         fig = line_figure(spec, results, axis)
-        paths.append(save_figure(fig, out / "figures" / f"metrics-vs-{_slug(axis.name)}.png"))
-        plt.close(fig)
+        if fig is not None:
+            paths.append(save_figure(fig, out / "figures" / f"metrics-vs-{_slug(axis.name)}.png"))
+            plt.close(fig)
     if len(spec.swept) >= 2:
         x_axis, y_axis = spec.swept[0], spec.swept[1]
         for rest in _others(spec, (x_axis.name, y_axis.name))[:MAX_PANEL_ROWS]:
             fig = heat_figure(spec, results, x_axis, y_axis, rest)
+            if fig is None:
+                continue
             suffix = "".join(f"-{_slug(k)}-{_slug(str(cell_value(v)))}" for k, v in rest.items())
             paths.append(save_figure(fig, out / "figures" / f"heat-{_slug(x_axis.name)}-{_slug(y_axis.name)}{suffix}.png"))
             plt.close(fig)
@@ -265,7 +316,7 @@ def _slug(text: str) -> str:
 def read_rows(path: Path) -> pd.DataFrame:
     """A sweep.csv read back as the runner returned it (an empty note is "", not NaN)."""
     try:
-        rows = pd.read_csv(path)
+        rows = pd.read_csv(path, dtype={"note": str})   # a column of empty notes is text, not float NaN
     except (OSError, ValueError) as exc:
         raise BodyxError(f"--report-only: cannot read '{path}' ({exc}); run the sweep first") from None
     return rows.assign(note=rows["note"].fillna("")) if "note" in rows else rows
