@@ -8,8 +8,9 @@ built in a process pool (one dataset per worker) and cached as .npz under the ou
 directory, keyed by `cell_table_key` (the shards' sha256, the resolved config, the table
 settings and the evaluation code), so an interrupted run resumes where it stopped and a
 rerun with other classifiers recomputes nothing. Evaluating on a table is cheap and runs
-in the same worker right after the table is ready. Workers report frames read through a
-queue, so one bar shows the frames of every dataset being built.
+in the same worker right after the table is ready. Workers report frames read and rows
+scored through a queue, so one bar shows the frames of every table being built and another
+the rows of every dataset being scored (bodyx_eval.pool).
 
 Every classifier runs under the first normalization (the primary one, the paper's
 min-max by default); the others are a sensitivity analysis of the paper's own method and
@@ -36,6 +37,7 @@ import numpy as np
 from sklearn.exceptions import ConvergenceWarning
 
 import bodyx_eval
+from bodyx.progress import stage
 from bodyx_eval.attributes import PAPER_ATTRIBUTES
 from bodyx_eval.cells import (
     CellTable,
@@ -56,7 +58,7 @@ from bodyx_eval.errors import BodyxError
 from bodyx_eval.groundtruth import pure_cells
 from bodyx_eval.identity import dataset_identity
 from bodyx_eval.metrics import METRICS, cell_metrics, mean_and_ci, texture_of_cells
-from bodyx_eval.pool import map_datasets
+from bodyx_eval.pool import Count, map_datasets
 from bodyx_eval.separation import INVARIANCE_MAX, STABILITY_MIN, bootstrap_stability, invariance_gap
 from bodyx_eval.stats import describe, holm, sign_flip_p
 from bodyx_eval.table_settings import CellTableSettings
@@ -229,11 +231,22 @@ def judge(name: str, z: np.ndarray, is_body: np.ndarray, cell_coords: np.ndarray
     return CellScores(score, inner.note, fold=fold, diagnostics=inner.diagnostics)
 
 
-def evaluate_table(table: CellTable, settings: AblationSettings, scene: str = "") -> list[dict[str, Any]]:
+def rows_per_table(settings: AblationSettings) -> int:
+    """How many rows `evaluate_table` makes on one table (the scoring bar's unit): every
+    subset x classifier of every evaluation, a single-attribute classifier on the
+    single-attribute subsets only."""
+    subsets = settings.scored_subsets()
+    return sum(1 for _, _, classifiers in settings.evaluations() for subset in subsets for name in classifiers
+               if len(subset) == 1 or not get_classifier(name).single_attribute)
+
+
+def evaluate_table(table: CellTable, settings: AblationSettings, scene: str = "",
+                   on_rows: Callable[[int], None] | None = None) -> list[dict[str, Any]]:
     """One row per subset × classifier × failure policy × normalization on one dataset's
     cells (`AblationSettings.evaluations`). A single-attribute classifier (hebbian) runs
     on single-attribute subsets only. Identical inputs are scored once (a subset without
-    an attribute that can fail has the same z under every failure policy).
+    an attribute that can fail has the same z under every failure policy). `on_rows(n)`
+    hears of the n rows made on each subset as they are made (`rows_per_table` in all).
 
     Whether a split is a body/world separation, two rules side by side (both label-free):
     - `separation` (the old rule): the mixture is `separated_` (ΔBIC ≥ SEPARATION_BIC and
@@ -299,6 +312,7 @@ def evaluate_table(table: CellTable, settings: AblationSettings, scene: str = ""
             z = z_all[:, columns]
             no_value = int(np.isnan(z).any(axis=1).sum())
             world_change = float(np.nanmax(change[columns])) if np.isfinite(change[columns]).any() else float("nan")
+            made = 0
             for name in classifiers:
                 spec = get_classifier(name)
                 if spec.single_attribute and len(subset) > 1:
@@ -343,6 +357,9 @@ def evaluate_table(table: CellTable, settings: AblationSettings, scene: str = ""
                     "boot_ari": boot_ari, "invariance_gap": gap, "separation_v2": separation_v2,
                     "note": "; ".join(notes),
                 })
+                made += 1
+            if on_rows is not None:
+                on_rows(made)
     return rows
 
 
@@ -492,29 +509,33 @@ def load_or_build_table(plan: TablePlan, settings: AblationSettings,
     return table
 
 
-def _dataset_task(plan: TablePlan, settings: AblationSettings,
-                  on_frames: Callable[[int], None] | None = None) -> list[dict[str, Any]]:
+def _dataset_task(plan: TablePlan, settings: AblationSettings, on_frames: Callable[[int], None] | None = None,
+                  on_rows: Callable[[int], None] | None = None) -> list[dict[str, Any]]:
     """Worker: one dataset's table (cached or built), then every row on it."""
-    return evaluate_table(load_or_build_table(plan, settings, on_frames), settings, scene=plan.scene)
+    return evaluate_table(load_or_build_table(plan, settings, on_frames), settings, scene=plan.scene,
+                          on_rows=on_rows)
 
 
 def run_ablation(dataset_dirs: Sequence[str | Path], out: str | Path, settings: AblationSettings,
                  workers: int | None = None, rebuild: bool = False, progress: bool = True) -> AblationResult:
     """Evaluate every dataset; datasets run in parallel (at most one per core).
 
-    One bar (stderr) counts the frames read by every table being built; cached tables
-    read none, so a fully cached run shows only the datasets finished."""
+    Progress on stderr (bodyx.progress): one bar counts the frames read by every table
+    being built (cached tables read none), one the rows scored on every dataset
+    (`rows_per_table` each), then a stage line while the rows are aggregated."""
     dirs, labels = dataset_dirs_and_labels(dataset_dirs, "ablate")
     out = Path(out)
     plans = [plan_table(d, out, settings) for d in dirs]
     if rebuild:
         for plan in plans:
             plan.table_path.unlink(missing_ok=True)
-    total = sum(p.frames for p in plans if not p.table_path.is_file())
-    results = map_datasets(partial(_dataset_task, settings=settings), plans, labels, total, workers,
-                           progress, desc="ablate")
+    counts = [Count("frames", "ablate read", "frame", sum(p.frames for p in plans if not p.table_path.is_file())),
+              Count("rows", "ablate score", "row", len(plans) * rows_per_table(settings))]
+    results = map_datasets(partial(_dataset_task, settings=settings), plans, labels, counts, workers, progress)
     rows = [row for rows in results for row in rows]
-    return AblationResult(settings, labels, [p.table_path for p in plans], rows, aggregate(rows),
+    with stage(f"ablate: aggregating {len(rows)} rows over datasets", enabled=progress):
+        aggregates = aggregate(rows)
+    return AblationResult(settings, labels, [p.table_path for p in plans], rows, aggregates,
                           scenes={label: plan.scene for label, plan in zip(labels, plans)},
                           identities={label: dataset_identity(d) for label, d in zip(labels, dirs)})
 

@@ -79,8 +79,8 @@ def test_workers_see_what_was_registered_at_run_time_and_report_frames():
     class LatePlugin:
         name = "late-plugin"
 
-    results = pool.map_datasets(_report_frames, [3, 4, 5], ["a", "b", "c"], 12, workers=2,
-                                progress=False, desc="t")
+    results = pool.map_datasets(_report_frames, [3, 4, 5], ["a", "b", "c"], [pool.Count("frames", "t", "frame", 12)],
+                                workers=2, progress=False)
     assert [r[0] for r in results] == [3, 4, 5] and all(r[2] for r in results)
     assert {r[1] for r in results} - {os.getpid()}   # ran in worker processes
     assert pool.START_METHOD == "fork"

@@ -6,6 +6,7 @@ import argparse
 import sys
 
 from bodyx.cli import int_in, seed_arg
+from bodyx.progress import stage
 from bodyx_eval.ablation import dataset_dirs_and_labels
 from bodyx_eval.attributes import PAPER_ATTRIBUTES
 from bodyx_eval.commands import table_options
@@ -64,6 +65,7 @@ def run(args: argparse.Namespace) -> int:
           f"{len(settings.classifiers)} classifiers x {len(settings.failure_policies)} failure policies -> {args.out}",
           file=sys.stderr)
     result = run_dense(args.datasets, args.out, settings, workers=args.workers, rebuild=args.rebuild)
-    write_dense_report(result, args.out, figures=not args.no_figures)
+    with stage("dense: writing dense.csv, dense.md" + ("" if args.no_figures else " and figures")):
+        write_dense_report(result, args.out, figures=not args.no_figures)
     print(f"dense: wrote {args.out / 'dense.md'}, {args.out / 'dense.csv'}", file=sys.stderr)
     return 0

@@ -18,7 +18,7 @@ bodyx_eval.dense.masks; key-level balanced accuracy and AUROC are kept beside th
 from __future__ import annotations
 
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, fields
 from typing import Any
 
@@ -120,8 +120,21 @@ class DenseSettings:
         return cls(**values)
 
 
-def dense_rows(dense: DenseTable, centre: CellTable, settings: DenseSettings, scene: str = "") -> list[dict[str, Any]]:
-    """One row per method x failure policy x subset x classifier on one dataset."""
+def dense_rows_per_dataset(settings: DenseSettings) -> int:
+    """How many rows `dense_rows` makes on one dataset (the scoring bar's unit): per
+    failure policy, method and subset, every classifier (a single-attribute one on a
+    single-attribute subset only) and the KEY_BOUND row."""
+    per_subset = [1 + sum(1 for name in settings.classifiers
+                          if len(subset) == 1 or not get_classifier(name).single_attribute)
+                  for subset in settings.subsets]
+    return len(settings.failure_policies) * len(METHODS) * sum(per_subset)
+
+
+def dense_rows(dense: DenseTable, centre: CellTable, settings: DenseSettings, scene: str = "",
+               on_rows: Callable[[int], None] | None = None) -> list[dict[str, Any]]:
+    """One row per method x failure policy x subset x classifier on one dataset (and the
+    KEY_BOUND row of each method x policy x subset). `on_rows(1)` hears of every row as it
+    is made (`dense_rows_per_dataset` in all)."""
     if not np.array_equal(dense.posture_ids, centre.cell_ids):
         raise BodyxError(f"{dense.dataset}: the dense and the centre table hold different posture cells "
                          f"(built with other quantizer or min_visits settings)")
@@ -167,9 +180,13 @@ def dense_rows(dense: DenseTable, centre: CellTable, settings: DenseSettings, sc
                                  **truth.score(masks), "key_balanced_accuracy": keys["balanced_accuracy"],
                                  "key_auroc": keys["auroc"], "predicted_body_rows": int(scores.predicted.sum()),
                                  "note": "; ".join(notes)})
+                    if on_rows is not None:
+                        on_rows(1)
                 rows.append({**common, "method": method, "attributes": subset_label(subset),
                              "classifier": KEY_BOUND, "uses_labels": True, "failure_policy": policy,
                              **bounds[method], "note": ""})
+                if on_rows is not None:
+                    on_rows(1)
     return rows
 
 

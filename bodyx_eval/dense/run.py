@@ -1,7 +1,8 @@
 """A dense run over datasets: per dataset the centre table and the dense table (each
 cached under its key, like the ablation's), then every row of bodyx_eval.dense.evaluate
 and the fused 3-D body of bodyx_eval.dense.body3d (each cached too). Datasets run in
-parallel, one per core, with one bar of frames read."""
+parallel, one per core, with a bar per kind of work (bodyx_eval.pool): frames read into
+tables, rows scored, frames fused into 3-D bodies; each total is counted before any work."""
 from __future__ import annotations
 
 import hashlib
@@ -12,6 +13,7 @@ from functools import partial
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pandas as pd
 
 from bodyx.files import atomic_path
@@ -26,14 +28,20 @@ from bodyx_eval.ablation import (
     plan_table,
     scoring_code_version,
 )
-from bodyx_eval.cells import cell_table_key, code_version
+from bodyx_eval.cells import PostureCells, cell_table_key, code_version
 from bodyx_eval.identity import dataset_identity
 from bodyx_eval.dataset import Dataset
 from bodyx_eval.dense.body3d import FUSED_FRAMES, Body3D, RigidBodyError, body_rows, fuse_body
-from bodyx_eval.dense.evaluate import DenseSettings, aggregate_dense, dense_rows, shown_decisions
+from bodyx_eval.dense.evaluate import (
+    DenseSettings,
+    aggregate_dense,
+    dense_rows,
+    dense_rows_per_dataset,
+    shown_decisions,
+)
 from bodyx_eval.dense.table import DenseTable, build_dense_table
 from bodyx_eval.errors import BodyxError
-from bodyx_eval.pool import map_datasets
+from bodyx_eval.pool import Count, map_datasets
 
 
 @dataclass(frozen=True)
@@ -48,11 +56,26 @@ class DensePlan:
 
     @property
     def frames_to_read(self) -> int:
-        body = 0 if self.body_path.is_file() else min(FUSED_FRAMES, self.centre.frames)
+        """Frames `_dense_task` reads into tables: the dense table's and the centre table's,
+        each unless cached, and none for a table that nothing still to do needs."""
         if self.rows_path.is_file():
-            return body + (0 if body == 0 or self.dense_path.is_file() else self.centre.frames)
+            return 0 if self.body_path.is_file() or self.dense_path.is_file() else self.centre.frames
         cached = (self.centre.table_path.is_file(), self.dense_path.is_file())
-        return body + self.centre.frames * sum(not c for c in cached)
+        return self.centre.frames * sum(not c for c in cached)
+
+    def frames_to_fuse(self, settings: DenseSettings) -> int:
+        """Frames `fuse_body` fuses (none when the body is cached or not rigid): FUSED_FRAMES
+        at most, out of the frames whose posture cell the dense table keeps, which the
+        posture cells' visits decide before any frame is read."""
+        if self.body_path.is_file():
+            return 0
+        ds = Dataset.open(self.centre.dataset, verify_checksums=False)
+        if bool((ds.manifest.get("config") or {}).get("robot", {}).get("arm_moves", False)):
+            return 0
+        table = settings.table
+        cells = PostureCells.learn(ds, table.quantizer, table.episodes, table.max_frames)
+        visits = np.bincount(cells.frame_cell, minlength=cells.n)
+        return min(FUSED_FRAMES, int((visits[cells.frame_cell] >= table.min_visits).sum()))
 
 
 @dataclass
@@ -99,11 +122,13 @@ def load_or_build_dense(plan: DensePlan, settings: DenseSettings,
     return table
 
 
-def _dense_task(plan: DensePlan, settings: DenseSettings,
-                on_frames: Callable[[int], None] | None = None) -> tuple[list[dict[str, Any]], Body3D | None]:
+def _dense_task(plan: DensePlan, settings: DenseSettings, on_frames: Callable[[int], None] | None = None,
+                on_rows: Callable[[int], None] | None = None,
+                on_fused: Callable[[int], None] | None = None) -> tuple[list[dict[str, Any]], Body3D | None]:
     """The dataset's rows and 3-D body: cached ones if made under the same keys, settings
     and code (scoring dense keys costs minutes per dataset), else built and cached. No
-    3-D body where the body is not rigid (bodyx_eval.dense.body3d)."""
+    3-D body where the body is not rigid (bodyx_eval.dense.body3d). Progress: frames read
+    into tables (`on_frames`), rows scored (`on_rows`), frames fused (`on_fused`)."""
     Dataset.open(plan.centre.dataset)   # the shards still match the manifest every cache key covers
     rows = load_cached(plan.rows_path, _read_rows)
     body = Body3D.load(plan.body_path) if plan.body_path.is_file() else None
@@ -112,12 +137,12 @@ def _dense_task(plan: DensePlan, settings: DenseSettings,
     dense = load_or_build_dense(plan, settings, on_frames)
     if rows is None:
         centre = load_or_build_table(plan.centre, centre_settings(settings), on_frames)
-        rows = dense_rows(dense, centre, settings, scene=plan.centre.scene)
+        rows = dense_rows(dense, centre, settings, scene=plan.centre.scene, on_rows=on_rows)
         with atomic_path(plan.rows_path) as tmp:
             pd.DataFrame(rows).to_parquet(tmp)
     if body is None:
         try:
-            body = fuse_body(dense, shown_decisions(dense, settings), on_frames=on_frames)
+            body = fuse_body(dense, shown_decisions(dense, settings), on_frames=on_fused)
         except RigidBodyError:
             return rows, None
         body.save(plan.body_path)
@@ -143,9 +168,11 @@ def run_dense(dataset_dirs: Sequence[str | Path], out: str | Path, settings: Den
             plan.dense_path.unlink(missing_ok=True)
             plan.rows_path.unlink(missing_ok=True)
             plan.body_path.unlink(missing_ok=True)
-    total = sum(p.frames_to_read for p in plans)
-    results = map_datasets(partial(_dense_task, settings=settings), plans, labels, total, workers, progress,
-                           desc="dense")
+    counts = [Count("frames", "dense read", "frame", sum(p.frames_to_read for p in plans)),
+              Count("rows", "dense score", "row",
+                    dense_rows_per_dataset(settings) * sum(not p.rows_path.is_file() for p in plans)),
+              Count("fused", "dense fuse 3-D", "frame", sum(p.frames_to_fuse(settings) for p in plans))]
+    results = map_datasets(partial(_dense_task, settings=settings), plans, labels, counts, workers, progress)
     rows = [row for rows, _ in results for row in rows]
     bodies = [row for (_, body), label, plan in zip(results, labels, plans) if body is not None
               for row in body_rows(body, label, plan.centre.scene)]

@@ -12,6 +12,7 @@ from pathlib import Path
 import pandas as pd
 from sklearn.exceptions import ConvergenceWarning
 
+from bodyx.progress import stage
 from bodyx_eval.ablation import AGGREGATE, AblationResult, AblationSettings, aggregate, settings_record
 from bodyx_eval.classifiers._base import DegenerateInputWarning
 from bodyx_eval.errors import BodyxError
@@ -37,18 +38,20 @@ def write_report(result: AblationResult, out: str | Path, figures: str = "first"
     tables = result.tables()
     firsts = {result.scenes[name]: table for name, table in reversed(list(zip(result.datasets, tables)))}
     drawn_tables = {"first": list(reversed(firsts.values())), "all": tables, "none": []}[figures]
-    with warnings.catch_warnings():   # already recorded in the rows' notes
+    with stage("ablate: figures", enabled=figures != "none"), warnings.catch_warnings():
+        # already recorded in the rows' notes
         warnings.simplefilter("ignore", DegenerateInputWarning)
         warnings.simplefilter("ignore", ConvergenceWarning)
         drawn = write_figures(result, drawn_tables, out)
         summary = (write_claims_figures(result, out) + write_summary_figures(result, out)
                    if figures != "none" else [])
-    paths = [
-        write_csv_table(result, out / "ablation.csv"),
-        write_markdown(result, tables, drawn, out / "ablation.md", summary),
-        write_claims(result, out / "claims.md"),
-        write_text(out / "run.json", json.dumps(settings_record(result, out), indent=2, default=str) + "\n"),
-    ]
+    with stage("ablate: writing ablation.csv, ablation.md, claims.md, run.json"):
+        paths = [
+            write_csv_table(result, out / "ablation.csv"),
+            write_markdown(result, tables, drawn, out / "ablation.md", summary),
+            write_claims(result, out / "claims.md"),
+            write_text(out / "run.json", json.dumps(settings_record(result, out), indent=2, default=str) + "\n"),
+        ]
     return paths + summary + [p for ps in drawn.values() for p in ps]
 
 
