@@ -47,7 +47,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from bodyx_eval.dense.report import write_dense_report   # matplotlib loads for this command only
+    from bodyx_eval.dense.report import few_cells_lines, write_dense_report   # matplotlib loads for this command only
     from bodyx_eval.dense.run import run_dense
 
     table = DenseTableSettings(
@@ -66,6 +66,8 @@ def run(args: argparse.Namespace) -> int:
           file=sys.stderr)
     result = run_dense(args.datasets, args.out, settings, workers=args.workers, rebuild=args.rebuild)
     with stage("dense: writing dense.csv, dense.md" + ("" if args.no_figures else " and figures")):
-        write_dense_report(result, args.out, figures=not args.no_figures)
+        for line in few_cells_lines(result):
+        print(line, file=sys.stderr)
+    write_dense_report(result, args.out, figures=not args.no_figures)
     print(f"dense: wrote {args.out / 'dense.md'}, {args.out / 'dense.csv'}", file=sys.stderr)
     return 0
