@@ -34,7 +34,8 @@ $(VENV)/.installed: pyproject.toml
 	touch $@
 
 demo: setup
-	@for s in $(SEEDS); do \
+	@n=$(words $(SEEDS)); i=0; for s in $(SEEDS); do i=$$((i + 1)); \
+	  echo "demo: generating paper seed $$s, seed $$i of $$n"; \
 	  $(VENV)/bin/bodyx-generate --preset paper --out datasets/paper-seed$$s --seed $$s --workers $(WORKERS) --resume || exit $$?; \
 	done
 	$(VENV)/bin/bodyx-generate --preset paper --out datasets/paper-mcap-sample --seed 0 --episodes 1 \
@@ -47,10 +48,12 @@ demo: setup
 
 # Resumable: finished datasets are kept (--resume) and finished cell tables are cached.
 reference: setup
-	@for s in $(REFERENCE_SEEDS); do \
+	@n=$(words $(REFERENCE_SEEDS)); i=0; for s in $(REFERENCE_SEEDS); do i=$$((i + 1)); \
+	  echo "reference: generating paper seed $$s, seed $$i of $$n"; \
 	  $(VENV)/bin/bodyx-generate --preset paper --out datasets/paper-seed$$s --seed $$s --workers $(WORKERS) --resume || exit $$?; \
 	done
-	@for s in $(CONTROL_SEEDS); do \
+	@n=$(words $(CONTROL_SEEDS)); i=0; for s in $(CONTROL_SEEDS); do i=$$((i + 1)); \
+	  echo "reference: generating static seed $$s, seed $$i of $$n"; \
 	  $(VENV)/bin/bodyx-generate --preset static --out datasets/static-seed$$s --seed $$s --workers $(WORKERS) --resume || exit $$?; \
 	done
 	$(VENV)/bin/bodyx-eval ablate $(foreach s,$(REFERENCE_SEEDS),datasets/paper-seed$(s)) \
