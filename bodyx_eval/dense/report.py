@@ -37,6 +37,22 @@ UNSUPERVISED = "paper"
 METHOD_COLOURS = {"dense": "#1f77b4", "dense-per-row": "#17becf", "centre": "#7f7f7f"}
 AGREEMENT = {"found (TP)": (26, 152, 80), "false alarm (FP)": (215, 48, 39), "missed (FN)": (253, 174, 97)}
 EXAMPLE_FRAMES = 4
+FEW_CELLS = 30
+"""Fewer kept posture cells than this on a dataset is said on stderr: its decisions are
+keyed by only that many postures (one episode of `tiny` keeps about 5 of 144)."""
+
+
+def kept_cells(result: DenseResult) -> dict[str, int]:
+    """Dataset -> the posture cells its dense table kept (>= min_visits visits), from its rows."""
+    return {str(r["dataset"]): int(r["n_cells"]) for r in result.rows}
+
+
+def few_cells_lines(result: DenseResult) -> list[str]:
+    """One stderr line per dataset that kept fewer than FEW_CELLS posture cells."""
+    m = result.settings.table.min_visits
+    return [f"dense: {name} keeps only {n} posture cell(s) with >= {m} visits, so its decisions are keyed by "
+            f"{n} posture(s); more frames or episodes, a coarser --quantizer or a lower --min-visits keep more"
+            for name, n in kept_cells(result).items() if n < FEW_CELLS]
 
 
 def write_dense_report(result: DenseResult, out: Path, figures: bool = True) -> list[Path]:
@@ -107,6 +123,9 @@ def dense_markdown(result: DenseResult) -> str:
         "cell agree about robot vs world, **band** = pixels where they disagree (the outline's sweep under "
         "within-cell gaze jitter); "
         "**at centre** = the centre region only, where both methods judge.",
+        "",
+        f"Posture cells kept (≥ {s.table.min_visits} visits), per dataset: "
+        + (", ".join(f"{name} {count}" for name, count in kept_cells(result).items()) or "none") + ".",
         "",
     ]
     for policy in s.failure_policies:
