@@ -65,9 +65,9 @@ def run(args: argparse.Namespace) -> int:
           f"{len(settings.classifiers)} classifiers x {len(settings.failure_policies)} failure policies -> {args.out}",
           file=sys.stderr)
     result = run_dense(args.datasets, args.out, settings, workers=args.workers, rebuild=args.rebuild)
-    with stage("dense: writing dense.csv, dense.md" + ("" if args.no_figures else " and figures")):
-        for line in few_cells_lines(result):
+    for line in few_cells_lines(result):
         print(line, file=sys.stderr)
-    write_dense_report(result, args.out, figures=not args.no_figures)
+    with stage("dense: writing dense.csv, dense.md" + ("" if args.no_figures else " and figures")):
+        write_dense_report(result, args.out, figures=not args.no_figures)
     print(f"dense: wrote {args.out / 'dense.md'}, {args.out / 'dense.csv'}", file=sys.stderr)
     return 0
