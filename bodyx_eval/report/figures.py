@@ -36,6 +36,7 @@ from matplotlib.patches import Patch, Rectangle
 from scipy.stats import norm
 from threadpoolctl import threadpool_limits
 
+from bodyx.contract import mask_colour
 from bodyx_eval.ablation import PAPER_SETS, AblationResult, dataset_label, subset_label
 from bodyx_eval.cells import CellTable
 from bodyx_eval.classifiers import make_classifier
@@ -43,8 +44,10 @@ from bodyx_eval.classifiers.protocol import score_cells
 from bodyx_eval.metrics import texture_of_cells
 from bodyx_eval.report.io import save_figure
 
-CLASS_COLOURS = {"world": "#9e9e9e", "body: fine": "#1f77b4", "body: coarse": "#ff7f0e",
-                 "body: plain": "#2ca02c"}
+# A part's colour is the masks' and the viewer's (bodyx.contract.mask_colour of the part
+# that carries the texture: 1 fine, 2 coarse, 3 plain, as docs/DATASET.md has them).
+CLASS_COLOURS = {"world": "#9e9e9e", **{f"body: {texture}": "#%02x%02x%02x" % mask_colour(label)
+                                        for label, texture in ((1, "fine"), (2, "coarse"), (3, "plain"))}}
 TP, FP, FN = "#1a9850", "#d73027", "#fdae61"
 EMPTY_CELL = 200  # grey level of a grid cell with no kept visits
 
