@@ -18,9 +18,10 @@ import sys
 from pathlib import Path
 
 from bodyx.cli import OneLineParser, int_in, path_arg, run_cli
+from bodyx.progress import stage
 from bodyx_eval.errors import BodyxError
 from bodyx_sweep.report import read_rows, write_report
-from bodyx_sweep.runner import cluster_client, exit_interrupted, plan_sweep, run_dask, run_serial
+from bodyx_sweep.runner import cluster_client, exit_interrupted, plan_sweep, render_estimate, run_dask, run_serial
 from bodyx_sweep.spec import load_spec
 from bodyx_sweep.store import adopt, manifest_config
 from generate.config import RENDERERS
@@ -130,6 +131,7 @@ def run(args: argparse.Namespace) -> int:
           f"({plan.frames_to_render()} frames to render), {len(plan.tables)} cell table(s), "
           f"{len(plan.scores)} score task(s); store {args.datasets}"
           + (f"; {len(plan.skipped)} dataset(s) not rendered yet, skipped" if plan.skipped else ""), file=sys.stderr)
+    print(render_estimate(plan), file=sys.stderr, flush=True)
     args.out.mkdir(parents=True, exist_ok=True)
     if args.serial:
         rows = run_serial(plan, args.out, progress=not args.quiet)
@@ -137,7 +139,8 @@ def run(args: argparse.Namespace) -> int:
         with cluster_client(args.scheduler, args.workers) as client:
             rows = run_dask(plan, args.out, client, progress=not args.quiet,
                             on_start=lambda link: print(f"bodyx-sweep: Dask dashboard {link}", file=sys.stderr))
-    written = write_report(spec, rows, args.out, missing=len(plan.skipped))
+    with stage("bodyx-sweep: writing sweep.csv, points.csv, summary.md and figures", enabled=not args.quiet):
+        written = write_report(spec, rows, args.out, missing=len(plan.skipped))
     print(f"bodyx-sweep: wrote {len(written)} files: {args.out / 'summary.md'}, {args.out / 'sweep.csv'}",
           file=sys.stderr)
     return 0

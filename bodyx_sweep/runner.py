@@ -22,6 +22,7 @@ function of its arguments (seeded), and the rows are put in point order at the e
 """
 from __future__ import annotations
 
+import json
 import logging
 import os
 import signal
@@ -39,9 +40,11 @@ import pandas as pd
 import psutil
 from tqdm import tqdm
 
+from bodyx.progress import bar
 from bodyx_sweep.spec import GeneratorPoint, Point, SweepSpec
 from bodyx_sweep.store import dataset_path, episodes_rendered, is_complete
 from bodyx_sweep.tasks import TableRef, build_table, generate_dataset, generate_on_worker, rows_with_axes, score_table
+from generate.manifest import MANIFEST
 
 PRIORITY_RESULTS = 10   # a stored dataset's table and score tasks go before any render
 POLL_SECONDS = 0.25     # how often the driver updates the bars
@@ -70,12 +73,71 @@ class SweepPlan:
     def frames_to_render(self) -> int:
         """The frames still to draw (the render bar's total): a partly rendered dataset
         resumes at its first unfinished episode."""
-        total = 0
+        return sum(self.frames_by_resolution().values())
+
+    def frames_by_resolution(self) -> dict[tuple[int, int], int]:
+        """The frames still to draw per image size (width, height): what a render costs
+        depends on it."""
+        totals: dict[tuple[int, int], int] = {}
         for gen, seed in self.datasets:
             if not self.is_rendered(gen, seed):
                 cfg = gen.config(seed, self.renderer)
-                total += (cfg.episodes - episodes_rendered(dataset_path(self.store, cfg))) * cfg.frames_per_episode
-        return total
+                frames = (cfg.episodes - episodes_rendered(dataset_path(self.store, cfg))) * cfg.frames_per_episode
+                size = (cfg.camera.width, cfg.camera.height)
+                totals[size] = totals.get(size, 0) + frames
+        return totals
+
+
+def measured_rates(store: Path, renderer: str) -> dict[tuple[int, int], list[float]]:
+    """Frames per second of every finished dataset in `store` drawn by `renderer`, per image
+    size (width, height): each manifest's `totals.frames` over `totals.seconds`, the wall
+    time of the generator run that finished it (a resumed dataset's earlier runs are not
+    in it, so its rate reads high). Manifests that cannot be read are passed over."""
+    rates: dict[tuple[int, int], list[float]] = {}
+    if not store.is_dir():
+        return rates
+    for entry in sorted(store.iterdir()):
+        try:
+            manifest = json.loads((entry / MANIFEST).read_text())
+            size = (int(manifest["cameras"]["width"]), int(manifest["cameras"]["height"]))
+            frames, seconds = float(manifest["totals"]["frames"]), float(manifest["totals"]["seconds"])
+            drawn_by = manifest["pybullet"]["renderer"]
+        except (OSError, ValueError, KeyError, TypeError):
+            continue
+        if drawn_by == renderer and frames > 0 and seconds > 0:
+            rates.setdefault(size, []).append(frames / seconds)
+    return rates
+
+
+def render_estimate(plan: SweepPlan) -> str:
+    """One line before any render: the frames to draw and, per image size, the time they
+    take at the mean rate the store's finished datasets of that size (same renderer)
+    measured, one render at a time; a size with no such dataset says so instead of
+    guessing."""
+    frames = plan.frames_by_resolution()
+    total = sum(frames.values())
+    if total == 0:
+        return "bodyx-sweep: 0 frames to render (every dataset is in the store)"
+    rates = measured_rates(plan.store, plan.renderer)
+    parts = []
+    for (width, height), n in sorted(frames.items()):
+        measured = rates.get((width, height))
+        if measured:
+            rate = sum(measured) / len(measured)
+            parts.append(f"{width}x{height}: {n} frames, about {_duration(n / rate)} at {rate:.1f} frames/s "
+                         f"(mean of {len(measured)} finished dataset(s) in the store)")
+        else:
+            parts.append(f"{width}x{height}: {n} frames, no measured rate yet (no finished {plan.renderer} dataset "
+                         f"of that size in the store)")
+    return f"bodyx-sweep: {total} frames to render, one render at a time; " + "; ".join(parts)
+
+
+def _duration(seconds: float) -> str:
+    if seconds < 90:
+        return f"{seconds:.0f} s"
+    if seconds < 90 * 60:
+        return f"{seconds / 60:.0f} min"
+    return f"{seconds / 3600:.1f} h"
 
 
 def plan_sweep(spec: SweepSpec, store: Path, renderer: str, only_existing: bool = False) -> SweepPlan:
@@ -195,10 +257,8 @@ def _ordered(plan: SweepPlan, frames: dict[tuple[Point, int], pd.DataFrame]) -> 
 def _bars(plan: SweepPlan, progress: bool) -> Iterator[tuple[tqdm, tqdm]]:
     """Two bars on stderr: frames rendered (the cost, with its ETA) and tasks finished (the
     whole sweep: a table task reads a dataset once, a score task takes seconds)."""
-    frames = tqdm(total=plan.frames_to_render(), desc="render", unit="frame", file=sys.stderr,
-                  disable=not progress, position=0, dynamic_ncols=True)
-    tasks = tqdm(total=plan.n_tasks, desc="tasks ", unit="task", file=sys.stderr, disable=not progress,
-                 position=1, dynamic_ncols=True)
+    frames = bar(plan.frames_to_render(), "render", "frame", disable=not progress, position=0)
+    tasks = bar(plan.n_tasks, "tasks ", "task", disable=not progress, position=1)
     try:
         yield frames, tasks
     finally:
