@@ -158,8 +158,8 @@ URDF_ATTACHMENT = "robot.urdf"
 
 # The time base of every MCAP message (log time, publish time and header stamp): a frame's
 # `t_ns` (time since the episode start, as in Parquet) after a fixed epoch, 2000-01-01T00:00:00Z.
-# rerun's MCAP importer makes every such stamp a timestamp since the Unix epoch, so `t_ns`
-# alone showed as 1970-01-01; from this epoch the time of day is the time into the episode.
+# rerun's MCAP importer makes every such stamp a timestamp since the Unix epoch (`t_ns` alone
+# would read 1970-01-01); from this epoch the time of day is the time into the episode.
 # Fixed, not the time of generation, so that shards stay byte-identical for a seed.
 MCAP_EPOCH_NS = 946_684_800_000_000_000
 
@@ -168,9 +168,11 @@ def mcap_time(t_ns: int) -> int:
     """The MCAP stamp (ns since the Unix epoch) of a frame at `t_ns` into its episode."""
     return MCAP_EPOCH_NS + int(t_ns)
 
+
 # Every topic of a shard and its schema: one message of each per frame.
 MCAP_SCHEMAS = {
     **{t.topic: t.schema for t in IMAGE_TOPICS.values()},
+    **{t.topic: t.schema for t in MASK_COLOUR_TOPICS.values()},
     **{topic: "foxglove.CameraCalibration" for topic in CALIBRATION_TOPICS.values()},
     TF_TOPIC: "foxglove.FrameTransforms",
     JOINTS_TOPIC: "foxglove.JointStates",

@@ -7,11 +7,13 @@ dataset with `bodyx-generate --format parquet,mcap`.
 from __future__ import annotations
 
 import json
+import re
 import shutil
 import struct
 import subprocess
 import sys
 from collections import Counter
+from datetime import datetime, timezone
 from pathlib import Path
 
 import cv2
@@ -44,6 +46,8 @@ FOXGLOVE = {
     "/camera/left/depth": "foxglove.RawImage",
     "/camera/left/mask": "foxglove.RawImage",
     "/camera/right/mask": "foxglove.RawImage",
+    "/camera/left/mask_colour": "foxglove.CompressedImage",
+    "/camera/right/mask_colour": "foxglove.CompressedImage",
     "/camera/left/calibration": "foxglove.CameraCalibration",
     "/camera/right/calibration": "foxglove.CameraCalibration",
     "/tf": "foxglove.FrameTransforms",
@@ -56,7 +60,12 @@ IMAGE_TOPIC = {
     "left_mask": "/camera/left/mask",
     "right_mask": "/camera/right/mask",
 }
+COLOUR_TOPIC = {"left_mask": "/camera/left/mask_colour", "right_mask": "/camera/right/mask_colour"}
 DATA_COLUMNS = [c for c in COLUMN_NAMES if c not in ("episode", "frame")]
+# The documented time base (docs/DATASET.md): t_ns after 2000-01-01T00:00:00Z.
+EPOCH_NS = int(datetime(2000, 1, 1, tzinfo=timezone.utc).timestamp()) * 1_000_000_000
+# The documented mask colours (docs/DATASET.md, the viewer's): world, parts 1, 2, 3.
+PALETTE = {0: (30, 30, 30), 1: (230, 25, 75), 2: (60, 180, 75), 3: (0, 130, 200)}
 
 # ----------------------------------------------------------------- synthetic frames
 W, H, F, BASELINE = 40, 30, 36.0, 0.07
@@ -186,7 +195,7 @@ def test_images_are_the_frames_pngs_and_raw_images_decode_identically(shard):
         by_topic.setdefault(topic, []).append(message)
     for column, topic in IMAGE_TOPIC.items():
         for frame, message in zip(frames, by_topic[topic], strict=True):
-            assert message.sequence == frame.frame and message.log_time == frame.t_ns
+            assert message.sequence == frame.frame and message.log_time == EPOCH_NS + frame.t_ns
             png = getattr(frame, column)
             if FOXGLOVE[topic] == "foxglove.CompressedImage":
                 image = CompressedImage.FromString(message.data)
@@ -196,6 +205,66 @@ def test_images_are_the_frames_pngs_and_raw_images_decode_identically(shard):
                 decoded = np.frombuffer(image.data, dtype="<u2").reshape(image.height, image.width)
                 assert image.encoding in ("16UC1", "mono16")
                 np.testing.assert_array_equal(decoded, _decode(png))
+
+
+def _colour(data: bytes) -> np.ndarray:
+    """A colour-coded mask message as RGB."""
+    image = CompressedImage.FromString(data)
+    assert image.format == "png"
+    rgb = _decode(image.data)
+    assert rgb.dtype == np.uint8 and rgb.ndim == 3 and rgb.shape[2] == 3
+    return cv2.cvtColor(rgb, cv2.COLOR_BGR2RGB)
+
+
+def _painted(mask: np.ndarray) -> np.ndarray:
+    return np.array([PALETTE[int(v)] for v in mask.ravel()], dtype=np.uint8).reshape(*mask.shape, 3)
+
+
+def test_colour_masks_are_the_palette_at_the_exact_masks_part_ids(shard):
+    path, frames, _ = shard
+    by_topic: dict[str, list] = {}
+    for topic, _, message in _messages(path):
+        by_topic.setdefault(topic, []).append(message)
+    for column, topic in COLOUR_TOPIC.items():
+        assert len(by_topic[topic]) == len(frames)
+        for frame, message, exact in zip(frames, by_topic[topic], by_topic[IMAGE_TOPIC[column]], strict=True):
+            raw = RawImage.FromString(exact.data)
+            mask = np.frombuffer(raw.data, dtype="<u2").reshape(raw.height, raw.width)
+            assert set(np.unique(mask)) == {0, 1, 2}   # every synthetic frame holds all three labels
+            np.testing.assert_array_equal(_colour(message.data), _painted(mask))
+            assert CompressedImage.FromString(message.data).frame_id == raw.frame_id
+            assert message.sequence == frame.frame and message.log_time == exact.log_time
+
+
+def test_every_stamp_is_t_ns_after_the_documented_epoch(shard):
+    """log time, publish time and every header stamp: 2000-01-01T00:00:00Z + t_ns; the
+    frame record keeps t_ns itself (the Parquet value)."""
+    path, frames, _ = shard
+    t_ns = {frame.frame: frame.t_ns for frame in frames}
+    stamped = Counter()
+    for topic, schema, message in _messages(path):
+        expected = EPOCH_NS + t_ns[message.sequence]
+        assert message.log_time == message.publish_time == expected, topic
+        if topic == "/bodyx/frame":
+            assert json.loads(message.data)["t_ns"] == t_ns[message.sequence]
+            continue
+        decoded = {"foxglove.CompressedImage": CompressedImage, "foxglove.RawImage": RawImage,
+                   "foxglove.CameraCalibration": CameraCalibration, "foxglove.JointStates": JointStates,
+                   "foxglove.FrameTransforms": FrameTransforms}[schema].FromString(message.data)
+        stamps = [tf.timestamp for tf in decoded.transforms] if topic == "/tf" else [decoded.timestamp]
+        assert [s.ToNanoseconds() for s in stamps] == [expected] * len(stamps), topic
+        stamped[topic] += 1
+    assert stamped == {topic: len(frames) for topic in FOXGLOVE}
+    with open(path, "rb") as f:
+        statistics = make_reader(f).get_summary().statistics
+    assert datetime.fromtimestamp(statistics.message_start_time // 10**9, timezone.utc) == datetime(2000, 1, 1, tzinfo=timezone.utc)
+    assert statistics.message_end_time - statistics.message_start_time == frames[-1].t_ns
+
+
+def test_the_same_frames_write_the_same_bytes(tmp_path):
+    frames = synthetic_frames(episode=0, n=3, seed=4)
+    a, b = write_shard(tmp_path / "a", frames), write_shard(tmp_path / "b", frames)
+    assert (tmp_path / "a" / a.path).read_bytes() == (tmp_path / "b" / b.path).read_bytes()
 
 
 def test_calibrations_follow_the_stereo_convention(shard):
@@ -384,6 +453,29 @@ def test_mcap_images_are_the_parquet_images(both_formats):
                 np.testing.assert_array_equal(raw, _decode(png))
 
 
+def test_right_mask_and_colour_masks_match_the_parquet_masks(both_formats):
+    """The right mask decodes to the Parquet `right_mask` byte for byte; each colour-coded
+    mask is the palette at the Parquet mask's part ids."""
+    manifest = json.loads((both_formats / "manifest.json").read_text())
+    shards = {s["format"]: s for s in manifest["shards"] if s["episode"] == 0}
+    table = pq.read_table(both_formats / shards["parquet"]["path"], columns=["left_mask", "right_mask"])
+    by_topic: dict[str, list] = {}
+    for topic, _, message in _messages(both_formats / shards["mcap"]["path"]):
+        by_topic.setdefault(topic, []).append(message.data)
+    parts_seen = set()
+    for png, data in zip(table.column("right_mask").to_pylist(), by_topic["/camera/right/mask"], strict=True):
+        image = RawImage.FromString(data)
+        assert (image.encoding, image.frame_id, image.width, image.height) == (
+            "mono16", "right_camera", manifest["cameras"]["width"], manifest["cameras"]["height"])
+        assert image.data == _decode(png).astype("<u2").tobytes()
+    for column, topic in COLOUR_TOPIC.items():
+        for png, data in zip(table.column(column).to_pylist(), by_topic[topic], strict=True):
+            mask = _decode(png)
+            parts_seen |= set(np.unique(mask).tolist())
+            np.testing.assert_array_equal(_colour(data), _painted(mask))
+    assert parts_seen == {0, 1, 2, 3}   # the world and every part were seen, so each colour was compared
+
+
 def test_the_evaluator_reads_mcap_exactly_as_parquet(both_formats):
     parquet = Dataset.open(both_formats, prefer_format="parquet")
     mcap = Dataset.open(both_formats, prefer_format="mcap")
@@ -500,6 +592,19 @@ def test_rerun_imports_the_shard_as_images_pinholes_and_transforms(both_formats)
         K_rerun = np.reshape(pinhole["Pinhole:image_from_camera"][0][0], (3, 3)).T
         np.testing.assert_allclose(K_rerun, manifest["cameras"]["K"], rtol=1e-6)
         assert columns[f"/camera/{side}/image"]["CoordinateFrame:frame"][0] == pinhole["Pinhole:child_frame"][0]
+    for side in ("left", "right"):
+        colour = columns[f"/camera/{side}/mask_colour"]
+        assert len(colour["EncodedImage:blob"]) == frames and colour["EncodedImage:media_type"][0] == ["image/png"]
+        assert colour["CoordinateFrame:frame"][0] == columns[f"/camera/{side}/image"]["CoordinateFrame:frame"][0]
+    first_mask = next(Dataset.open(both_formats, prefer_format="parquet").iter_frames(["left_mask"]))["left_mask"]
+    blob = bytes(columns["/camera/left/mask_colour"]["EncodedImage:blob"][0][0])
+    np.testing.assert_array_equal(cv2.cvtColor(_decode(blob), cv2.COLOR_BGR2RGB), _painted(first_mask))
+    # every timeline rerun makes of the stamps is a timestamp starting at the documented epoch
+    epoch = np.datetime64("2000-01-01T00:00:00", "ns")
+    for timeline in ("message_log_time", "message_publish_time", "timestamp"):
+        starts = {entity: min(values[timeline]) for entity, values in columns.items() if timeline in values}
+        assert set(starts) >= {"/camera/left/mask_colour", "/camera/left/image", "/camera/right/mask"}, timeline
+        assert {np.datetime64(t, "ns") for t in starts.values()} == {epoch}, timeline
     tf = columns["/tf"]
     links = len(FrameTransforms.FromString(next(m.data for t, _, m in _messages(both_formats / shard["path"]) if t == "/tf")).transforms)
     assert len(tf["Transform3D:translation"]) == frames * links
@@ -679,3 +784,88 @@ def test_verify_deep_finds_a_resealed_mcap_data_section_damage(both_formats, tmp
     (copy / "manifest.json").write_text(json.dumps(manifest))
     problems = verify_dataset(copy, deep=True)
     assert len(problems) == 1 and problems[0].startswith(f"{path}: damaged MCAP record"), problems
+
+
+# ------------------------------------- colour-coded masks and the time base, verified
+def _rewrite(path: Path, out: Path, change) -> None:
+    """A copy of an MCAP file, record for record, with `change(topic, message)` -> (log_time,
+    publish_time, data) applied to every message: a real file holding one real defect."""
+    from mcap.writer import CompressionType, Writer
+
+    with open(path, "rb") as f, open(out, "wb") as g:
+        reader = make_reader(f, validate_crcs=True)
+        summary = reader.get_summary()
+        writer = Writer(g, compression=CompressionType.ZSTD)
+        writer.start(profile="", library="test")
+        schemas = {i: writer.register_schema(s.name, s.encoding, s.data) for i, s in summary.schemas.items()}
+        channels = {i: writer.register_channel(c.topic, c.message_encoding, schemas[c.schema_id], c.metadata)
+                    for i, c in summary.channels.items()}
+        for record in reader.iter_metadata():
+            writer.add_metadata(record.name, record.metadata)
+        for a in reader.iter_attachments():
+            writer.add_attachment(a.create_time, a.log_time, a.name, a.media_type, a.data)
+        for _, channel, message in reader.iter_messages(log_time_order=False):
+            log_time, publish_time, data = change(channel.topic, message)
+            writer.add_message(channels[channel.id], log_time, data, publish_time, message.sequence)
+        writer.finish()
+
+
+def _one_pixel_off(topic: str, frame: int):
+    def change(t, m):
+        if t != topic or m.sequence != frame:
+            return m.log_time, m.publish_time, m.data
+        image = CompressedImage.FromString(m.data)
+        bgr = _decode(image.data).copy()
+        bgr[2, 5] = (255, 255, 255)
+        image.data = _png(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
+        return m.log_time, m.publish_time, image.SerializeToString()
+    return change
+
+
+@pytest.mark.parametrize("frame", [0, 3])
+def test_verify_checks_the_colour_masks_against_the_exact_masks(shard, tmp_path, frame):
+    """The first frame's colour masks in `check`, every frame's in `deep_check`; a frame's
+    values never come from them, so reading frames is unaffected."""
+    path, frames, info = shard
+    bad = tmp_path / "colour.mcap"
+    _rewrite(path, bad, _one_pixel_off("/camera/right/mask_colour", frame))
+    listed = {"rows": info.rows, "episode": 0}
+    mask = int(_decode(frames[frame].right_mask)[2, 5])
+    line = (f"{bad}: episode 0 frame {frame} topic /camera/right/mask_colour: 1 px are not the colour of the exact "
+            f"mask's part (bodyx.contract.mask_colour), the first at x=5 y=2: (255, 255, 255) for mask value "
+            f"{mask}, expected {PALETTE[mask]}")
+    assert McapFrameSource.check(bad, listed, HEADER) == ([line] if frame == 0 else [])
+    assert McapFrameSource.deep_check(bad, listed, HEADER, 10) == [line]
+    source = McapFrameSource(bad, listed, len(JOINT_NAMES))
+    for got, want in zip(source.iter_frames(DATA_COLUMNS), McapFrameSource(path, listed, len(JOINT_NAMES)).iter_frames(DATA_COLUMNS), strict=True):
+        for name in DATA_COLUMNS:
+            np.testing.assert_array_equal(got[name], want[name])
+    # the untouched shard passes both
+    assert McapFrameSource.check(path, listed, HEADER) == [] and McapFrameSource.deep_check(path, listed, HEADER, 10) == []
+
+
+def test_verify_checks_the_time_base(shard, tmp_path):
+    """Stamps of t_ns alone (no epoch) from frame 2 on: `check` names the frame and the
+    documented stamp."""
+    path, frames, info = shard
+    bad = tmp_path / "time.mcap"
+    _rewrite(path, bad, lambda t, m: (m.log_time - EPOCH_NS, m.publish_time - EPOCH_NS, m.data)
+             if m.sequence >= 2 else (m.log_time, m.publish_time, m.data))
+    t = frames[2].t_ns
+    assert McapFrameSource.check(bad, {"rows": info.rows, "episode": 0}, HEADER) == [
+        f"{bad}: episode 0 frame 2: log time {t} and publish time {t}, expected {EPOCH_NS + t} "
+        f"(mcap_time(t_ns {t}): docs/DATASET.md, MCAP time base)"]
+
+
+def test_the_documented_palette_and_epoch_are_the_contracts():
+    """docs/DATASET.md states the colours and the epoch the writer uses (and this file tests)."""
+    from bodyx import contract
+
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "DATASET.md").read_text()
+    section = doc[doc.index("## MCAP shards"):]
+    documented = {0: tuple(map(int, re.search(r"0 \(world\)\s+`\((\d+), (\d+), (\d+)\)`", section).groups()))}
+    for k, rgb in re.findall(r"part (\d)\s+`\((\d+, \d+, \d+)\)`", section):
+        documented[int(k)] = tuple(map(int, rgb.split(", ")))
+    assert documented == PALETTE == {k: contract.mask_colour(k) for k in PALETTE}
+    assert contract.MCAP_EPOCH_NS == EPOCH_NS and contract.mcap_time(5) == EPOCH_NS + 5
+    assert f"`{EPOCH_NS} + t_ns`" in section and "2000-01-01T00:00:00Z" in section

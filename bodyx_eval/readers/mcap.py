@@ -13,9 +13,14 @@ count of every topic must equal the manifest's rows, every frame must carry ever
 it was asked for, and a file cut short (no footer, a torn chunk) raises `BodyxError`.
 Every frame's `/bodyx/frame` record must carry the manifest's episode for the shard and
 its own frame index, and every image is checked against the contract as it is decoded
-(`bodyx_eval.readers.base`), as from Parquet. `verify --deep` also reads every record of
-the file in order with mcap's `StreamReader` (data section CRC, message indexes, the
-records the seeking reader skips) and decodes every message of every topic.
+(`bodyx_eval.readers.base`), as from Parquet. The colour-coded masks are for people and
+never a frame's value (labels come from the exact masks only); `verify` decodes them and
+checks each against its exact mask (`mask_colour` at every pixel): the first frame's, and
+with `--deep` every frame's. `verify` also checks the time base: every message of the
+frame record and joint topics stamped `mcap_time(t_ns)` (log and publish time).
+`verify --deep` also reads every record of the file in order with mcap's `StreamReader`
+(data section CRC, message indexes, the records the seeking reader skips) and decodes
+every message of every topic.
 """
 from __future__ import annotations
 
@@ -46,9 +51,13 @@ from bodyx.contract import (
     IMAGE_TOPICS,
     JOINTS_TOPIC,
     MANIFEST_METADATA,
+    MASK_COLOUR_TOPICS,
     MCAP_SCHEMAS,
+    PNG_SIGNATURE,
     RECORD_COLUMNS,
     URDF_ATTACHMENT,
+    mask_colour,
+    mcap_time,
 )
 from bodyx.contract import column as contract_column
 from bodyx_eval.errors import BodyxError
@@ -68,6 +77,8 @@ from bodyx_eval.readers.base import (
 # a record cut in half, CRC mismatches, torn zstd chunks, torn protobuf messages, and
 # OSError from seeking to a footer before the start of a file shorter than one.
 _DAMAGE = (McapError, struct.error, CRCValidationError, ZstdError, DecodeError, EOFError, OSError)
+# How `_messages` names a colour-coded mask's topic: never a column, so never a frame's value.
+_COLOUR_KEYS = {f"{column}_colour": column for column in MASK_COLOUR_TOPICS}
 
 
 @READERS.register
@@ -118,11 +129,23 @@ class McapFrameSource(FrameSource):
                 problems.append(f"{path}: metadata {MANIFEST_METADATA!r} episode is {header.get('episode')!r}, "
                                 f"the manifest's shard says {shard['episode']}")
             previous_frame, previous_t = -1, -1
-            for frame in source.iter_frames(["t_ns", "joints"]):   # the reader checks each frame's episode
+            stamps: dict[int, set[tuple[int, int]]] = {}
+            # the reader checks each frame's episode
+            for parts in source._messages({FRAME_TOPIC: "_record", JOINTS_TOPIC: "joints"}, stamps=stamps):
+                frame = parts["_record"]
                 if frame["frame"] <= previous_frame or frame["t_ns"] < previous_t:
                     problems.append(
                         f"{path}: episode {frame['episode']} frame {frame['frame']} (t_ns {frame['t_ns']}) out of "
                         f"order after frame {previous_frame}"
+                    )
+                    break
+                got, expected = stamps.pop(frame["frame"]), mcap_time(frame["t_ns"])
+                if got != {(expected, expected)}:
+                    log_time, publish_time = min(got)
+                    problems.append(
+                        f"{frame_where(path, frame['episode'], frame['frame'])}: log time {log_time} and publish "
+                        f"time {publish_time}, expected {expected} (mcap_time(t_ns {frame['t_ns']}): "
+                        f"docs/DATASET.md, MCAP time base)"
                     )
                     break
                 previous_frame, previous_t = frame["frame"], frame["t_ns"]
@@ -130,18 +153,40 @@ class McapFrameSource(FrameSource):
             first = source.iter_frames(list(IMAGE_COLUMNS))
             next(first, None)
             first.close()
+            source.check_colour_masks(frames=1)
         except BodyxError as exc:
             problems.append(str(exc))
         except _DAMAGE as exc:
             problems.append(str(_damaged(path, exc)))
         return problems
 
-    def _messages(self, topics: dict[str, str], encoded: frozenset[str] = frozenset()) -> Iterator[dict[str, Any]]:
+    def check_colour_masks(self, frames: int | None = None) -> None:
+        """The colour-coded masks of the first `frames` frames (None: every frame) against
+        the exact masks, each decoded and checked as a frame's are: `mask_colour` of the
+        exact mask's value at every pixel, or a BodyxError naming the first pixel that is not."""
+        topics = {FRAME_TOPIC: "_record"}
+        for column, topic in MASK_COLOUR_TOPICS.items():
+            topics[IMAGE_TOPICS[column].topic] = column
+            topics[topic.topic] = f"{column}_colour"
+        frames_read = self._messages(topics)
+        try:
+            for n, parts in enumerate(frames_read):
+                if frames is not None and n >= frames:
+                    break
+                where = frame_where(self.path, parts["_record"]["episode"], parts["_record"]["frame"])
+                for column, topic in MASK_COLOUR_TOPICS.items():
+                    _check_colour_mask(where, topic.topic, parts[f"{column}_colour"], parts[column])
+        finally:
+            frames_read.close()
+
+    def _messages(self, topics: dict[str, str], encoded: frozenset[str] = frozenset(),
+                  stamps: dict[int, set[tuple[int, int]]] | None = None) -> Iterator[dict[str, Any]]:
         """Per frame, the decoded message of each topic (keyed by its column name).
 
         Messages are grouped by `sequence` (the frame index the writer stamps on every
         message); all messages of a frame share its timestamp, so frames complete in
-        order and only a couple are pending at a time.
+        order and only a couple are pending at a time. `stamps`, if given, collects each
+        frame's (log time, publish time) pairs by sequence.
         """
         try:
             with open(self.path, "rb") as f:
@@ -150,6 +195,8 @@ class McapFrameSource(FrameSource):
                 pending: dict[int, dict[str, Any]] = {}
                 for _schema, channel, message in reader.iter_messages(topics=list(topics)):
                     column = topics[channel.topic]
+                    if stamps is not None:
+                        stamps.setdefault(message.sequence, set()).add((message.log_time, message.publish_time))
                     parts = pending.setdefault(message.sequence, {})
                     if column in parts:
                         raise BodyxError(f"{self.path}: frame {message.sequence} has two {channel.topic!r} messages")
@@ -171,8 +218,16 @@ class McapFrameSource(FrameSource):
         section CRC, chunk CRCs, message indexes: what the seeking reader never reads)
         and every message of every topic decoded by its schema; then every frame through
         the reader, every image checked against the contract."""
-        problems = stream_problems(path)
-        return problems or super().deep_check(path, shard, manifest, limit)
+        problems = stream_problems(path) or super().deep_check(path, shard, manifest, limit)
+        if problems:
+            return problems
+        source = cls(path, shard, len(manifest.get("robot", {}).get("joints", [])),
+                     ImageContract.from_manifest(manifest))
+        try:
+            source.check_colour_masks()
+        except BodyxError as exc:
+            return [str(exc)]
+        return []
 
     def _decode(self, column: str, data: bytes, sequence: int, encoded: bool = False) -> Any:
         where = frame_where(self.path, self.shard["episode"], sequence)
@@ -183,6 +238,8 @@ class McapFrameSource(FrameSource):
                 raise BodyxError(f"{where} topic {FRAME_TOPIC}: expected frame {sequence} (the message's "
                                  f"sequence), got frame {record['frame']}")
             return record
+        if column in _COLOUR_KEYS:
+            return _decode_colour_mask(where, MASK_COLOUR_TOPICS[_COLOUR_KEYS[column]].topic, data)
         if column == "joints":
             joints = JointStates.FromString(data).joints
             if len(joints) != self.n_joints:
@@ -322,6 +379,35 @@ def _frame_record(where: str, data: bytes) -> dict[str, Any]:
             raise BodyxError(f"{where} topic {FRAME_TOPIC} field {name}: expected {expected}, "
                              f"got {json.dumps(value)[:60]}")
     return record
+
+
+def _decode_colour_mask(where: str, topic: str, data: bytes) -> np.ndarray:
+    """A colour-coded mask's message -> HxWx3 uint8 RGB (shape and values are checked
+    against its exact mask by `_check_colour_mask`)."""
+    image = CompressedImage.FromString(data)
+    if image.format != "png" or image.data[:len(PNG_SIGNATURE)] != PNG_SIGNATURE:
+        raise BodyxError(f"{where} topic {topic}: expected an 8-bit RGB PNG, got format {image.format!r} "
+                         f"starting {image.data[:8].hex()}")
+    pixels = cv2.imdecode(np.frombuffer(image.data, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
+    if pixels is None or pixels.dtype != np.uint8 or pixels.ndim != 3 or pixels.shape[2] != 3:
+        got = "a PNG that does not decode" if pixels is None else f"a PNG of {pixels.dtype} with shape {pixels.shape}"
+        raise BodyxError(f"{where} topic {topic}: expected an 8-bit RGB PNG, got {got}")
+    return cv2.cvtColor(pixels, cv2.COLOR_BGR2RGB)
+
+
+def _check_colour_mask(where: str, topic: str, rgb: np.ndarray, mask: np.ndarray) -> None:
+    """`rgb` is `mask_colour` of `mask` at every pixel."""
+    if rgb.shape[:2] != mask.shape:
+        raise BodyxError(f"{where} topic {topic}: expected {mask.shape[1]}x{mask.shape[0]} px like its exact "
+                         f"mask, got {rgb.shape[1]}x{rgb.shape[0]}")
+    lut = np.array([mask_colour(label) for label in range(int(mask.max(initial=0)) + 1)], dtype=np.uint8)
+    wrong = np.any(rgb != lut[mask], axis=2)
+    if wrong.any():
+        y, x = (int(v) for v in np.argwhere(wrong)[0])
+        raise BodyxError(f"{where} topic {topic}: {int(wrong.sum())} px are not the colour of the exact mask's "
+                         f"part (bodyx.contract.mask_colour), the first at x={x} y={y}: "
+                         f"{tuple(int(v) for v in rgb[y, x])} for mask value {int(mask[y, x])}, expected "
+                         f"{mask_colour(int(mask[y, x]))}")
 
 
 def _record_value(name: str, record: dict[str, Any]) -> Any:

@@ -7,14 +7,19 @@ are the very PNG bytes of the Parquet shard (`CompressedImage`); depth and masks
 16-bit single-channel `RawImage`s (decoded from the same PNGs), because Foxglove can
 colour-map raw 16-bit images but shows a 16-bit PNG only through an 8-bit browser
 decode, where mm depth turns dark and part labels 1..3 turn black. Either way a reader
-gets arrays identical to the Parquet ones. The few
+gets arrays identical to the Parquet ones. Part labels 0..3 are near-black in any grey
+view, so each mask also gets a colour-coded copy for people: an 8-bit RGB PNG
+`CompressedImage` with `bodyx.contract.mask_colour` at every pixel (no Foxglove schema
+is a segmentation image). The few
 exact numbers the evaluator needs and no Foxglove schema carries bit-for-bit (the
 float64 camera pose, the base pose) travel in one small JSON channel, `/bodyx/frame`;
 the joint angles are exact in `JointStates` (float64 holds every float32).
 
-Every topic gets exactly one message per frame, all stamped with the frame's `t_ns`
-(log time, publish time and header stamp) and with `sequence = frame`, so a reader can
-group the messages of one frame without relying on the order within a timestamp.
+Every topic gets exactly one message per frame, all stamped with `mcap_time(t_ns)` (log
+time, publish time and header stamp: the frame's `t_ns` after the contract's fixed epoch,
+which rerun and Foxglove show as a date whose time of day is the time into the episode)
+and with `sequence = frame`, so a reader can group the messages of one frame without
+relying on the order within a timestamp.
 Chunks are zstd-compressed and every CRC (chunks, data section, summary) is written.
 """
 from __future__ import annotations
@@ -48,10 +53,13 @@ from bodyx.contract import (
     JOINTS_TOPIC,
     LEFT_FRAME,
     MANIFEST_METADATA,
+    MASK_COLOUR_TOPICS,
     RIGHT_FRAME,
     TF_TOPIC,
     URDF_ATTACHMENT,
     WORLD_FRAME,
+    mask_colour,
+    mcap_time,
 )
 from generate import __version__
 from generate.writers.base import WRITERS, EncodedFrame, ShardContext, ShardWriter
@@ -102,6 +110,7 @@ class McapShardWriter(ShardWriter):
             t.topic: channel(t.topic, CompressedImage if t.encoding == "png" else RawImage)
             for t in IMAGE_TOPICS.values()
         }
+        channels.update({t.topic: channel(t.topic, CompressedImage) for t in MASK_COLOUR_TOPICS.values()})
         channels.update({topic: channel(topic, CameraCalibration) for topic in CALIBRATION_TOPICS.values()})
         channels[TF_TOPIC] = channel(TF_TOPIC, FrameTransforms)
         channels[JOINTS_TOPIC] = channel(JOINTS_TOPIC, JointStates)
@@ -116,19 +125,22 @@ class McapShardWriter(ShardWriter):
         return channels
 
     def write(self, frame: EncodedFrame) -> None:
-        stamp = _timestamp(frame.t_ns)
+        time_ns = mcap_time(frame.t_ns)
+        stamp = _timestamp(time_ns)
 
         def put(topic: str, data: bytes) -> None:
             self._writer.add_message(
                 channel_id=self._channels[topic],
-                log_time=frame.t_ns,
-                publish_time=frame.t_ns,
+                log_time=time_ns,
+                publish_time=time_ns,
                 sequence=frame.frame,
                 data=data,
             )
 
         for column, t in IMAGE_TOPICS.items():
             put(t.topic, _image_message(getattr(frame, column), t.frame_id, t.encoding, stamp).SerializeToString())
+        for column, t in MASK_COLOUR_TOPICS.items():
+            put(t.topic, _colour_mask_message(getattr(frame, column), t.frame_id, stamp).SerializeToString())
         for frame_id, topic in CALIBRATION_TOPICS.items():
             calibration = CameraCalibration()
             calibration.CopyFrom(self._calibrations[frame_id])
@@ -182,13 +194,17 @@ def _timestamp(t_ns: int) -> Timestamp:
     return Timestamp(seconds=t_ns // 1_000_000_000, nanos=t_ns % 1_000_000_000)
 
 
+def _png16(png: bytes, what: str) -> np.ndarray:
+    pixels = cv2.imdecode(np.frombuffer(png, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
+    if pixels is None or pixels.dtype != np.uint16 or pixels.ndim != 2:
+        raise ValueError(f"{what}: expected a 16-bit single-channel PNG")
+    return pixels
+
+
 def _image_message(png: bytes, frame_id: str, encoding: str, stamp: Timestamp) -> CompressedImage | RawImage:
     if encoding == "png":
         return CompressedImage(timestamp=stamp, frame_id=frame_id, data=png, format="png")
-    pixels = cv2.imdecode(np.frombuffer(png, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
-    if pixels is None or pixels.dtype != np.uint16 or pixels.ndim != 2:
-        raise ValueError(f"{frame_id} {encoding}: expected a 16-bit single-channel PNG")
-    pixels = np.ascontiguousarray(pixels, dtype="<u2")
+    pixels = np.ascontiguousarray(_png16(png, f"{frame_id} {encoding}"), dtype="<u2")
     return RawImage(
         timestamp=stamp,
         frame_id=frame_id,
@@ -198,6 +214,22 @@ def _image_message(png: bytes, frame_id: str, encoding: str, stamp: Timestamp) -
         step=pixels.strides[0],
         data=pixels.tobytes(),
     )
+
+
+def colour_mask(mask: np.ndarray) -> np.ndarray:
+    """An HxW mask of part labels as an HxWx3 uint8 RGB image, `mask_colour` per pixel."""
+    lut = np.array([mask_colour(label) for label in range(int(mask.max(initial=0)) + 1)], dtype=np.uint8)
+    return lut[mask]
+
+
+def _colour_mask_message(png: bytes, frame_id: str, stamp: Timestamp) -> CompressedImage:
+    """The colour-coded copy of a mask, an 8-bit RGB PNG (zlib's default level: a few
+    flat colours compress to a few hundred bytes either way)."""
+    rgb = colour_mask(_png16(png, f"{frame_id} mask"))
+    ok, data = cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+    if not ok:
+        raise ValueError(f"{frame_id} mask: cv2.imencode failed on its colour-coded copy")
+    return CompressedImage(timestamp=stamp, frame_id=frame_id, data=data.tobytes(), format="png")
 
 
 def _frame_record(frame: EncodedFrame) -> dict[str, Any]:
