@@ -246,9 +246,10 @@ def test_the_blueprint_lays_out_logged_entities(recording, rrd_data, report_dir)
     entities = set(rrd_data)
     run = json.loads((report_dir / "run.json").read_text())
     attributes = CellTable.load(report_dir / run["datasets"][0]["table"]).attributes
-    groups = {"joints", "posture", "legend/robot_parts"}
+    groups = {"joints", "posture", "legend/robot_parts", "evaluation/legend", "evaluation/legend/truth"}
     logged = {"world", "world/left_camera", "world/right_camera", "evaluation/correction_mosaic",
-              "evaluation/truth", "evaluation/summary", "evaluation/mixture/disparity-luminance",
+              "evaluation/truth", "evaluation/summary", "evaluation/summary_normalizations",
+              "evaluation/mixture/disparity-luminance",
               *(f"evaluation/variance/{a}" for a in attributes), *(f"evaluation/extracted/{e}" for e in EXTRACTED)}
     origins = set(blueprint_origins(recording))
     assert origins == groups | logged
@@ -288,7 +289,7 @@ def test_extracted_cell_views_have_short_distinct_titles(recording):
     parts = read_blueprint(recording)
     (grid,) = [k for k, p in parts.items() if p.get("ContainerBlueprint:display_name") == "extracted cells (paper)"]
     titles = [v["ViewBlueprint:display_name"] for v in views_under(parts, grid)]
-    assert titles == ["truth", "disparity", "luminance", "disp+lum", "all four"]
+    assert titles == ["truth", "disparity", "luminance", "disp+lum", "all four", "colours"]
 
 
 def test_variance_maps_are_colormapped_scalar_images(rrd_data, report_dir):

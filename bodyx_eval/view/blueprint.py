@@ -10,7 +10,7 @@ Each top-level tab then gets the whole window:
   series sit in a tab behind it: of random postures they are a solid band);
 - "evaluation" (with a report): one tab per kind of evaluation map (observing variance
   per attribute, the correction mosaic, predicted vs true body cells per attribute set,
-  the mixture scatters) and the summary;
+  each beside a legend of its colours, the mixture scatters) and the summaries;
 - "dense body" (with a dense report): the predicted body over the left image beside the
   true mask, their agreement with its legend, the body-image mosaic with the current
   posture's cell framed, and the fused 3-D body beside the true robot.
@@ -93,19 +93,21 @@ def _posture_tabs(report: Report | None, grid: PostureGrid | None) -> rrb.Tabs |
 
 def _evaluation_tab(report: Report) -> rrb.Tabs:
     tabs: list[rrb.Container | rrb.View] = [
-        rrb.Grid(*(_evaluation_view(entity, name) for entity, name in views), name=title)
+        rrb.Grid(*(_evaluation_view(entity, name, report) for entity, name in views), name=title)
         for title, views in report.panels()
     ]
-    tabs.append(rrb.TextDocumentView(name="summary", origin=f"{evaluation.ROOT}/summary"))
+    tabs += [rrb.TextDocumentView(name=name, origin=entity) for entity, name in report.documents()]
     return rrb.Tabs(*tabs, name=EVALUATION_TAB)
 
 
-def _evaluation_view(entity: str, name: str) -> rrb.Spatial2DView:
-    """A 2D view of one evaluation entity; a mixture plot's bounds take in its legend."""
-    if entity.startswith(f"{evaluation.ROOT}/mixture/"):
-        x_range, y_range = evaluation.MIXTURE_BOUNDS
-        bounds = rrb.VisualBounds2D(x_range=x_range, y_range=y_range)
-        return rrb.Spatial2DView(name=name, origin=entity, visual_bounds=bounds)
+def _evaluation_view(entity: str, name: str, report: Report) -> rrb.Spatial2DView:
+    """A 2D view of one evaluation entity, showing what `report.view_bounds` says (a
+    legend, captions outside the data) or else its content."""
+    bounds = report.view_bounds(entity)
+    if bounds is not None:
+        x_range, y_range = bounds
+        return rrb.Spatial2DView(name=name, origin=entity,
+                                 visual_bounds=rrb.VisualBounds2D(x_range=x_range, y_range=y_range))
     return rrb.Spatial2DView(name=name, origin=entity)
 
 

@@ -9,6 +9,7 @@ top to bottom), so the view lines up with `evaluation/truth` and the variance ma
 
     posture/grid       LineStrips2D, static: the cell borders
     posture/axes       Points2D, static: axis captions (joint names from the manifest)
+    posture/key        Points2D, static: one line on what the two kinds of points are
     posture/current    Points2D per frame: the current posture
     posture/recent     Points2D per frame: the episode's previous few postures, fading
 
@@ -29,16 +30,20 @@ import rerun as rr
 from bodyx_eval.dataset import Dataset
 from bodyx_eval.errors import BodyxError
 from bodyx_eval.quantizer import GridQuantizer
+from bodyx_eval.view import legend
 from bodyx_eval.view.evaluation import Report
 
 ROOT = "posture"
 GRID, AXES, CURRENT, RECENT = f"{ROOT}/grid", f"{ROOT}/axes", f"{ROOT}/current", f"{ROOT}/recent"
+KEY = f"{ROOT}/key"
 RECENT_FRAMES = 6  # how many earlier postures of the episode stay visible
 CURRENT_COLOUR = (230, 0, 230)  # magenta: in none of the evaluation maps' colours
 FADED_COLOUR = (120, 120, 120)  # what the recent postures fade towards
 GRID_COLOUR = (110, 110, 110)
-# Cells of room for the captions: rerun draws a label just below its anchor.
-ABOVE, BELOW = 2.2, 1.9
+# Cells of room for the captions: rerun draws a label just below its anchor. Above the grid:
+# the key (at the top) and the second joint's caption; below it: the first joint's.
+ABOVE, BELOW = 3.4, 1.9
+KEY_ANCHOR, AXIS_ANCHOR = 0.3 - ABOVE, -1.9
 
 
 @dataclass(frozen=True)
@@ -103,18 +108,22 @@ def log_static(rec: rr.RecordingStream, grid: PostureGrid) -> None:
     rec.log(GRID, rr.LineStrips2D(strips, colors=[GRID_COLOUR], radii=rr.Radius.ui_points(0.75), draw_order=10.0),
             static=True)
     captions = [_caption(grid, 0)] + ([_caption(grid, 1)] if len(grid.joints) > 1 else [])
-    anchors = [(columns / 2, rows + 0.3), (columns / 2, 0.3 - ABOVE)][: len(captions)]
+    anchors = [(columns / 2, rows + 0.3), (columns / 2, AXIS_ANCHOR)][: len(captions)]
     rec.log(AXES, rr.Points2D(anchors, labels=captions, radii=rr.Radius.ui_points(0.1), colors=[GRID_COLOUR],
                               show_labels=True), static=True)  # fmt: skip
+    legend.log_captions(rec, KEY, [(columns / 2, KEY_ANCHOR)], [key_text()])
     rec.log(CURRENT, rr.Points2D.from_fields(colors=[CURRENT_COLOUR], radii=rr.Radius.ui_points(8.0), draw_order=30.0),
             static=True)
     rec.log(RECENT, rr.Points2D.from_fields(radii=rr.Radius.ui_points(4.0), draw_order=25.0), static=True)
 
 
 def _caption(grid: PostureGrid, axis: int) -> str:
-    arrow = "→" if axis == 0 else "↓"
-    span = f"{grid.lower[axis]:+.2f} … {grid.upper[axis]:+.2f} rad"
-    return f"{arrow} {grid.names[axis]} {span}, {grid.shape[axis]} cells"
+    return legend.axis_caption(grid.names[axis], grid.lower[axis], grid.upper[axis], grid.shape[axis], axis)
+
+
+def key_text() -> str:
+    """The one line that says what the points are."""
+    return f"magenta: the posture now · fading: its last {RECENT_FRAMES} in the episode"
 
 
 class PostureTrack:
