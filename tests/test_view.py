@@ -415,9 +415,10 @@ def test_subsets_keep_the_global_frame_numbers(tiny_dataset, tmp_path):
 
 @pytest.mark.parametrize("flag", ["--out", "--save"])
 def test_cli_writes_the_recording_and_says_how_to_open_it(tiny_dataset, tmp_path, capsys, flag):
+    """The viewer named is the one installed beside this Python (`.venv/bin/rerun`)."""
     out = tmp_path / "cli.rrd"
     assert main(["view", str(tiny_dataset), flag, str(out), "--max-frames", "5"]) == 0
-    assert out.is_file() and f"rerun {out}" in capsys.readouterr().err
+    assert RERUN.is_file() and out.is_file() and f"open it with: {RERUN} {out}" in capsys.readouterr().err
     assert len(read_rrd(out)["/world/left_camera/rgb"]["frame"]) == 5
 
 
@@ -450,11 +451,46 @@ def test_a_missing_results_folder_is_one_line_and_no_file(tiny_dataset, tmp_path
     assert list(tmp_path.iterdir()) == []
 
 
-def test_a_results_folder_without_this_dataset_is_refused(tiny_dataset, report_dir, tmp_path, capsys):
-    other = tmp_path / "other"
-    shutil.copytree(tiny_dataset, other)
-    line = _fails([str(other), "--out", str(tmp_path / "x.rrd"), "--results", str(report_dir)], capsys)
-    assert "no results for dataset 'other'" in line and not (tmp_path / "x.rrd").exists()
+@pytest.fixture(scope="module")
+def other_seed(tiny_dataset, tmp_path_factory) -> Path:
+    """The tiny preset with another seed, in a folder of the same name as the tiny dataset's:
+    only its identity tells it from the dataset the report was made of."""
+    from conftest import run_generate
+
+    out = tmp_path_factory.mktemp("seed1") / tiny_dataset.name
+    run_generate("--preset", "tiny", "--seed", "1", "--out", str(out))
+    return out
+
+
+def test_a_copy_in_another_folder_finds_its_results_by_identity(tiny_dataset, report_dir, tmp_path, capsys):
+    moved = Path(shutil.copytree(tiny_dataset, tmp_path / "elsewhere"))
+    out = tmp_path / "x.rrd"
+    assert main(["view", str(moved), "--out", str(out), "--results", str(report_dir), "--max-frames", "2"]) == 0
+    err = capsys.readouterr().err
+    assert f"results: {report_dir}, rows of '{tiny_dataset.name}' (same shards)" in err
+    assert any(e.startswith("/evaluation/variance/") for e in read_rrd(out))
+
+
+def test_another_seed_under_the_same_folder_name_is_refused(other_seed, report_dir, tmp_path, capsys):
+    line = _fails([str(other_seed), "--out", str(tmp_path / "x.rrd"), "--results", str(report_dir)], capsys)
+    assert f"{report_dir / 'run.json'}: no results for dataset '{other_seed.name}'" in line
+    assert f"the report holds ['{other_seed.name}'], none has its shards or its config and seed" in line
+    assert not (tmp_path / "x.rrd").exists()
+
+
+def test_a_report_that_records_no_identity_is_matched_by_name(tiny_dataset, report_dir, tmp_path, capsys):
+    """A report written before identities were recorded (reports/paper) is all names."""
+    old = Path(shutil.copytree(report_dir, tmp_path / "old-report"))
+    run = json.loads((old / "run.json").read_text())
+    for entry in run["datasets"]:
+        del entry["identity"]
+    (old / "run.json").write_text(json.dumps(run))
+    out = tmp_path / "x.rrd"
+    assert main(["view", str(tiny_dataset), "--out", str(out), "--results", str(old), "--max-frames", "2"]) == 0
+    assert "(same folder name; the report records no identity)" in capsys.readouterr().err
+    moved = Path(shutil.copytree(tiny_dataset, tmp_path / "other"))
+    line = _fails([str(moved), "--out", str(tmp_path / "y.rrd"), "--results", str(old)], capsys)
+    assert "no results for dataset 'other'" in line and f"the report holds ['{tiny_dataset.name}']" in line
 
 
 def test_a_dataset_failing_verification_is_one_line_and_no_file(tiny_dataset, tmp_path, capsys):
@@ -528,3 +564,71 @@ def test_impossible_destinations_are_one_line(tiny_dataset, tmp_path, capsys, mo
 def test_an_output_that_is_not_rrd_is_refused(tiny_dataset, tmp_path, capsys):
     line = _fails([str(tiny_dataset), "--out", str(tmp_path / "x.mcap")], capsys)
     assert "ending in .rrd" in line
+
+
+# ------------------------------------------------------------- size, stride, tabs, depth
+def test_stride_keeps_every_kth_frame_and_max_frames_caps_them(tiny_dataset, tmp_path):
+    out = tmp_path / "strided.rrd"
+    counts = build_recording(tiny_dataset, out, stride=7, max_frames=5, progress=False)
+    assert counts["frames"] == 5
+    assert sorted(read_rrd(out)["/world/left_camera/rgb"]["frame"]) == [0, 7, 14, 21, 28]
+    n = Dataset.open(tiny_dataset).n_frames
+    assert build_recording(tiny_dataset, out, stride=7, progress=False)["frames"] == len(range(0, n, 7))
+
+
+def test_png_bytes_make_a_smaller_recording_than_decoded_images(tiny_dataset, tmp_path):
+    """The same frames, the colour images once as the dataset's PNG bytes (EncodedImage)
+    and once decoded (Image): the encoded recording is the smaller."""
+    encoded, raw = tmp_path / "encoded.rrd", tmp_path / "raw.rrd"
+    build_recording(tiny_dataset, encoded, progress=False)
+    build_recording(tiny_dataset, raw, encoded=False, progress=False)
+    ratio = encoded.stat().st_size / raw.stat().st_size
+    print(f"encoded / raw recording size on the tiny dataset: {ratio:.3f}")
+    assert ratio < 1.0
+    data = read_rrd(raw)["/world/left_camera/rgb"]
+    assert "Image:buffer" in data and "EncodedImage:blob" not in data
+    first = next(Dataset.open(tiny_dataset).iter_frames(["left_rgb"]))["left_rgb"]
+    i = data["frame"].index(0)
+    np.testing.assert_array_equal(np.array(data["Image:buffer"][i][0], dtype=np.uint8).reshape(first.shape), first)
+
+
+def test_depth_is_in_metres_with_a_colour_range(rrd_data, recording, tiny_dataset):
+    depth = rrd_data["/world/left_camera/depth"]
+    assert depth["static:DepthImage:meter"] == [[1000.0]]
+    ((low, high),) = depth["static:DepthImage:depth_range"][0]
+    low_m, high_m = frames.depth_range_m(Dataset.open(tiny_dataset))
+    assert (low, high) == (low_m * 1000.0, high_m * 1000.0) and 0.0 == low < high
+    sample = np.concatenate([f["left_depth"].ravel() for f in Dataset.open(tiny_dataset).iter_frames(
+        ["left_depth"], max_frames=frames.DEPTH_SAMPLE_FRAMES)])
+    assert np.percentile(sample[sample > 0], 99) <= high   # the range takes in nearly all the depth
+    assert depth["static:DepthImage:colormap"] == [[rr.components.Colormap.Turbo.value]]
+    parts = read_blueprint(recording)
+    assert view_named(parts, f"left depth (m; turbo 0 to {high_m:g} m)")
+
+
+@pytest.mark.parametrize("tab, index", [("dataset", 0), ("evaluation", 1)])
+def test_tab_chooses_the_tab_the_viewer_opens_on(tiny_dataset, report_dir, tmp_path, tab, index):
+    out = tmp_path / "tab.rrd"
+    assert main(["view", str(tiny_dataset), "--results", str(report_dir), "--out", str(out), "--max-frames", "1",
+                 "--tab", tab]) == 0
+    parts = read_blueprint(out)
+    root = parts[root_container(parts)]
+    assert root["ContainerBlueprint:active_tab"] == root["ContainerBlueprint:contents"][index]
+    assert parts[root["ContainerBlueprint:active_tab"]]["ContainerBlueprint:display_name"] == tab
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--tab", "evaluation"], "--tab evaluation: the evaluation tab shows a report; add --results REPORT_DIR"),
+    (["--tab", "dense"], "--tab dense: the dense body tab shows a report; add --results REPORT_DIR"),
+    (["--tab", "summary"], "argument --tab: invalid choice: 'summary'"),
+    (["--stride", "0"], "argument --stride: expected a number of frames in 1..1000000000, got 0"),
+])  # fmt: skip
+def test_a_tab_without_its_data_or_a_bad_stride_is_one_line(tiny_dataset, tmp_path, capsys, args, message):
+    line = _fails([str(tiny_dataset), "--out", str(tmp_path / "x.rrd"), *args], capsys)
+    assert message in line and not (tmp_path / "x.rrd").exists()
+
+
+def test_tab_dense_on_a_report_without_one_is_one_line(tiny_dataset, report_dir, tmp_path, capsys):
+    line = _fails([str(tiny_dataset), "--out", str(tmp_path / "x.rrd"), "--results", str(report_dir),
+                   "--tab", "dense"], capsys)
+    assert f"--tab dense: {report_dir} holds no dense report (dense.json)" in line

@@ -1,5 +1,9 @@
 """`bodyx-eval view DIR [--out recording.rrd] [--results reports/NAME]`: a rerun recording.
 
+`--stride K` keeps every K-th frame and `--max-frames N` at most N of them: a recording's
+size grows with its frames, and a viewer loads all of it before it shows the last one.
+`--tab` picks the tab the viewer opens on; a tab whose data is absent is refused.
+
 Where the recording goes follows rerun's script conventions (`rr.script_add_args`):
 `--out FILE.rrd` or `--save FILE.rrd` writes a file; `--connect [--url URL]` sends it to a
 running viewer, `--serve` serves it to a web viewer (until Ctrl-C), `--stdout` pipes it,
@@ -10,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 from pathlib import Path
 
@@ -19,6 +24,7 @@ from bodyx.cli import int_in, int_list_arg, path_arg
 from bodyx_eval.errors import BodyxError
 
 LIVE = ("connect", "serve", "stdout", "spawn")
+TAB_CHOICES = ("dataset", "evaluation", "dense")   # bodyx_eval.view.recording.TABS
 
 VOXEL_MIN_M, VOXEL_MAX_M = 1e-3, 10.0
 """--voxel's range (0 aside). open3d raises "voxel_size is too small" below the cloud's
@@ -55,7 +61,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--results", type=path_arg, metavar="REPORT_DIR",
                         help="report directory written by `bodyx-eval ablate`")
     parser.add_argument("--max-frames", type=int_in(1, 10**9, "a number of frames"), metavar="N",
-                        help="record only the first N frames")
+                        help="record at most N frames (the first N, or with --stride the first N kept)")
+    parser.add_argument("--stride", type=int_in(1, 10**9, "a number of frames"), default=1, metavar="K",
+                        help="record every K-th frame of the selection, starting with its first (default 1: all)")
+    parser.add_argument("--tab", choices=TAB_CHOICES, default="dataset",
+                        help="the tab the viewer opens on (default dataset); evaluation needs --results with an "
+                             "ablation report, dense one with a dense report")
     parser.add_argument("--episodes", type=int_list_arg, metavar="LIST",
                         help="comma-separated episode indices, e.g. 0,2,5")
     parser.add_argument("--voxel", type=voxel_arg, default=0.05, metavar="M",
@@ -77,10 +88,12 @@ def run(args: argparse.Namespace) -> int:
     episodes = args.episodes
     if out is not None:
         counts = recording.build_recording(args.dataset, out, results=args.results, max_frames=args.max_frames,
-                                           episodes=episodes, voxel_m=args.voxel)  # fmt: skip
-        print(f"wrote {out}: {_counted(counts)}; open it with: rerun {out}", file=sys.stderr)
+                                           episodes=episodes, voxel_m=args.voxel, stride=args.stride,
+                                           tab=args.tab)  # fmt: skip
+        print(f"wrote {out}: {_counted(counts)}; open it with: {rerun_executable()} {out}", file=sys.stderr)
         return 0
-    source = recording.open_source(args.dataset, results=args.results, max_frames=args.max_frames, episodes=episodes)
+    source = recording.open_source(args.dataset, results=args.results, max_frames=args.max_frames, episodes=episodes,
+                                   stride=args.stride, tab=args.tab)
     counts = recording.stream_recording(args, source, voxel_m=args.voxel)
     print(f"sent {_counted(counts)}", file=sys.stderr)
     return 0
@@ -98,6 +111,13 @@ def _file_destination(args: argparse.Namespace) -> Path | None:
         raise BodyxError("--headless: no viewer would show the recording and no file would keep it; "
                          "add --out FILE.rrd, --connect or --serve")
     return args.out if args.out is not None else args.save
+
+
+def rerun_executable() -> str:
+    """The rerun viewer installed beside this Python (a venv's `.venv/bin/rerun`, which
+    `make demo` installs and no PATH need hold), else `rerun` from PATH."""
+    beside = Path(sys.executable).with_name("rerun")
+    return str(beside) if beside.is_file() and os.access(beside, os.X_OK) else "rerun"
 
 
 def _counted(counts: dict[str, int]) -> str:

@@ -6,14 +6,17 @@ Each top-level tab then gets the whole window:
 
 - "dataset": the 3D world (cameras as frusta with their images, the depth point cloud,
   the base axes) beside the two camera images, the masks with a legend of the robot's
-  parts, the depth, and the posture as a point on the posture-cell grid (the joint time
+  parts, the depth (colour range in metres in its title), and the posture as a point on the posture-cell grid (the joint time
   series sit in a tab behind it: of random postures they are a solid band);
 - "evaluation" (with a report): one tab per kind of evaluation map (observing variance
   per attribute, the correction mosaic, predicted vs true body cells per attribute set,
   each beside a legend of its colours, the mixture scatters) and the summaries;
 - "dense body" (with a dense report): the predicted body over the left image beside the
   true mask, their agreement with its legend, the body-image mosaic with the current
-  posture's cell framed, and the fused 3-D body beside the true robot.
+  posture's cell framed, and the fused 3-D body beside the true robot (or, when no cell
+  has a patch judged body, a note saying why).
+
+`active` names the tab the viewer opens on (`bodyx-eval view --tab`).
 """
 from __future__ import annotations
 
@@ -30,12 +33,15 @@ DATASET_TAB, EVALUATION_TAB, DENSE_TAB = "dataset", "evaluation", "dense body"
 
 
 def layout(report: Report | None, grid: PostureGrid | None, n_mask_classes: int,
-           dense_view: DenseView | None = None) -> rrb.Blueprint:
+           dense_view: DenseView | None = None, active: str = DATASET_TAB,
+           depth_range_m: tuple[float, float] | None = None) -> rrb.Blueprint:
     """The default blueprint; `grid` None means the dataset has no posture to show."""
-    dataset = _dataset_tab(report, grid, n_mask_classes)
+    dataset = _dataset_tab(report, grid, n_mask_classes, depth_range_m)
     tabs = [dataset] + ([_evaluation_tab(report)] if report is not None else []) \
         + ([_dense_tab(dense_view)] if dense_view is not None else [])
-    root = rrb.Tabs(*tabs, active_tab=0) if len(tabs) > 1 else dataset
+    names = [DATASET_TAB] + ([EVALUATION_TAB] if report is not None else []) \
+        + ([DENSE_TAB] if dense_view is not None else [])
+    root = rrb.Tabs(*tabs, active_tab=names.index(active) if active in names else 0) if len(tabs) > 1 else dataset
     return rrb.Blueprint(
         root,
         rrb.BlueprintPanel(state="collapsed"),
@@ -44,7 +50,8 @@ def layout(report: Report | None, grid: PostureGrid | None, n_mask_classes: int,
     )
 
 
-def _dataset_tab(report: Report | None, grid: PostureGrid | None, n_mask_classes: int) -> rrb.Container:
+def _dataset_tab(report: Report | None, grid: PostureGrid | None, n_mask_classes: int,
+                 depth_range_m: tuple[float, float] | None = None) -> rrb.Container:
     # In 3D the cameras show only their colour images: the depth is already the point
     # cloud, and masks over the frusta would hide the images.
     world = rrb.Spatial3DView(
@@ -68,11 +75,19 @@ def _dataset_tab(report: Report | None, grid: PostureGrid | None, n_mask_classes
             column_shares=[3, 3, 2],
         ),
         rrb.Horizontal(
-            rrb.Spatial2DView(name="left depth", origin=LEFT, contents=[f"{LEFT}/depth"]),
+            rrb.Spatial2DView(name=_depth_title(depth_range_m), origin=LEFT, contents=[f"{LEFT}/depth"]),
             _posture_tabs(report, grid),
         ),
     )
     return rrb.Horizontal(world, cameras, column_shares=[2, 3], name=DATASET_TAB)
+
+
+def _depth_title(depth_range_m: tuple[float, float] | None) -> str:
+    """The depth view's title: its unit and colour range (hovering a pixel reads metres)."""
+    if depth_range_m is None:
+        return "left depth (m)"
+    low, high = depth_range_m
+    return f"left depth (m; {frames.DEPTH_COLORMAP} {low:g} to {high:g} m)"
 
 
 def _posture_tabs(report: Report | None, grid: PostureGrid | None) -> rrb.Tabs | rrb.View:
@@ -130,7 +145,9 @@ def _dense_tab(view: DenseView) -> rrb.Container:
     if view.canvas is not None:
         right.append(rrb.Spatial2DView(name="body image per posture cell", origin=dense.MOSAIC))
     if view.body is not None:
-        right.append(rrb.Spatial3DView(name="fused 3-D body (blue) and true robot (grey)", origin=dense.BODY))
+        right.append(rrb.Spatial3DView(name=dense.BODY_TITLE, origin=dense.BODY))
+    if view.note is not None:   # nothing predicted: say why instead of empty views
+        right.insert(0, rrb.TextDocumentView(name="no predicted body", origin=dense.NOTE))
     if not right:
         return rrb.Horizontal(images, name=DENSE_TAB)
     return rrb.Horizontal(images, rrb.Vertical(*right), column_shares=[3, 2], name=DENSE_TAB)

@@ -15,9 +15,14 @@ every frame shows its cell's:
     dense/body3d/...                  Points3D, static: the fused 3-D body (predicted and
                                       from the true masks) beside the URDF's surface
     dense/legend/...                  the agreement colours, named
+    dense/note                        TextDocument, static, only when no posture cell has
+                                      a patch judged body: why the tab shows no body
 
 Frames whose posture cell the table dropped (too few visits) get no prediction: their
 masks are cleared. The frame index is the dataset-wide one of bodyx_eval.view.frames.
+The report's entry is the viewed dataset's by identity (bodyx_eval.view.match). The
+tables live in the report's git-ignored `cache/`: a report without them (a fresh clone)
+raises `DenseDataMissing`, and the recording leaves the tab out (bodyx_eval.view.recording).
 """
 from __future__ import annotations
 
@@ -36,11 +41,13 @@ from bodyx_eval.dense.masks import cell_masks, mosaic
 from bodyx_eval.dense.table import DenseTable
 from bodyx_eval.errors import BodyxError
 from bodyx_eval.view import legend
+from bodyx_eval.view.match import Match, match_entry
 
 LEFT = "world/left_camera"
 PREDICTED, AGREEMENT = f"{LEFT}/predicted_body", f"{LEFT}/agreement"
 ROOT = "dense"
 MOSAIC, CURRENT, BODY, LEGEND = f"{ROOT}/mosaic", f"{ROOT}/mosaic/current", f"{ROOT}/body3d", f"{ROOT}/legend"
+NOTE = f"{ROOT}/note"
 RECORD = "dense.json"
 MOSAIC_SCALE = 4
 # Agreement classes: the report's frame figure's colours (bodyx_eval.dense.report.AGREEMENT).
@@ -50,6 +57,12 @@ AGREEMENT_CLASSES = [(TN, "world, called world", (30, 30, 30, 255)), (TP, "found
 PREDICTED_COLOUR = (0, 130, 200, 150)   # the predicted body, translucent over the image
 CLOUD_COLOURS = {"predicted": (31, 119, 180), "truth-mask": (255, 127, 14)}
 SURFACE_COLOUR = (170, 170, 170)
+# The 3-D view's title names every colour in it: a 3-D view has no legend.
+BODY_TITLE = "fused 3-D body: predicted (blue), from the true masks (orange), URDF surface (grey)"
+
+
+class DenseDataMissing(BodyxError):
+    """The dense report lists the viewed dataset but its table is not on disk."""
 
 
 def find_record(results: Path) -> Path | None:
@@ -71,6 +84,13 @@ class DenseView:
     canvas: np.ndarray | None     # the mosaic
     origins: np.ndarray | None    # each cell's top-left on it
     body: Body3D | None
+    match: Match | None = None    # the report's entry for the viewed dataset
+    judged_on: tuple[str, ...] = ()   # the attribute subset the shown decisions are made on
+
+    @property
+    def note(self) -> str | None:
+        """Why no body is shown, when no kept posture cell has a patch judged body."""
+        return None if self.masks.any() else _no_body(self.table, self.judged_on)
 
     @property
     def cell_size(self) -> tuple[int, int]:
@@ -79,20 +99,21 @@ class DenseView:
 
 
 def load_dense_view(record: Path, dataset: Dataset) -> DenseView:
-    """The dense report's table of `dataset` and its shown decisions; one line if absent."""
+    """The dense report's table of `dataset` (its entry by identity) and its shown
+    decisions; one line if the report has no entry for it, `DenseDataMissing` if the
+    entry's table is not on disk."""
     try:
         data = json.loads(record.read_text(encoding="utf-8"))
         settings = DenseSettings.from_record(data["settings"])
-        entries = {str(d["name"]): d for d in data["datasets"]}
+        entries = [dict(d, name=str(d["name"])) for d in data["datasets"]]
     except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError, ValueError) as exc:
         raise BodyxError(f"{record}: not a bodyx dense report record ({type(exc).__name__}: {exc})") from None
-    if dataset.name not in entries:
-        raise BodyxError(f"{record}: no results for dataset '{dataset.name}'; the report has {sorted(entries)}")
-    entry = entries[dataset.name]
+    match = match_entry(record, entries, dataset)
+    entry = match.entry
     table_file = record.parent / str(entry["table"])
     if not table_file.is_file():
-        raise BodyxError(f"{table_file}: missing (the dense table {record.name} lists for '{dataset.name}'; "
-                         f"the cache is not committed: run `bodyx-eval dense` again to rebuild it)")
+        raise DenseDataMissing(f"{table_file} is missing (the report's git-ignored cache); run the `bodyx-eval "
+                               f"dense` that wrote {record} again, with the same --out, to add it")
     table = DenseTable.load(table_file)
     if table.params.get("episodes") is not None:
         raise BodyxError(f"{table_file}: built on episodes {table.params['episodes']} only; the viewer places "
@@ -105,8 +126,21 @@ def load_dense_view(record: Path, dataset: Dataset) -> DenseView:
     body_file = entry.get("body3d")
     body = Body3D.load(record.parent / str(body_file)) if body_file and (record.parent / str(body_file)).is_file() \
         else None
-    return DenseView(record, table, cell_masks(table, decisions), frame_cell,
-                     None if made is None else made[0], None if made is None else made[1], body)
+    masks = cell_masks(table, decisions)
+    return DenseView(record, table, masks, frame_cell, None if made is None else made[0],
+                     None if made is None else made[1], body, match, tuple(settings.subsets[-1]))
+
+
+def _no_body(table: DenseTable, judged_on: tuple[str, ...]) -> str:
+    """Markdown for a tab with nothing predicted: what the table kept and what judged it."""
+    subset = " + ".join(judged_on) or "the report's attributes"
+    return "\n".join([
+        "# No predicted body to show", "",
+        f"The dense table keeps {table.n_cells} posture cell(s) ({table.excluded_cells} dropped with fewer than "
+        f"{table.params.get('min_visits', '?')} visits) of {table.n_frames} frames, and the `paper` classifier on "
+        f"{subset} judged none of their {table.q} (cell, patch) keys body: too few cells to separate the body "
+        f"from the world.", "",
+        "A dataset with more frames per posture cell (more frames, or fewer cells) gives it more to go on."])
 
 
 def log_static(rec: rr.RecordingStream, view: DenseView) -> int:
@@ -121,6 +155,9 @@ def log_static(rec: rr.RecordingStream, view: DenseView) -> int:
     rec.log(AGREEMENT, rr.AnnotationContext([rr.AnnotationInfo(id=k, label=n, color=c) for k, n, c in AGREEMENT_CLASSES]),
             static=True)
     logged = 2
+    if view.note is not None:
+        rec.log(NOTE, rr.TextDocument(view.note, media_type=rr.MediaType.MARKDOWN), static=True)
+        logged += 1
     legend.log_legend(rec, LEGEND, [(n, c) for _, n, c in AGREEMENT_CLASSES], x=0.0, top=0.0, step=1.0)
     if view.canvas is not None:
         rec.log(MOSAIC, rr.Image(view.canvas), static=True)

@@ -7,7 +7,8 @@ Layout (world frame z up, cameras with OpenCV axes, as the dataset contract has 
     world/base                 Transform3D of the mobile base (from `base_pose`)
     world/left_camera          Transform3D (T_world_left) + Pinhole
     world/left_camera/rgb      EncodedImage (PNG)
-    world/left_camera/depth    DepthImage (mm, meter=1000)
+    world/left_camera/depth    DepthImage (mm, meter=1000: read in metres; turbo over
+                               DEPTH_RANGE_M, see `depth_range_m`)
     world/left_camera/mask     SegmentationImage
     world/right_camera         Transform3D (T_world_left @ left_to_right) + Pinhole
     world/right_camera/rgb, world/right_camera/mask
@@ -21,11 +22,17 @@ whatever subset is viewed) and `episode`. Everything per-frame is sent with
 `send_columns` in batches: one call per entity per batch instead of one `log` per
 entity per frame, which is what makes thousands of frames cheap. The colour images are
 logged as the dataset's own PNG bytes (`iter_frames(encoded=...)`): decoding them only to
-re-encode them was about half the viewer's CPU; only the left one is decoded, for the
-point cloud's colours.
+re-encode them was about half the viewer's CPU, and the PNG bytes are what keeps a
+recording small (tests/test_view.py compares it with the decoded images logged as
+`Image`); only the left one is decoded, for the point cloud's colours. Masks and depth
+stay raw: `SegmentationImage` has no encoded form, and rerun 0.41's `EncodedDepthImage`
+is marked unstable, its `meter` documented the other way round from `DepthImage`'s.
+`stride` K keeps every K-th selected frame: consecutive frames are independent random
+postures, so thinning them loses no motion, only visits.
 """
 from __future__ import annotations
 
+import itertools
 import os
 from collections.abc import Iterable, Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -57,6 +64,9 @@ COLUMNS = ("joints", "base_pose", "T_world_left", "left_rgb", "right_rgb", "left
 ENCODED = ("left_rgb", "right_rgb")  # read as PNG bytes and logged as they are
 
 BATCH_FRAMES = 64  # rows per send_columns call: large enough to amortise, small enough for memory
+DEPTH_COLORMAP = "turbo"
+DEPTH_SAMPLE_FRAMES = 16   # frames whose depth sets the colour range
+DEPTH_STEP_M = 0.5         # the range's top rounded up to this
 WORKERS = min(4, os.cpu_count() or 1)
 # The contract's mask colours (the MCAP shards' colour-coded masks use the same), opaque.
 WORLD_COLOUR = (*MASK_WORLD_COLOUR, 255)
@@ -70,8 +80,23 @@ def joint_entity(name: str) -> str:
     return f"{JOINTS}/{rr.escape_entity_path_part(name)}"
 
 
-def log_static(rec: rr.RecordingStream, dataset: Dataset) -> None:
-    """What does not change over time: axes, the mask classes and legend, intrinsics, series."""
+def depth_range_m(dataset: Dataset, episodes: Iterable[int] | None = None) -> tuple[float, float]:
+    """The depth colour range in metres: 0 to the 99th percentile of the valid depth of
+    the first frames shown, rounded up to DEPTH_STEP_M. The camera's `far` (20 m by
+    default) would put a 5 m room in one colour."""
+    depth = [f["left_depth"] for f in dataset.iter_frames(["left_depth"], episodes=episodes,
+                                                          max_frames=DEPTH_SAMPLE_FRAMES)]
+    valid = np.concatenate([d[d > 0].ravel() for d in depth]) if depth else np.zeros(0)
+    if not len(valid):
+        return 0.0, float(dataset.cameras["far"])
+    top = float(np.percentile(valid, 99)) / 1000.0
+    return 0.0, max(DEPTH_STEP_M, float(np.ceil(top / DEPTH_STEP_M) * DEPTH_STEP_M))
+
+
+def log_static(rec: rr.RecordingStream, dataset: Dataset, encoded: bool = True,
+               depth_range: tuple[float, float] | None = None) -> None:
+    """What does not change over time: axes, the mask classes and legend, intrinsics, series.
+    `encoded` False: the colour images are raw `Image`s (their format is logged here)."""
     cameras = dataset.cameras
     rec.log(WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     rec.log(WORLD, rr.AnnotationContext(annotation_classes(dataset.parts)), static=True)
@@ -89,10 +114,15 @@ def log_static(rec: rr.RecordingStream, dataset: Dataset) -> None:
             static=True,
         )
     width, height = int(cameras["width"]), int(cameras["height"])
+    low, high = depth_range if depth_range is not None else depth_range_m(dataset)
     rec.log(f"{CAMERAS['left']}/depth", rr.DepthImage.from_fields(
         format=rr.components.ImageFormat(width=width, height=height, channel_datatype="U16"),
-        meter=1000.0,
+        meter=1000.0, colormap=DEPTH_COLORMAP, depth_range=(low * 1000.0, high * 1000.0),   # in mm, as the pixels
     ), static=True)
+    if not encoded:
+        for side in CAMERAS:
+            rec.log(f"{CAMERAS[side]}/rgb", rr.Image.from_fields(format=rr.components.ImageFormat(
+                width=width, height=height, color_model="RGB", channel_datatype="U8")), static=True)
     mask_type = "U8" if max(dataset.parts, default=0) < 256 else "U16"
     for side in CAMERAS:
         rec.log(f"{CAMERAS[side]}/mask", rr.SegmentationImage.from_fields(
@@ -138,17 +168,24 @@ def log_frames(
     progress: bool = True,
     posture: PostureTrack | None = None,
     dense: DenseTrack | None = None,
+    stride: int = 1,
+    encoded: bool = True,
 ) -> int:
-    """Send every selected frame (and, with `posture`, the posture on the cell grid; with
-    `dense`, its predicted body mask and agreement); returns the number of frames sent."""
+    """Send every `stride`-th selected frame, at most `max_frames` of them (and, with
+    `posture`, the posture on the cell grid; with `dense`, its predicted body mask and
+    agreement); returns the number of frames sent. `encoded` False sends the colour
+    images decoded (`log_static` with the same `encoded` gives them their format)."""
     offsets = _global_offsets(dataset)
     episodes = None if episodes is None else list(episodes)
     total = sum(int(s["rows"]) for s in dataset.shards if episodes is None or int(s["episode"]) in episodes)
+    total = -(-total // stride)
     total = total if max_frames is None else min(total, max_frames)
     cameras = dataset.cameras
     left_to_right = np.eye(4)
     left_to_right[:3, 3] = cameras.get("left_to_right", [float(cameras["baseline"]), 0.0, 0.0])
-    frames = dataset.iter_frames(COLUMNS, episodes=episodes, max_frames=max_frames, encoded=ENCODED)
+    read = None if max_frames is None else (max_frames - 1) * stride + 1
+    frames = itertools.islice(dataset.iter_frames(COLUMNS, episodes=episodes, max_frames=read,
+                                                  encoded=ENCODED if encoded else ()), 0, None, stride)
     prepare = partial(_prepare, cameras=cameras, voxel_m=voxel_m, root=dataset.root)
     sent = 0
     # Decoding the left PNG and the point clouds run in threads (cv2 and open3d release
@@ -159,11 +196,11 @@ def log_frames(
         for batch in _batches(frames, BATCH_FRAMES):
             work = [pool.submit(prepare, frame) for frame in batch]
             if pending is not None:
-                sent += _send_batch(rec, *pending, offsets, left_to_right, dataset, posture, dense)
+                sent += _send_batch(rec, *pending, offsets, left_to_right, dataset, posture, dense, encoded)
                 bar.update(len(pending[0]))
             pending = (batch, work)
         if pending is not None:
-            sent += _send_batch(rec, *pending, offsets, left_to_right, dataset, posture, dense)
+            sent += _send_batch(rec, *pending, offsets, left_to_right, dataset, posture, dense, encoded)
             bar.update(len(pending[0]))
     return sent
 
@@ -171,7 +208,9 @@ def log_frames(
 def _prepare(frame: dict[str, Any], cameras: dict[str, Any], voxel_m: float, root: Path) -> dict[str, Any]:
     """The per-frame work that is not just copying arrays: the coloured point cloud."""
     T_left = np.asarray(frame["T_world_left"], dtype=np.float64).reshape(4, 4)
-    rgb = decode_image("left_rgb", frame["left_rgb"], f"{root} episode {frame['episode']} frame {frame['frame']}")
+    rgb = frame["left_rgb"]
+    if not isinstance(rgb, np.ndarray):   # PNG bytes (`encoded`)
+        rgb = decode_image("left_rgb", rgb, f"{root} episode {frame['episode']} frame {frame['frame']}")
     points, colours = depth_cloud(frame["left_depth"], rgb, cameras["K"], T_left, float(cameras["far"]), voxel_m)
     return {"points": points, "colours": colours}
 
@@ -185,6 +224,7 @@ def _send_batch(
     dataset: Dataset,
     posture: PostureTrack | None,
     dense: DenseTrack | None,
+    encoded: bool = True,
 ) -> int:
     """One `send_columns` per entity for the whole batch; returns the batch size."""
     prepared = [w.result() for w in work]
@@ -203,9 +243,13 @@ def _send_batch(
 
     mask_type = np.uint8 if max(dataset.parts, default=0) < 256 else np.uint16
     for side in CAMERAS:
-        blobs = [f[f"{side}_rgb"] for f in batch]
-        rec.send_columns(f"{CAMERAS[side]}/rgb", times,
-                         rr.EncodedImage.columns(blob=blobs, media_type=["image/png"] * len(blobs)))  # fmt: skip
+        if encoded:
+            blobs = [f[f"{side}_rgb"] for f in batch]
+            rec.send_columns(f"{CAMERAS[side]}/rgb", times,
+                             rr.EncodedImage.columns(blob=blobs, media_type=["image/png"] * len(blobs)))  # fmt: skip
+        else:
+            pixels = np.stack([f[f"{side}_rgb"] for f in batch]).astype(np.uint8)
+            rec.send_columns(f"{CAMERAS[side]}/rgb", times, rr.Image.columns(buffer=pixels.reshape(len(batch), -1)))
         masks = np.stack([f[f"{side}_mask"] for f in batch]).astype(mask_type)
         rec.send_columns(f"{CAMERAS[side]}/mask", times,
                          rr.SegmentationImage.columns(buffer=masks.reshape(len(batch), -1).view(np.uint8)))  # fmt: skip

@@ -8,6 +8,7 @@ of another identity is not this dataset (another seed written to the same folder
 """
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -53,3 +54,12 @@ def match_entry(record: Path, entries: list[dict[str, Any]], dataset: Dataset) -
            else "none with its identity, nor one of its name that records none")
     raise BodyxError(f"{record}: no results for dataset '{dataset.name}' ({dataset.root}): the report holds "
                      f"{names}, {why}")
+
+
+def record_match(record: Path, dataset: Dataset) -> Match:
+    """`match_entry` over the "datasets" of the report record `record` (run.json, dense.json)."""
+    try:
+        entries = list(json.loads(record.read_text(encoding="utf-8"))["datasets"])
+    except (OSError, json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError) as exc:
+        raise BodyxError(f"{record}: not a bodyx report record ({type(exc).__name__}: {exc})") from None
+    return match_entry(record, entries, dataset)

@@ -1,7 +1,12 @@
 """Build one recording: the dataset's frames, optionally an evaluation report, and a layout.
 
 Everything is checked before the first byte is sent (the dataset must open and pass its
-checksums; the results folder must hold what a recording shows). A recording goes either
+checksums; the results folder must hold what a recording shows). A report's rows are the
+viewed dataset's by identity (bodyx_eval.view.match), and one line on stderr says which
+were used. A dense report whose tables are not on disk (they sit in its git-ignored
+cache, so a fresh clone lacks them) leaves the dense tab out, in one line, rather than
+stopping the recording: the ablation report's tables are committed, the dense ones are
+not, and the evaluation tab needs nothing else. A recording goes either
 to a file (`build_recording`) or, as rerun's example scripts do, wherever rerun's script
 options say (`stream_recording`: a spawned viewer, `--connect`, `--serve`, `--stdout`).
 A file is written by this process, not by rerun: rerun's file sink writes into a pipe,
@@ -18,9 +23,10 @@ import argparse
 import errno
 import io
 import os
+import sys
 import threading
-from collections.abc import Iterable
-from dataclasses import dataclass
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -31,11 +37,18 @@ from bodyx.files import atomic_path
 from bodyx_eval.dataset import Dataset
 from bodyx_eval.errors import BodyxError
 from bodyx_eval.view import blueprint, dense, evaluation, frames, posture
-from bodyx_eval.view.dense import DenseTrack, DenseView
+from bodyx_eval.view.dense import DenseDataMissing, DenseTrack, DenseView
+from bodyx_eval.view.match import record_match
 from bodyx_eval.view.evaluation import Report
 from bodyx_eval.view.posture import PostureGrid, PostureTrack
 
 APPLICATION_ID = "bodyx_view"
+TABS = {"dataset": blueprint.DATASET_TAB, "evaluation": blueprint.EVALUATION_TAB, "dense": blueprint.DENSE_TAB}
+"""--tab's choices -> the blueprint's tab names."""
+
+
+def _stderr(line: str) -> None:
+    print(line, file=sys.stderr)
 
 
 @dataclass
@@ -48,9 +61,14 @@ class Source:
     max_frames: int | None
     grid: PostureGrid | None
     dense: DenseView | None = None
+    stride: int = 1
+    tab: str = "dataset"          # a key of TABS: the tab the viewer opens on
+    depth_range_m: tuple[float, float] = (0.0, 1.0)
+    notes: list[str] = field(default_factory=list)   # said on stderr: which results, what was left out
 
     def blueprint(self) -> rrb.Blueprint:
-        return blueprint.layout(self.report, self.grid, len(frames.mask_classes(self.dataset.parts)), self.dense)
+        return blueprint.layout(self.report, self.grid, len(frames.mask_classes(self.dataset.parts)), self.dense,
+                                active=TABS[self.tab], depth_range_m=self.depth_range_m)
 
 
 def open_source(
@@ -58,35 +76,71 @@ def open_source(
     results: str | Path | None = None,
     max_frames: int | None = None,
     episodes: Iterable[int] | None = None,
+    stride: int = 1,
+    tab: str = "dataset",
+    say: Callable[[str], None] = _stderr,
 ) -> Source:
-    """Open and check everything a recording needs; raises `BodyxError` for bad input."""
+    """Open and check everything a recording needs; raises `BodyxError` for bad input.
+    `say` gets the lines about the results (which rows, what was left out)."""
     if max_frames is not None and max_frames < 1:
         raise BodyxError(f"--max-frames {max_frames}: expected a positive number of frames")
+    if stride < 1:
+        raise BodyxError(f"--stride {stride}: expected a positive number of frames")
+    if tab not in TABS:
+        raise BodyxError(f"--tab {tab}: expected one of {', '.join(TABS)}")
+    if tab != "dataset" and results is None:
+        raise BodyxError(f"--tab {tab}: the {TABS[tab]} tab shows a report; add --results REPORT_DIR")
     dataset = Dataset.open(dataset_dir)
     episodes = None if episodes is None else sorted(set(int(e) for e in episodes))
     if episodes is not None:
         unknown = sorted(set(episodes) - set(dataset.episodes))
         if unknown:
             raise BodyxError(f"{dataset.root}: no episode(s) {unknown}; the dataset has {dataset.episodes}")
-    report, dense_view = _results(Path(results), dataset) if results is not None else (None, None)
-    return Source(dataset, report, episodes, max_frames, posture.posture_grid(dataset, report), dense_view)
+    notes: list[str] = []
+    report, dense_view = _results(Path(results), dataset, notes) if results is not None else (None, None)
+    if tab == "evaluation" and report is None:
+        raise BodyxError(f"--tab evaluation: {results} holds no ablation report (run.json of `bodyx-eval ablate`)")
+    if tab == "dense" and dense_view is None:
+        left_out = [n for n in notes if n.startswith("dense tab left out")]
+        why = left_out[0].removeprefix("dense tab left out: ") if left_out else f"{results} holds no dense report (dense.json)"
+        raise BodyxError(f"--tab dense: {why}")
+    for line in notes:
+        say(line)
+    return Source(dataset, report, episodes, max_frames, posture.posture_grid(dataset, report), dense_view,
+                  stride=stride, tab=tab, depth_range_m=frames.depth_range_m(dataset, episodes), notes=notes)
 
 
-def _results(results: Path, dataset: Dataset) -> tuple[Report | None, DenseView | None]:
+def _results(results: Path, dataset: Dataset, notes: list[str]) -> tuple[Report | None, DenseView | None]:
     """An ablation report (run.json) and/or a dense report (dense.json, here or in
-    dense/): a report directory holds either or both; one is needed."""
+    dense/): a report directory holds either or both; one is needed. A dense report
+    without its tables is left out (a line in `notes`) unless it is all there is."""
     record = dense.find_record(results) if results.is_dir() else None
-    if record is not None and not (results / "run.json").is_file():
-        return None, dense.load_dense_view(record, dataset)
-    report = evaluation.load_report(results, dataset)
-    return report, None if record is None else dense.load_dense_view(record, dataset)
+    report = None
+    if record is None or (results / "run.json").is_file():
+        report = evaluation.load_report(results, dataset)
+        notes.append(record_match(results / "run.json", dataset).line(results))
+    if record is None:
+        return report, None
+    try:
+        view = dense.load_dense_view(record, dataset)
+    except DenseDataMissing as exc:
+        if report is None:
+            raise BodyxError(f"{results}: nothing to show: {exc}") from None
+        notes.append(f"dense tab left out: {exc}")
+        return report, None
+    if view.match is not None:
+        notes.append(f"dense {view.match.line(record.parent)}")
+    return report, view
 
 
-def log_source(rec: rr.RecordingStream, source: Source, voxel_m: float = 0.05, progress: bool = True) -> dict[str, int]:
+def log_source(rec: rr.RecordingStream, source: Source, voxel_m: float = 0.05, progress: bool = True,
+               encoded: bool = True) -> dict[str, int]:
     """Send everything `source` shows to `rec`; returns counts for the caller to print:
-    frames sent and evaluation entities logged."""
+    frames sent and evaluation entities logged. `encoded` False logs the colour images
+    decoded (rr.Image) instead of as the dataset's PNG bytes: only to measure what the
+    encoding saves."""
     rec.send_recording_name(source.dataset.name)
-    frames.log_static(rec, source.dataset)
+    frames.log_static(rec, source.dataset, encoded=encoded, depth_range=source.depth_range_m)
     track = None
     if source.grid is not None:
         posture.log_static(rec, source.grid)
@@ -94,7 +148,8 @@ def log_source(rec: rr.RecordingStream, source: Source, voxel_m: float = 0.05, p
     logged = dense.log_static(rec, source.dense) if source.dense is not None else 0
     sent = frames.log_frames(rec, source.dataset, episodes=source.episodes, max_frames=source.max_frames,
                              voxel_m=voxel_m, progress=progress, posture=track,
-                             dense=None if source.dense is None else DenseTrack(source.dense))  # fmt: skip
+                             dense=None if source.dense is None else DenseTrack(source.dense),
+                             stride=source.stride, encoded=encoded)  # fmt: skip
     logged += evaluation.log_report(rec, source.report) if source.report is not None else 0
     return {"frames": sent, "evaluation_entities": logged}
 
@@ -107,22 +162,29 @@ def build_recording(
     episodes: Iterable[int] | None = None,
     voxel_m: float = 0.05,
     progress: bool = True,
+    stride: int = 1,
+    tab: str = "dataset",
+    encoded: bool = True,
+    say: Callable[[str], None] = _stderr,
 ) -> dict[str, int]:
     """Write a rerun recording of `dataset_dir` (and of the report in `results`) to `out`.
 
     Returns counts for the caller to print: frames sent and evaluation entities logged.
-    Raises `BodyxError` for bad input, before anything is written.
+    Raises `BodyxError` for bad input, before anything is written. `stride` K keeps
+    every K-th frame; `tab` is the tab the viewer opens on (a key of TABS).
     """
     out = Path(out)
     _check_destination(out)   # a recording that cannot be written is not worth reading a dataset for
-    source = open_source(dataset_dir, results=results, max_frames=max_frames, episodes=episodes)
+    source = open_source(dataset_dir, results=results, max_frames=max_frames, episodes=episodes, stride=stride,
+                         tab=tab, say=say)
     rec = rr.RecordingStream(APPLICATION_ID)
     # unbuffered: the copy writes whole chunks, and closing the file has nothing left to fail on
     with atomic_path(out) as tmp, open(tmp, "wb", buffering=0) as file:
         sink = PipedFile(rec, file, out)
         try:
             sink.start(source.blueprint())
-            counts = log_source(sink, source, voxel_m=voxel_m, progress=progress)  # type: ignore[arg-type]
+            counts = log_source(sink, source, voxel_m=voxel_m, progress=progress,  # type: ignore[arg-type]
+                                encoded=encoded)
         finally:
             sink.close()   # on every path: rerun's sink closed and the copy done before the file is
     return counts
