@@ -29,10 +29,11 @@ from bodyx_eval.readers import get_frame_source
 
 CHECKED = ("the manifest's keys, schema version, shard list and totals; every shard's size, sha256, "
            "columns and types, schema metadata, row count, episode/frame order; the images of each "
-           "shard's first row (codec, size, dtype, channels, mask values); robot.urdf's sha256")
+           "shard's first row (codec, size, dtype, channels, mask values), an MCAP shard's colour-coded "
+           "masks against its exact masks there and its time base on every frame; robot.urdf's sha256")
 DEEP_CHECKED = ("and every column of every row with its checksums (Parquet pages; every MCAP record, "
                 "every message decoded), each row's episode, every image's codec, size, dtype, channels "
-                "and mask values")
+                "and mask values, every MCAP colour-coded mask")
 MAX_DEEP_PROBLEMS = 10   # per shard: a systematically broken shard does not flood the list
 
 
