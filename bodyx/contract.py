@@ -9,10 +9,20 @@ writer's or a reader's dependencies.
 """
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 
-SCHEMA_VERSION = "1.0"
+SCHEMA_VERSION = "1.1"
 SCHEMA_MAJOR = int(SCHEMA_VERSION.partition(".")[0])
+
+# What each minor version of the current major holds or adds (docs/DATASET.md, Version
+# history, states the same lines). A minor version only adds: a dataset of an older minor
+# stays valid and its shards are checked as that version wrote them (`mcap_layout`).
+SCHEMA_HISTORY = {
+    "1.0": "Parquet and MCAP shards; an MCAP message is stamped with its frame's `t_ns`.",
+    "1.1": "MCAP shards add the colour-coded masks `/camera/left/mask_colour` and `/camera/right/mask_colour`, "
+           "and stamp every message `t_ns` after 2000-01-01T00:00:00Z (`MCAP_EPOCH_NS`).",
+}
 
 # The schema version is also stored inside each Parquet shard, under this metadata key.
 PARQUET_SCHEMA_METADATA_KEY = "bodyx.schema_version"
@@ -178,6 +188,41 @@ MCAP_SCHEMAS = {
     JOINTS_TOPIC: "foxglove.JointStates",
     FRAME_TOPIC: FRAME_RECORD,
 }
+# The schema version whose MCAP shards first carry MASK_COLOUR_TOPICS and the MCAP_EPOCH_NS time base.
+MCAP_COLOUR_MASKS_SINCE = "1.1"
+
+
+@dataclass(frozen=True)
+class McapLayout:
+    """What an MCAP shard of one schema version holds: every topic and its schema, the
+    colour-coded mask topics among them (none before MCAP_COLOUR_MASKS_SINCE), and the
+    epoch its stamps count `t_ns` from (0 before it: the stamp is `t_ns` itself)."""
+
+    schemas: dict[str, str]
+    mask_colour_topics: dict[str, ImageTopic]
+    epoch_ns: int
+
+    def time(self, t_ns: int) -> int:
+        """The stamp (log time, publish time, header stamp) of a frame at `t_ns`."""
+        return self.epoch_ns + int(t_ns)
+
+
+def _minor_order(version: str) -> tuple[int, int]:
+    major, _, minor = version.partition(".")
+    return int(major), int(minor)
+
+
+def mcap_layout(version: object) -> McapLayout:
+    """The MCAP layout of a shard of schema `version` (a manifest's "MAJOR.MINOR"): the
+    one place that knows which minor version added what to MCAP shards. A minor version
+    newer than this contract's gets the newest layout it knows (readers accept a newer
+    minor); a value that is no version gets this contract's (the manifest check reports it)."""
+    if not (isinstance(version, str) and re.fullmatch(r"[0-9]+\.[0-9]+", version)):
+        version = SCHEMA_VERSION
+    if _minor_order(version) >= _minor_order(MCAP_COLOUR_MASKS_SINCE):
+        return McapLayout(MCAP_SCHEMAS, MASK_COLOUR_TOPICS, MCAP_EPOCH_NS)
+    colour = {t.topic for t in MASK_COLOUR_TOPICS.values()}
+    return McapLayout({t: s for t, s in MCAP_SCHEMAS.items() if t not in colour}, {}, 0)
 
 # The JSON record of `/bodyx/frame`: the exact values behind the Parquet scalar columns.
 RECORD_COLUMNS = ("episode", "frame", "t_ns", "base_pose", "T_world_left")

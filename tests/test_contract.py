@@ -40,6 +40,13 @@ def test_the_documented_schema_version_is_the_contracts():
     assert f"`{contract.PARQUET_SCHEMA_METADATA_KEY}`" in DOC
 
 
+def test_the_documented_version_history_is_the_contracts():
+    """One line per minor version, word for word the contract's, ending at its version."""
+    documented = dict(re.findall(r"^- \*\*(\d+\.\d+)\*\*: (.+)$", _section("Version history"), re.M))
+    assert documented == contract.SCHEMA_HISTORY
+    assert list(documented)[-1] == contract.SCHEMA_VERSION
+
+
 def test_the_documented_parquet_columns_are_the_contracts():
     documented = {}
     for cells in _table(_section("Parquet columns")):

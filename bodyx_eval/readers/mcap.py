@@ -17,7 +17,9 @@ its own frame index, and every image is checked against the contract as it is de
 never a frame's value (labels come from the exact masks only); `verify` decodes them and
 checks each against its exact mask (`mask_colour` at every pixel): the first frame's, and
 with `--deep` every frame's. `verify` also checks the time base: every message of the
-frame record and joint topics stamped `mcap_time(t_ns)` (log and publish time).
+frame record and joint topics stamped with its frame's time (log and publish time).
+Both checks follow the manifest's schema version (`bodyx.contract.mcap_layout`): a shard
+of a version before the colour-coded masks has none and is stamped `t_ns` itself.
 `verify --deep` also reads every record of the file in order with mcap's `StreamReader`
 (data section CRC, message indexes, the records the seeking reader skips) and decodes
 every message of every topic.
@@ -56,8 +58,9 @@ from bodyx.contract import (
     PNG_SIGNATURE,
     RECORD_COLUMNS,
     URDF_ATTACHMENT,
+    McapLayout,
     mask_colour,
-    mcap_time,
+    mcap_layout,
 )
 from bodyx.contract import column as contract_column
 from bodyx_eval.errors import BodyxError
@@ -108,8 +111,10 @@ class McapFrameSource(FrameSource):
     @classmethod
     def check(cls, path: Path, shard: dict[str, Any], manifest: dict[str, Any]) -> list[str]:
         """The summary section's CRC, channels and schemas, the embedded manifest and URDF,
-        every chunk's CRC (by reading every frame record), frame order, and the first
-        frame's images."""
+        every chunk's CRC (by reading every frame record), frame order, the time base and
+        the first frame's images and colour-coded masks, as the manifest's schema version
+        lays a shard out."""
+        layout = mcap_layout(manifest.get("schema_version"))
         source = cls(path, shard, len(manifest.get("robot", {}).get("joints", [])),
                      ImageContract.from_manifest(manifest))
         problems: list[str] = summary_crc_problems(path)
@@ -118,7 +123,7 @@ class McapFrameSource(FrameSource):
         try:
             with open(path, "rb") as f:
                 reader = make_reader(f, validate_crcs=True)
-                _check_channels(path, reader, MCAP_SCHEMAS, int(shard["rows"]))
+                _check_channels(path, reader, layout.schemas, int(shard["rows"]))
                 if URDF_ATTACHMENT not in {a.name for a in reader.iter_attachments()}:
                     problems.append(f"{path}: no {URDF_ATTACHMENT!r} attachment")
             header = read_shard_manifest(path)
@@ -139,13 +144,13 @@ class McapFrameSource(FrameSource):
                         f"order after frame {previous_frame}"
                     )
                     break
-                got, expected = stamps.pop(frame["frame"]), mcap_time(frame["t_ns"])
+                got, expected = stamps.pop(frame["frame"]), layout.time(frame["t_ns"])
                 if got != {(expected, expected)}:
                     log_time, publish_time = min(got)
                     problems.append(
                         f"{frame_where(path, frame['episode'], frame['frame'])}: log time {log_time} and publish "
-                        f"time {publish_time}, expected {expected} (mcap_time(t_ns {frame['t_ns']}): "
-                        f"docs/DATASET.md, MCAP time base)"
+                        f"time {publish_time}, expected {expected} ({layout.epoch_ns} + t_ns {frame['t_ns']}, "
+                        f"schema {manifest.get('schema_version')}: docs/DATASET.md, MCAP time base)"
                     )
                     break
                 previous_frame, previous_t = frame["frame"], frame["t_ns"]
@@ -153,19 +158,22 @@ class McapFrameSource(FrameSource):
             first = source.iter_frames(list(IMAGE_COLUMNS))
             next(first, None)
             first.close()
-            source.check_colour_masks(frames=1)
+            source.check_colour_masks(layout, frames=1)
         except BodyxError as exc:
             problems.append(str(exc))
         except _DAMAGE as exc:
             problems.append(str(_damaged(path, exc)))
         return problems
 
-    def check_colour_masks(self, frames: int | None = None) -> None:
-        """The colour-coded masks of the first `frames` frames (None: every frame) against
-        the exact masks, each decoded and checked as a frame's are: `mask_colour` of the
-        exact mask's value at every pixel, or a BodyxError naming the first pixel that is not."""
+    def check_colour_masks(self, layout: McapLayout, frames: int | None = None) -> None:
+        """The colour-coded masks of `layout` (none: nothing to check) of the first `frames`
+        frames (None: every frame) against the exact masks, each decoded and checked as a
+        frame's are: `mask_colour` of the exact mask's value at every pixel, or a BodyxError
+        naming the first pixel that is not."""
+        if not layout.mask_colour_topics:
+            return
         topics = {FRAME_TOPIC: "_record"}
-        for column, topic in MASK_COLOUR_TOPICS.items():
+        for column, topic in layout.mask_colour_topics.items():
             topics[IMAGE_TOPICS[column].topic] = column
             topics[topic.topic] = f"{column}_colour"
         frames_read = self._messages(topics)
@@ -174,7 +182,7 @@ class McapFrameSource(FrameSource):
                 if frames is not None and n >= frames:
                     break
                 where = frame_where(self.path, parts["_record"]["episode"], parts["_record"]["frame"])
-                for column, topic in MASK_COLOUR_TOPICS.items():
+                for column, topic in layout.mask_colour_topics.items():
                     _check_colour_mask(where, topic.topic, parts[f"{column}_colour"], parts[column])
         finally:
             frames_read.close()
@@ -217,14 +225,15 @@ class McapFrameSource(FrameSource):
         """Every record of the file read in order by mcap's StreamReader (magic, data
         section CRC, chunk CRCs, message indexes: what the seeking reader never reads)
         and every message of every topic decoded by its schema; then every frame through
-        the reader, every image checked against the contract."""
+        the reader, every image checked against the contract, and every frame's
+        colour-coded masks (if the manifest's schema version has them)."""
         problems = stream_problems(path) or super().deep_check(path, shard, manifest, limit)
         if problems:
             return problems
         source = cls(path, shard, len(manifest.get("robot", {}).get("joints", [])),
                      ImageContract.from_manifest(manifest))
         try:
-            source.check_colour_masks()
+            source.check_colour_masks(mcap_layout(manifest.get("schema_version")))
         except BodyxError as exc:
             return [str(exc)]
         return []
