@@ -21,7 +21,7 @@ def shard_hashes(root: Path) -> dict[str, str]:
 
 def test_summary_and_manifest(tiny_dataset):
     m = json.loads((tiny_dataset / "manifest.json").read_text())
-    assert m["schema_version"] == "1.0"
+    assert m["schema_version"] == "1.1"
     assert m["totals"]["frames"] == 3 * 40 and m["totals"]["episodes"] == 3
     assert [j["name"] for j in m["robot"]["joints"]][:2] == ["head_pan", "head_tilt"]
     assert m["config"]["preset"] == "tiny" and m["seed"] == 0

@@ -34,7 +34,7 @@ def test_parquet_schema_with_pyarrow_alone(tiny_dataset):
         f = pq.ParquetFile(tiny_dataset / shard["path"])
         schema = f.schema_arrow
         assert {n: schema.field(n).type for n in schema.names} == DOC_SCHEMA
-        assert schema.metadata[b"bodyx.schema_version"] == b"1.0"
+        assert schema.metadata[b"bodyx.schema_version"] == b"1.1"
         assert f.metadata.num_rows == shard["rows"]
     r = rows(tiny_dataset)[0]
     h, w = m["cameras"]["height"], m["cameras"]["width"]
