@@ -67,17 +67,7 @@ def read_report(out: str | Path) -> AblationResult:
         frame = pd.read_csv(out / "ablation.csv", low_memory=False)
     except (OSError, ValueError) as exc:
         raise BodyxError(f"{out}: not a readable report ({exc}); run `bodyx-eval ablate` first") from None
-    s = run["settings"]
-    # a run.json of the earlier layout kept the table's settings at the top level
-    table = s["table"] if "table" in s else {"attributes": s["attributes"], "quantizer": s["quantizer"],
-                                               "max_frames": s.get("max_frames"), **(s.get("build") or {})}
-    table = {k: tuple(v) if isinstance(v, list) and k in ("attributes", "episodes") else v
-             for k, v in table.items()}
-    subsets = tuple(tuple(x) for x in s.get("subsets") or ())
-    settings = AblationSettings(
-        table=CellTableSettings(**table), classifiers=tuple(s["classifiers"]), seed=int(s["seed"]),
-        prefer_format=s["prefer_format"], failure_policies=tuple(s["failure_policies"]),
-        normalizations=tuple(s["normalizations"]), min_valid=int(s["min_valid"]), subsets=subsets)
+    settings = recorded_settings(run)
     # the aggregate rows' own columns (intervals, ceiling comparisons) are empty on the
     # per-dataset rows: dropped, so the rows are the ones scoring produced
     per_dataset = frame[frame["dataset"] != AGGREGATE]
@@ -91,4 +81,21 @@ def read_report(out: str | Path) -> AblationResult:
                           identities={d["name"]: d["identity"] for d in run["datasets"] if "identity" in d})
 
 
-__all__ = ["read_report", "write_report"]
+def recorded_settings(run: dict) -> AblationSettings:
+    """The AblationSettings a report's run.json records (`settings_record`), so that what
+    reads a report back (read_report, a rescoring) scores under the run's own choices."""
+    s = run["settings"]
+    # a run.json of the earlier layout kept the table's settings at the top level
+    table = s["table"] if "table" in s else {"attributes": s["attributes"], "quantizer": s["quantizer"],
+                                               "max_frames": s.get("max_frames"), **(s.get("build") or {})}
+    table = {k: tuple(v) if isinstance(v, list) and k in ("attributes", "episodes") else v
+             for k, v in table.items()}
+    subsets = tuple(tuple(x) for x in s.get("subsets") or ())
+    settings = AblationSettings(
+        table=CellTableSettings(**table), classifiers=tuple(s["classifiers"]), seed=int(s["seed"]),
+        prefer_format=s["prefer_format"], failure_policies=tuple(s["failure_policies"]),
+        normalizations=tuple(s["normalizations"]), min_valid=int(s["min_valid"]), subsets=subsets)
+    return settings
+
+
+__all__ = ["read_report", "recorded_settings", "write_report"]
