@@ -64,12 +64,22 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--report-only", action="store_true",
                    help="score nothing: write the report in --out again from its ablation.csv, run.json and "
                         "cached tables, with the current statistics and report code (the datasets are not read)")
+    p.add_argument("--rescore", action="store_true",
+                   help="read no dataset: score the cached tables that --out's run.json names again with the "
+                        "current scoring code and write the report from those rows (a table of another run is "
+                        "refused; rows are kept per table under --out/rescore, so an interrupted run resumes)")
     p.add_argument("--figures", choices=("first", "all", "none"), default="first",
                    help="draw the figures of the first dataset (default), of every dataset, or none")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.rescore:
+        from bodyx_eval.report.rescore import rescore_report
+        rescore_report(args.out, workers=args.workers, figures=args.figures)
+        print(f"ablate: rescored {args.out / 'ablation.csv'} from its cell tables; wrote {args.out / 'ablation.md'}, "
+              f"{args.out / 'claims.md'} (rows kept under {args.out / 'rescore'} can be deleted)", file=sys.stderr)
+        return 0
     if args.report_only:
         import json
 
@@ -77,11 +87,16 @@ def run(args: argparse.Namespace) -> int:
         from bodyx_eval.report import read_report
         from bodyx_eval.report.io import write_text
         result = read_report(args.out)
-        made_by = json.loads((args.out / "run.json").read_text(encoding="utf-8")).get("evaluation_code")
+        made = json.loads((args.out / "run.json").read_text(encoding="utf-8"))
+        made_by, rescored = made.get("evaluation_code"), made.get("rescored")
         write_report(result, args.out, figures=args.figures)
         # the rows and tables are the scoring run's: run.json keeps the code that made them
         record = json.loads((args.out / "run.json").read_text(encoding="utf-8"))
         record.update(evaluation_code=made_by, report_only_code=scoring_code_version())
+        if rescored:   # rows rescored from earlier tables: the record and the header keep saying so
+            from bodyx_eval.report.rescore import mark_header
+            record.update(rescored=rescored)
+            mark_header(args.out, rescored)
         write_text(args.out / "run.json", json.dumps(record, indent=2, default=str) + "\n")
         print(f"ablate: wrote {args.out / 'ablation.md'}, {args.out / 'claims.md'} again from "
               f"{args.out / 'ablation.csv'}", file=sys.stderr)
