@@ -2,6 +2,9 @@
 back with rerun's own API and checked against the dataset's own masks."""
 from __future__ import annotations
 
+import dataclasses
+import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -16,7 +19,11 @@ from bodyx_eval.errors import BodyxError
 from bodyx_eval.table_settings import DenseTableSettings
 from bodyx_eval.view import build_recording
 from bodyx_eval.view import dense as dv
-from test_view import read_blueprint, read_rrd, root_container, views_under
+import rerun as rr
+
+from bodyx_eval.cli import main
+from bodyx_eval.view import recording as vr
+from test_view import other_seed, read_blueprint, read_rrd, report_dir, root_container, view_named, views_under  # noqa: F401 (fixtures)
 
 SETTINGS = DenseSettings(classifiers=("paper", "chance"),
                          table=DenseTableSettings(PAPER_ATTRIBUTES, quantizer={"name": "grid", "bins": [4, 3]}),
@@ -89,10 +96,97 @@ def test_the_dense_tab_shows_what_was_logged(recording, rrd_data):
 
 
 def test_a_dense_report_without_this_dataset_is_one_line(dense_dir, tmp_path, tiny_dataset):
+    """A report of another dataset: its entries renamed, and without identities (as a
+    report from before they were recorded), so that nothing can match."""
     other = tmp_path / "other"
     other.mkdir()
-    (other / "dense.json").write_text((dense_dir / "dense.json").read_text().replace(Dataset.open(tiny_dataset).name,
-                                                                                     "someone-else"))
+    record = json.loads((dense_dir / "dense.json").read_text().replace(Dataset.open(tiny_dataset).name, "someone-else"))
+    for entry in record["datasets"]:
+        del entry["identity"]
+    (other / "dense.json").write_text(json.dumps(record))
     with pytest.raises(BodyxError, match="no results for dataset"):
         build_recording(tiny_dataset, tmp_path / "x.rrd", results=other, progress=False)
     assert not (tmp_path / "x.rrd").exists()
+
+
+def test_the_3d_body_title_names_its_colours(recording):
+    """A 3-D view has no legend: its title names each colour, and these are those colours."""
+    parts = read_blueprint(recording)
+    assert view_named(parts, dv.BODY_TITLE)
+    r, g, b = dv.CLOUD_COLOURS["predicted"]
+    assert "predicted (blue)" in dv.BODY_TITLE and b > max(r, g)
+    r, g, b = dv.CLOUD_COLOURS["truth-mask"]
+    assert "true masks (orange)" in dv.BODY_TITLE and r > g > b
+    assert "URDF surface (grey)" in dv.BODY_TITLE and len(set(dv.SURFACE_COLOUR)) == 1
+
+
+def test_a_copy_finds_its_dense_results_and_another_seed_does_not(tiny_dataset, other_seed, dense_dir, tmp_path):
+    moved = Path(shutil.copytree(tiny_dataset, tmp_path / "moved"))
+    lines: list[str] = []
+    source = vr.open_source(moved, results=dense_dir, max_frames=1, tab="dense", say=lines.append)
+    assert source.dense is not None and lines == [f"dense results: {dense_dir}, rows of '{tiny_dataset.name}' (same shards)"]
+    with pytest.raises(BodyxError, match=f"no results for dataset '{other_seed.name}'.*none has its shards"):
+        vr.open_source(other_seed, results=dense_dir, max_frames=1)
+
+
+@pytest.fixture(scope="module")
+def without_dense_tables(report_dir, dense_dir, tmp_path_factory) -> Path:
+    """An ablation report with its dense report in dense/, as committed: the dense tables
+    (the git-ignored cache) deleted."""
+    out = Path(shutil.copytree(report_dir, tmp_path_factory.mktemp("clone") / "report"))
+    shutil.copytree(dense_dir, out / "dense")
+    deleted = list((out / "dense" / "cache").glob("*.dense.npz"))
+    assert deleted
+    for table in deleted:
+        table.unlink()
+    return out
+
+
+def test_without_the_dense_tables_the_recording_has_the_evaluation_tab(tiny_dataset, without_dense_tables, tmp_path,
+                                                                        capsys):
+    out = tmp_path / "clone.rrd"
+    assert main(["view", str(tiny_dataset), "--results", str(without_dense_tables), "--out", str(out),
+                 "--max-frames", "3"]) == 0
+    err = [line for line in capsys.readouterr().err.splitlines() if line.startswith("dense")]
+    assert len(err) == 1 and err[0].startswith(f"dense tab left out: {without_dense_tables / 'dense' / 'cache'}")
+    assert "bodyx-eval dense" in err[0]
+    parts = read_blueprint(out)
+    root = parts[root_container(parts)]
+    assert [parts[c]["ContainerBlueprint:display_name"] for c in root["ContainerBlueprint:contents"]] \
+        == ["dataset", "evaluation"]  # fmt: skip
+    data = read_rrd(out)
+    assert any(e.startswith("/evaluation/variance/") for e in data) and not any(e.startswith("/dense") for e in data)
+
+
+def test_tab_dense_without_the_dense_tables_is_one_line(tiny_dataset, without_dense_tables, tmp_path, capsys):
+    assert main(["view", str(tiny_dataset), "--results", str(without_dense_tables), "--out", str(tmp_path / "x.rrd"),
+                 "--tab", "dense"]) == 2
+    (line,) = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    assert line.startswith("bodyx-eval view: error: --tab dense: ") and "is missing" in line
+    assert not (tmp_path / "x.rrd").exists()
+
+
+def test_tab_dense_opens_on_the_dense_tab(tiny_dataset, dense_dir, tmp_path):
+    out = tmp_path / "dense-tab.rrd"
+    build_recording(tiny_dataset, out, results=dense_dir, max_frames=1, tab="dense", progress=False)
+    parts = read_blueprint(out)
+    root = parts[root_container(parts)]
+    assert parts[root["ContainerBlueprint:active_tab"]]["ContainerBlueprint:display_name"] == "dense body"
+
+
+def test_a_dense_tab_with_nothing_predicted_says_why(tiny_dataset, dense_dir, tmp_path):
+    """No cell with a patch judged body (made here by clearing the real report's masks:
+    the tiny data gives `paper` enough to find the body) shows a note, not empty views."""
+    source = vr.open_source(tiny_dataset, results=dense_dir, max_frames=2, say=lambda line: None)
+    assert source.dense.note is None   # the real report predicts a body
+    source.dense = dataclasses.replace(source.dense, masks=np.zeros_like(source.dense.masks))
+    out = tmp_path / "empty.rrd"
+    rec = rr.RecordingStream(vr.APPLICATION_ID)
+    rec.save(str(out), default_blueprint=source.blueprint())
+    vr.log_source(rec, source, progress=False)
+    rec.disconnect()
+    (note,) = read_rrd(out)[f"/{dv.NOTE}"]["static:TextDocument:text"]
+    table = source.dense.table
+    assert "No predicted body" in note[0] and f"keeps {table.n_cells} posture cell(s)" in note[0]
+    parts = read_blueprint(out)
+    assert parts[view_named(parts, "no predicted body")]["ViewBlueprint:space_origin"] == dv.NOTE

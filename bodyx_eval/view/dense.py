@@ -194,10 +194,11 @@ class DenseTrack:
         truth = truth[known]
         agreement = np.select([predicted & truth, predicted & ~truth, ~predicted & truth], [TP, FP, FN], TN)
         n, rows = int(known.sum()), known.astype(np.int64)   # a frame without a decision gets no image
+        pixels = int(np.prod(self.view.masks.shape[1:]))      # explicit: a batch may have no decision at all
         rec.send_columns(PREDICTED, times, rr.SegmentationImage.columns(
-            buffer=predicted.astype(np.uint8).reshape(n, -1)).partition(rows))
+            buffer=predicted.astype(np.uint8).reshape(n, pixels)).partition(rows))
         rec.send_columns(AGREEMENT, times, rr.SegmentationImage.columns(
-            buffer=agreement.astype(np.uint8).reshape(n, -1)).partition(rows))
+            buffer=agreement.astype(np.uint8).reshape(n, pixels)).partition(rows))
         if self.view.origins is not None:
             w, h = self.view.cell_size
             half = np.tile([[w / 2.0, h / 2.0]], (int(known.sum()), 1))
