@@ -41,7 +41,7 @@ demo: setup
 	$(VENV)/bin/bodyx-generate --preset paper --out datasets/paper-mcap-sample --seed 0 --episodes 1 \
 	  --format parquet,mcap --resume
 	$(VENV)/bin/bodyx-eval ablate $(foreach s,$(SEEDS),datasets/paper-seed$(s)) --out $(DEMO_OUT)
-	$(VENV)/bin/bodyx-eval view datasets/paper-seed0 --results $(DEMO_OUT) --episodes 0,1,2 --out $(DEMO_OUT)/paper-seed0.rrd
+	$(VENV)/bin/bodyx-eval view datasets/paper-seed0 --results $(DEMO_OUT) --episodes 0,1,2 --stride 5 --out $(DEMO_OUT)/paper-seed0.rrd
 	@echo "report: $(DEMO_OUT)/ablation.md  claims: $(DEMO_OUT)/claims.md"
 	@echo "open the recording: $(VENV)/bin/rerun $(DEMO_OUT)/paper-seed0.rrd"
 	@echo "an MCAP episode (Foxglove, or rerun): datasets/paper-mcap-sample/mcap/episode-000000.mcap"
