@@ -30,12 +30,13 @@ from mcap.records import DataEnd
 from mcap.stream_reader import StreamReader
 from scipy.spatial.transform import Rotation
 
+from bodyx import contract
 from bodyx.contract import COLUMN_NAMES, IMAGE_COLUMNS
 from bodyx.files import sha256_file
 from bodyx_eval.dataset import Dataset
 from bodyx_eval.errors import BodyxError
 from bodyx_eval.readers import decode_image
-from bodyx_eval.readers.mcap import McapFrameSource, summary_crc_problems
+from bodyx_eval.readers.mcap import McapFrameSource, read_shard_manifest, summary_crc_problems
 from bodyx_eval.verify import verify_dataset
 from generate.writers.base import EncodedFrame, ShardContext
 from generate.writers.mcap import McapShardWriter
@@ -80,7 +81,7 @@ LINK_PARENTS = {
     "upper_arm": "base",
 }
 HEADER = {
-    "schema_version": "1.0",
+    "schema_version": contract.SCHEMA_VERSION,   # the layout the writer writes
     "cameras": {"width": W, "height": H, "K": K, "baseline": BASELINE, "near": 0.05, "far": 10.0,
                 "depth_unit": "mm", "convention": "OpenCV", "left_to_right": [BASELINE, 0.0, 0.0]},
     "robot": {"joints": [{"name": n, "lower": -1.0, "upper": 1.0} for n in JOINT_NAMES],
@@ -139,8 +140,8 @@ def synthetic_frames(episode: int, n: int, seed: int = 0) -> list[EncodedFrame]:
     return frames
 
 
-def write_shard(root: Path, frames: list[EncodedFrame], episode: int = 0):
-    context = ShardContext(episode, HEADER, URDF, JOINT_NAMES, LINK_PARENTS)
+def write_shard(root: Path, frames: list[EncodedFrame], episode: int = 0, header: dict = HEADER):
+    context = ShardContext(episode, header, URDF, JOINT_NAMES, LINK_PARENTS)
     writer = McapShardWriter(root, context)
     for frame in frames:
         writer.write(frame)
@@ -477,8 +478,13 @@ def test_right_mask_and_colour_masks_match_the_parquet_masks(both_formats):
 
 
 def test_the_evaluator_reads_mcap_exactly_as_parquet(both_formats):
-    parquet = Dataset.open(both_formats, prefer_format="parquet")
-    mcap = Dataset.open(both_formats, prefer_format="mcap")
+    _assert_mcap_reads_as_parquet(both_formats)
+
+
+def _assert_mcap_reads_as_parquet(root: Path) -> None:
+    """Every frame's every column and the joints, read from the MCAP shards, equal the Parquet ones."""
+    parquet = Dataset.open(root, prefer_format="parquet")
+    mcap = Dataset.open(root, prefer_format="mcap")
     assert {s["format"] for s in parquet.shards} == {"parquet"} and {s["format"] for s in mcap.shards} == {"mcap"}
     n = 0
     for a, b in zip(parquet.iter_frames(DATA_COLUMNS), mcap.iter_frames(DATA_COLUMNS), strict=True):
@@ -787,9 +793,11 @@ def test_verify_deep_finds_a_resealed_mcap_data_section_damage(both_formats, tmp
 
 
 # ------------------------------------- colour-coded masks and the time base, verified
-def _rewrite(path: Path, out: Path, change) -> None:
+def _rewrite(path: Path, out: Path, change, drop: frozenset[str] = frozenset(), metadata=None) -> None:
     """A copy of an MCAP file, record for record, with `change(topic, message)` -> (log_time,
-    publish_time, data) applied to every message: a real file holding one real defect."""
+    publish_time, data) applied to every message: a real file holding one real defect.
+    Channels on the `drop` topics are left out with their messages; `metadata(name, dict)`,
+    if given, gives each metadata record's new content."""
     from mcap.writer import CompressionType, Writer
 
     with open(path, "rb") as f, open(out, "wb") as g:
@@ -799,12 +807,14 @@ def _rewrite(path: Path, out: Path, change) -> None:
         writer.start(profile="", library="test")
         schemas = {i: writer.register_schema(s.name, s.encoding, s.data) for i, s in summary.schemas.items()}
         channels = {i: writer.register_channel(c.topic, c.message_encoding, schemas[c.schema_id], c.metadata)
-                    for i, c in summary.channels.items()}
+                    for i, c in summary.channels.items() if c.topic not in drop}
         for record in reader.iter_metadata():
-            writer.add_metadata(record.name, record.metadata)
+            writer.add_metadata(record.name, metadata(record.name, record.metadata) if metadata else record.metadata)
         for a in reader.iter_attachments():
             writer.add_attachment(a.create_time, a.log_time, a.name, a.media_type, a.data)
         for _, channel, message in reader.iter_messages(log_time_order=False):
+            if channel.topic in drop:
+                continue
             log_time, publish_time, data = change(channel.topic, message)
             writer.add_message(channels[channel.id], log_time, data, publish_time, message.sequence)
         writer.finish()
@@ -854,13 +864,11 @@ def test_verify_checks_the_time_base(shard, tmp_path):
     t = frames[2].t_ns
     assert McapFrameSource.check(bad, {"rows": info.rows, "episode": 0}, HEADER) == [
         f"{bad}: episode 0 frame 2: log time {t} and publish time {t}, expected {EPOCH_NS + t} "
-        f"(mcap_time(t_ns {t}): docs/DATASET.md, MCAP time base)"]
+        f"({EPOCH_NS} + t_ns {t}, schema 1.1: docs/DATASET.md, MCAP time base)"]
 
 
 def test_the_documented_palette_and_epoch_are_the_contracts():
     """docs/DATASET.md states the colours and the epoch the writer uses (and this file tests)."""
-    from bodyx import contract
-
     doc = (Path(__file__).resolve().parents[1] / "docs" / "DATASET.md").read_text()
     section = doc[doc.index("## MCAP shards"):]
     documented = {0: tuple(map(int, re.search(r"0 \(world\)\s+`\((\d+), (\d+), (\d+)\)`", section).groups()))}
@@ -869,3 +877,170 @@ def test_the_documented_palette_and_epoch_are_the_contracts():
     assert documented == PALETTE == {k: contract.mask_colour(k) for k in PALETTE}
     assert contract.MCAP_EPOCH_NS == EPOCH_NS and contract.mcap_time(5) == EPOCH_NS + 5
     assert f"`{EPOCH_NS} + t_ns`" in section and "2000-01-01T00:00:00Z" in section
+
+
+# ------------------------------------------------------------------ schema versions
+COLOUR_TOPICS = frozenset(COLOUR_TOPIC.values())
+PROTOBUF = {"foxglove.CompressedImage": CompressedImage, "foxglove.RawImage": RawImage,
+            "foxglove.CameraCalibration": CameraCalibration, "foxglove.FrameTransforms": FrameTransforms,
+            "foxglove.JointStates": JointStates}
+
+
+def _shift_stamps(message, delta_ns: int) -> None:
+    """Every protobuf Timestamp inside `message` (the header stamps) moved by `delta_ns`."""
+    for field, value in message.ListFields():
+        if field.message_type is None:
+            continue
+        for item in (value if field.is_repeated else [value]):
+            if field.message_type.full_name == "google.protobuf.Timestamp":
+                item.FromNanoseconds(item.ToNanoseconds() + delta_ns)
+            else:
+                _shift_stamps(item, delta_ns)
+
+
+def _schema_1_0_message(topic: str, message):
+    """A message as schema 1.0 wrote it: log time, publish time and header stamp `t_ns`."""
+    data = message.data
+    if topic in FOXGLOVE and FOXGLOVE[topic] in PROTOBUF:
+        decoded = PROTOBUF[FOXGLOVE[topic]].FromString(data)
+        _shift_stamps(decoded, -EPOCH_NS)
+        data = decoded.SerializeToString()
+    return message.log_time - EPOCH_NS, message.publish_time - EPOCH_NS, data
+
+
+def _declared(version: str):
+    def metadata(name: str, record: dict[str, str]) -> dict[str, str]:
+        if name != contract.MANIFEST_METADATA:
+            return record
+        header = json.loads(record["manifest.json"])
+        return {**record, "manifest.json": json.dumps({**header, "schema_version": version})}
+    return metadata
+
+
+def _with_schema_1_0_mcap(dataset: Path, out: Path, declared: str) -> Path:
+    """A copy of a generated dataset whose MCAP shards are laid out as schema 1.0 wrote them
+    (no colour-coded mask channels; every stamp `t_ns` itself), everything declared
+    schema `declared`: the manifest, each MCAP shard's embedded manifest and each Parquet
+    shard's schema metadata; every shard rewritten is resealed (sha256, bytes)."""
+    copy = Path(shutil.copytree(dataset, out))
+    manifest = json.loads((copy / "manifest.json").read_text())
+    key = contract.PARQUET_SCHEMA_METADATA_KEY.encode()
+    for entry in manifest["shards"]:
+        path = copy / entry["path"]
+        if entry["format"] == "mcap":
+            _rewrite(dataset / entry["path"], path, _schema_1_0_message, drop=COLOUR_TOPICS,
+                     metadata=_declared(declared))
+        else:
+            table = pq.read_table(path)
+            if table.schema.metadata[key] == declared.encode():
+                continue
+            pq.write_table(table.replace_schema_metadata({**table.schema.metadata, key: declared.encode()}), path,
+                           write_page_checksum=True)
+        entry.update(sha256=sha256_file(path), bytes=path.stat().st_size)
+    manifest["schema_version"] = declared
+    (copy / "manifest.json").write_text(json.dumps(manifest))
+    return copy
+
+
+def _verify_cli(root: Path, *options: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "bodyx_eval.cli", "verify", str(root), "--no-progress", *options],
+                          capture_output=True, text=True, timeout=600)
+
+
+@pytest.fixture(scope="module")
+def one_episode(tmp_path_factory) -> Path:
+    """A freshly generated tiny dataset of one episode, as Parquet and as MCAP (schema 1.1)."""
+    return _generate(tmp_path_factory.mktemp("versions") / "tiny", "--format", "parquet,mcap", "--episodes", "1")
+
+
+@pytest.fixture(scope="module")
+def schema_1_0(one_episode, tmp_path_factory) -> Path:
+    """`one_episode` as the release before schema 1.1 wrote it."""
+    return _with_schema_1_0_mcap(one_episode, tmp_path_factory.mktemp("schema-1.0") / "tiny", "1.0")
+
+
+def _mcap_entry(root: Path) -> dict:
+    return next(s for s in json.loads((root / "manifest.json").read_text())["shards"] if s["format"] == "mcap")
+
+
+def test_a_new_dataset_says_schema_1_1_everywhere(one_episode):
+    manifest = json.loads((one_episode / "manifest.json").read_text())
+    assert manifest["schema_version"] == contract.SCHEMA_VERSION == "1.1"
+    assert read_shard_manifest(one_episode / _mcap_entry(one_episode)["path"])["schema_version"] == "1.1"
+    parquet = next(s for s in manifest["shards"] if s["format"] == "parquet")
+    assert pq.read_schema(one_episode / parquet["path"]).metadata[b"bodyx.schema_version"] == b"1.1"
+
+
+def test_a_schema_1_0_dataset_is_what_that_release_wrote(schema_1_0, one_episode):
+    """The rewrite under the next tests is real: no colour-coded mask channel, every log
+    time, publish time and header stamp below the epoch, the same frames otherwise."""
+    path = schema_1_0 / _mcap_entry(schema_1_0)["path"]
+    messages = _messages(path)
+    assert {topic for topic, _, _ in messages} == set(contract.mcap_layout("1.0").schemas)
+    assert not COLOUR_TOPICS & {topic for topic, _, _ in messages}
+    assert all(m.log_time == m.publish_time < EPOCH_NS for _, _, m in messages)
+    image = CompressedImage.FromString(next(m.data for t, _, m in messages if t == "/camera/left/image"))
+    assert image.timestamp.ToNanoseconds() < EPOCH_NS
+    new = _messages(one_episode / _mcap_entry(one_episode)["path"])
+    assert len(new) == len(messages) + 2 * _mcap_entry(schema_1_0)["rows"]
+    assert sorted(m.log_time for t, _, m in messages) == sorted(m.log_time - EPOCH_NS for t, _, m in new
+                                                               if t not in COLOUR_TOPICS)
+
+
+@pytest.mark.parametrize("deep", [False, True])
+def test_a_schema_1_0_dataset_stays_valid(schema_1_0, deep):
+    assert verify_dataset(schema_1_0, deep=deep) == []
+    done = _verify_cli(schema_1_0, *(["--deep"] if deep else []))
+    assert done.returncode == 0 and done.stdout.splitlines()[0] == f"{schema_1_0}: OK (1 episodes, 40 frames)", \
+        done.stdout + done.stderr
+
+
+def test_a_schema_1_0_dataset_reads_as_its_parquet_shards(schema_1_0):
+    _assert_mcap_reads_as_parquet(schema_1_0)
+
+
+def test_the_same_shard_declared_1_1_fails_verify_naming_the_missing_topic(one_episode, tmp_path):
+    declared = _with_schema_1_0_mcap(one_episode, tmp_path / "tiny", "1.1")
+    path = declared / _mcap_entry(declared)["path"]
+    line = f"{path}: no '/camera/left/mask_colour' channel (docs/DATASET.md)"
+    assert verify_dataset(declared) == [line]
+    done = _verify_cli(declared)
+    assert done.returncode == 1 and done.stdout.splitlines() == [line, f"{declared}: 1 problem(s)"], done.stdout
+
+
+def test_a_schema_1_0_shard_is_checked_on_its_own_time_base(tmp_path):
+    """A 1.0 manifest's shard must be stamped `t_ns` itself: one stamped after the epoch
+    (as 1.1 writes) fails, naming the frame and the 1.0 stamp; its colour masks are not required."""
+    header = {**HEADER, "schema_version": "1.0"}
+    frames = synthetic_frames(episode=0, n=4)
+    info = write_shard(tmp_path, frames, header=header)
+    t = frames[0].t_ns
+    assert McapFrameSource.check(tmp_path / info.path, {"rows": info.rows, "episode": 0}, header) == [
+        f"{tmp_path / info.path}: episode 0 frame 0: log time {EPOCH_NS + t} and publish time {EPOCH_NS + t}, "
+        f"expected {t} (0 + t_ns {t}, schema 1.0: docs/DATASET.md, MCAP time base)"]
+
+
+def test_mcap_layouts_follow_the_schema_version():
+    current = contract.mcap_layout(contract.SCHEMA_VERSION)
+    assert current.schemas == contract.MCAP_SCHEMAS and current.epoch_ns == EPOCH_NS
+    assert set(current.mask_colour_topics.values()) == set(contract.MASK_COLOUR_TOPICS.values())
+    old = contract.mcap_layout("1.0")
+    assert set(old.schemas) == set(contract.MCAP_SCHEMAS) - COLOUR_TOPICS and not old.mask_colour_topics
+    assert old.epoch_ns == 0 and old.time(7) == 7 and current.time(7) == contract.mcap_time(7)
+    assert contract.mcap_layout("1.10") == contract.mcap_layout("1.7") == current   # a newer minor: the newest known
+    assert contract.mcap_layout(None) == current
+
+
+def test_the_cell_table_key_does_not_depend_on_the_schema_version(schema_1_0):
+    """Cached cell tables of a dataset stay valid across minor versions: the key is the data
+    (shard checksums, config, seed), the settings and the code, not the schema version."""
+    from bodyx_eval.cells import cell_table_key
+    from bodyx_eval.table_settings import CellTableSettings
+
+    manifest = json.loads((schema_1_0 / "manifest.json").read_text())
+    settings = CellTableSettings(("disparity", "luminance"), quantizer={"name": "grid", "bins": [4, 3]})
+    keys = {v: cell_table_key({**manifest, "schema_version": v}, ["mcap"], settings) for v in ("1.0", "1.1", "1.7")}
+    assert len(set(keys.values())) == 1, keys
+    resealed = json.loads(json.dumps(manifest))
+    next(s for s in resealed["shards"] if s["format"] == "mcap")["sha256"] = "0" * 64
+    assert cell_table_key(resealed, ["mcap"], settings) != keys["1.0"]   # the key does see the data
