@@ -1,0 +1,142 @@
+"""The committed reference report (reports/paper) against the current code: a seeded sample of its
+rows scored again on its committed cell tables (bodyx_eval.report.rescore) must equal its
+ablation.csv, and a report whose tables were built by earlier table code must say that its rows
+were rescored from them. Then: the comparison finds a changed row, and a table of another run is
+refused in one line (exit 2)."""
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+
+from bodyx_eval.ablation import subset_label
+from bodyx_eval.cells import CellTable, evaluation_code_version
+from bodyx_eval.cli import main
+from bodyx_eval.report import recorded_settings
+from bodyx_eval.report.rescore import (
+    ATOL,
+    check_rows,
+    committed_rows,
+    header_sentence,
+    load_report_table,
+    read_run,
+    report_tables,
+    rescore_table,
+    sample_units,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+REPORTS = [ROOT / "reports" / "paper"]
+SAMPLE_SEED = 20261218
+UNITS = 3   # (dataset, subset) pairs, each with every classifier, policy and normalization: ~1 min on 2 cores
+
+pytestmark = pytest.mark.integration
+
+
+def _sample_rows(out: Path, seed: int = SAMPLE_SEED, units: int = UNITS) -> tuple[list[dict], list[tuple]]:
+    run = read_run(out)
+    settings = recorded_settings(run)
+    tables = {t.name: t for t in report_tables(out, run)}
+    sample = sample_units(list(tables), settings, seed, units)
+    rows = []
+    for name, subset in sample:
+        table = load_report_table(tables[name], settings)
+        rows += rescore_table(table, settings, tables[name].scene, subsets=[subset])
+    return rows, sample
+
+
+@pytest.mark.parametrize("out", REPORTS, ids=lambda p: p.name)
+def test_committed_rows_are_what_the_current_code_scores_on_the_committed_tables(out):
+    """A seeded sample of (dataset, subset) rescored with every classifier, failure policy and
+    normalization of the run equals the committed rows within ATOL (floating-point noise only:
+    see bodyx_eval.report.rescore.ATOL)."""
+    rows, sample = _sample_rows(out)
+    committed = committed_rows(out)
+    for column in ("classifier", "failure_policy", "normalization"):
+        assert {r[column] for r in rows} == set(committed[column]), f"the sample misses some {column}"
+    problems = check_rows(rows, committed, ATOL)
+    units = ", ".join(f"{d} {subset_label(s)}" for d, s in sample)
+    assert not problems, (f"{len(problems)} of {len(rows)} sampled rows ({units}) differ from {out / 'ablation.csv'}; "
+                          f"rescore it: bodyx-eval ablate --rescore --out {out.relative_to(ROOT)}\n"
+                          + "\n".join(problems[:20]))
+
+
+@pytest.mark.parametrize("out", REPORTS, ids=lambda p: p.name)
+def test_rows_scored_on_tables_of_earlier_table_code_say_so(out):
+    """Tables built by other table code than today's are not what `ablate` would build now: the
+    report must say its rows were rescored from them, naming that code, in run.json and in
+    ablation.md's header."""
+    run = read_run(out)
+    if run.get("evaluation_code") == evaluation_code_version():
+        pytest.skip("the tables were built by the current table code")
+    rescored = run.get("rescored")
+    assert rescored, f"{out / 'run.json'}: tables built by table code {run.get('evaluation_code')} " \
+                     f"(now {evaluation_code_version()}) and no `rescored` record"
+    assert rescored["table_code"] == run["evaluation_code"]
+    assert rescored["table_keys"] == {t.name: t.key for t in report_tables(out, run)}
+    assert header_sentence(rescored) in (out / "ablation.md").read_text(encoding="utf-8")
+
+
+def test_a_changed_committed_row_is_found():
+    """The comparison is not vacuous: one committed number moved by 10 x ATOL is one problem
+    naming its row and column, and moved by ATOL / 10 is none."""
+    out = REPORTS[0]
+    run = read_run(out)
+    settings = recorded_settings(run)
+    entry = report_tables(out, run)[0]
+    rows = rescore_table(load_report_table(entry, settings), settings, entry.scene,
+                         subsets=[("luminance",)], classifiers=["otsu", "chance"])
+    committed = committed_rows(out)
+    row = committed.index[(committed["dataset"] == entry.name) & (committed["attributes"] == "luminance")
+                          & (committed["classifier"] == "otsu") & (committed["failure_policy"] == "zero")][0]
+    assert check_rows(rows, committed) == []
+    nudged = committed.copy()
+    nudged.loc[row, "balanced_accuracy"] += ATOL / 10
+    assert check_rows(rows, nudged) == []
+    nudged.loc[row, "balanced_accuracy"] += 10 * ATOL
+    problems = check_rows(rows, nudged)
+    assert len(problems) == 1 and "otsu" in problems[0] and "balanced_accuracy" in problems[0]
+
+
+def _report_copy(tmp_path: Path) -> tuple[Path, dict]:
+    """reports/paper's run.json, ablation.csv and first table in a directory of their own."""
+    out = tmp_path / "report"
+    run = read_run(REPORTS[0])
+    first = run["datasets"][0]
+    (out / "cache").mkdir(parents=True)
+    shutil.copy(REPORTS[0] / first["table"], out / first["table"])
+    shutil.copy(REPORTS[0] / "ablation.csv", out / "ablation.csv")
+    run["datasets"] = [first]
+    (out / "run.json").write_text(json.dumps(run))
+    return out, first
+
+
+@pytest.mark.parametrize("change", ["key", "min_visits", "attribute_params"])
+def test_a_table_of_another_run_is_refused_in_one_line(tmp_path, capsys, change):
+    """A table whose stored key is not the one its file name (run.json) records, or that was
+    built under other settings than the run's, is exit 2 with one line naming the file and the
+    field; nothing is scored or written."""
+    out, first = _report_copy(tmp_path)
+    path = out / first["table"]
+    table = CellTable.load(path)
+    if change == "key":
+        table.key = "0123456789abcdef"
+    elif change == "min_visits":
+        table.params = {**table.params, "min_visits": 3}
+    else:
+        table.params = {**table.params, "attribute_params": {**table.params["attribute_params"],
+                                                             "disparity": {"matcher": "bm"}}}
+    table.save(path)
+    if change == "attribute_params":   # the run asked for a matcher the table was not built with
+        run = json.loads((out / "run.json").read_text())
+        run["settings"]["table"]["attribute_params"] = {"disparity": {"matcher": "sgbm"}}
+        (out / "run.json").write_text(json.dumps(run))
+    capsys.readouterr()
+    assert main(["ablate", "--rescore", "--out", str(out), "--figures", "none"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1, err
+    assert str(path) in err and "another run" in err
+    assert {"key": "its key", "min_visits": "min_visits", "attribute_params": "disparity.matcher"}[change] in err
+    assert not (out / "ablation.md").exists() and not (out / "rescore").exists()
