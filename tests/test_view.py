@@ -6,6 +6,7 @@ import json
 import shutil
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 
 import cv2
@@ -632,3 +633,31 @@ def test_tab_dense_on_a_report_without_one_is_one_line(tiny_dataset, report_dir,
     line = _fails([str(tiny_dataset), "--out", str(tmp_path / "x.rrd"), "--results", str(report_dir),
                    "--tab", "dense"], capsys)
     assert f"--tab dense: {report_dir} holds no dense report (dense.json)" in line
+
+
+def test_the_committed_paper_report_alone_gives_a_recording(tiny_dataset, tmp_path, capsys):
+    """A fresh clone: reports/paper as committed (git ls-files: no dense tables, they are
+    git-ignored) and a dataset in a folder named as the report's (its run.json records no
+    identity, so the name is what matches; the tiny frames stand in for paper-seed0's).
+    The dense tab is left out in one line, the evaluation tab is there, and reading the
+    report's ablation.csv gives no pandas DtypeWarning."""
+    root = Path(__file__).resolve().parents[1]
+    files = subprocess.run(["git", "ls-files", "reports/paper"], cwd=root, capture_output=True, text=True,
+                           check=True).stdout.split()
+    assert "reports/paper/run.json" in files and "reports/paper/dense/dense.json" in files
+    for name in files:
+        (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy(root / name, tmp_path / name)
+    report = tmp_path / "reports" / "paper"
+    dataset = Path(shutil.copytree(tiny_dataset, tmp_path / "datasets" / "paper-seed0"))
+    out = tmp_path / "x.rrd"
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert main(["view", str(dataset), "--results", str(report), "--out", str(out), "--max-frames", "2"]) == 0
+    assert not [w for w in caught if issubclass(w.category, pd.errors.DtypeWarning)]
+    err = capsys.readouterr().err
+    assert f"results: {report}, rows of 'paper-seed0' (same folder name; the report records no identity)" in err
+    assert sum(line.startswith("dense tab left out: ") for line in err.splitlines()) == 1
+    parts = read_blueprint(out)
+    root_tabs = parts[root_container(parts)]["ContainerBlueprint:contents"]
+    assert [parts[c]["ContainerBlueprint:display_name"] for c in root_tabs] == ["dataset", "evaluation"]
