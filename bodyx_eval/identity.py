@@ -28,7 +28,8 @@ def _digest(value: Any) -> str:
 def manifest_identity(manifest: dict[str, Any]) -> dict[str, str]:
     """{"shards": 16 hex digits, "config": 16 hex digits} of a parsed manifest."""
     shards = sorted((str(s["path"]), str(s["sha256"])) for s in manifest.get("shards") or [])
-    return {"shards": _digest(shards), "config": _digest({"config": manifest.get("config"), "seed": manifest.get("seed")})}
+    recipe = {"config": manifest.get("config"), "seed": manifest.get("seed")}
+    return {"shards": _digest(shards), "config": _digest(recipe)}
 
 
 def dataset_identity(root: str | Path) -> dict[str, str]:

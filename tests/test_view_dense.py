@@ -23,7 +23,8 @@ import rerun as rr
 
 from bodyx_eval.cli import main
 from bodyx_eval.view import recording as vr
-from test_view import other_seed, read_blueprint, read_rrd, report_dir, root_container, view_named, views_under  # noqa: F401 (fixtures)
+from test_view import other_seed, report_dir  # noqa: F401 (fixtures used here)
+from test_view import read_blueprint, read_rrd, root_container, view_named, views_under
 
 SETTINGS = DenseSettings(classifiers=("paper", "chance"),
                          table=DenseTableSettings(PAPER_ATTRIBUTES, quantizer={"name": "grid", "bins": [4, 3]}),
@@ -124,7 +125,8 @@ def test_a_copy_finds_its_dense_results_and_another_seed_does_not(tiny_dataset, 
     moved = Path(shutil.copytree(tiny_dataset, tmp_path / "moved"))
     lines: list[str] = []
     source = vr.open_source(moved, results=dense_dir, max_frames=1, tab="dense", say=lines.append)
-    assert source.dense is not None and lines == [f"dense results: {dense_dir}, rows of '{tiny_dataset.name}' (same shards)"]
+    assert source.dense is not None
+    assert lines == [f"dense results: {dense_dir}, rows of '{tiny_dataset.name}' (same shards)"]
     with pytest.raises(BodyxError, match=f"no results for dataset '{other_seed.name}'.*none has its shards"):
         vr.open_source(other_seed, results=dense_dir, max_frames=1)
 

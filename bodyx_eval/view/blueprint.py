@@ -6,8 +6,9 @@ Each top-level tab then gets the whole window:
 
 - "dataset": the 3D world (cameras as frusta with their images, the depth point cloud,
   the base axes) beside the two camera images, the masks with a legend of the robot's
-  parts, the depth (colour range in metres in its title), and the posture as a point on the posture-cell grid (the joint time
-  series sit in a tab behind it: of random postures they are a solid band);
+  parts, the depth (its colour range in metres in its title), and the posture as a point
+  on the posture-cell grid (the joint time series sit in a tab behind it: of random
+  postures they are a solid band);
 - "evaluation" (with a report): one tab per kind of evaluation map (observing variance
   per attribute, the correction mosaic, predicted vs true body cells per attribute set,
   each beside a legend of its colours, the mixture scatters) and the summaries;

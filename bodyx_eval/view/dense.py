@@ -152,8 +152,8 @@ def log_static(rec: rr.RecordingStream, view: DenseView) -> int:
     rec.log(CURRENT, rr.Boxes2D.from_fields(colors=[(230, 0, 230)], radii=rr.Radius.ui_points(2.0)), static=True)
     rec.log(PREDICTED, rr.AnnotationContext([(0, "world", (0, 0, 0, 0)), (1, "predicted body", PREDICTED_COLOUR)]),
             static=True)
-    rec.log(AGREEMENT, rr.AnnotationContext([rr.AnnotationInfo(id=k, label=n, color=c) for k, n, c in AGREEMENT_CLASSES]),
-            static=True)
+    agreement = [rr.AnnotationInfo(id=k, label=n, color=c) for k, n, c in AGREEMENT_CLASSES]
+    rec.log(AGREEMENT, rr.AnnotationContext(agreement), static=True)
     logged = 2
     if view.note is not None:
         rec.log(NOTE, rr.TextDocument(view.note, media_type=rr.MediaType.MARKDOWN), static=True)

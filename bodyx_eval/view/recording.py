@@ -102,7 +102,8 @@ def open_source(
         raise BodyxError(f"--tab evaluation: {results} holds no ablation report (run.json of `bodyx-eval ablate`)")
     if tab == "dense" and dense_view is None:
         left_out = [n for n in notes if n.startswith("dense tab left out")]
-        why = left_out[0].removeprefix("dense tab left out: ") if left_out else f"{results} holds no dense report (dense.json)"
+        why = left_out[0].removeprefix("dense tab left out: ") if left_out \
+            else f"{results} holds no dense report (dense.json)"
         raise BodyxError(f"--tab dense: {why}")
     for line in notes:
         say(line)
