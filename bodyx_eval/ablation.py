@@ -529,7 +529,8 @@ def run_ablation(dataset_dirs: Sequence[str | Path], out: str | Path, settings: 
     if rebuild:
         for plan in plans:
             plan.table_path.unlink(missing_ok=True)
-    counts = [Count("frames", "ablate read", "frame", sum(p.frames for p in plans if not p.table_path.is_file())),
+    counts = [Count("frames", "ablate read", "frame", sum(p.frames for p in plans if not p.table_path.is_file()),
+                    idle="every cell table cached"),
               Count("rows", "ablate score", "row", len(plans) * rows_per_table(settings))]
     results = map_datasets(partial(_dataset_task, settings=settings), plans, labels, counts, workers, progress)
     rows = [row for rows in results for row in rows]

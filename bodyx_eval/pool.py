@@ -39,12 +39,14 @@ _reports: Any = None   # in a worker: the queue its task reports progress to
 class Count:
     """One kind of work of a pool run and its bar: a task reports `n` units done through
     its keyword argument `on_<name>` (so `name="frames"` is `on_frames(n)`); `total` is
-    every unit the run will report, counted before any work."""
+    every unit the run will report, counted before any work; `idle` says why a total of
+    0 has nothing to do."""
 
     name: str
     desc: str
     unit: str
     total: int
+    idle: str = "nothing to do"
 
 
 def map_datasets(task: Callable[..., Any], plans: Sequence[Any], labels: Sequence[str], counts: Sequence[Count],
@@ -58,7 +60,7 @@ def map_datasets(task: Callable[..., Any], plans: Sequence[Any], labels: Sequenc
     results: dict[int, Any] = {}
     for count in counts:
         if progress and count.total == 0:
-            print(f"{count.desc}: no {count.unit}s to do (cached)", file=sys.stderr)
+            print(f"{count.desc}: no {count.unit}s to do ({count.idle})", file=sys.stderr)
     active = [c for c in counts if c.total > 0]
     bars = {c.name: bar(c.total, c.desc, c.unit, disable=not progress, position=i) for i, c in enumerate(active)}
     for c in counts:   # a count without work still gets a callback: a task may call it with 0

@@ -95,7 +95,7 @@ def test_a_cached_ablate_still_shows_its_scoring(ablated, two_links_module):
     proc = cli("-m", "bodyx_eval.cli", "ablate", *map(str, two_links_module), "--out", str(out), *ABLATE,
                "--workers", "1", "--figures", "none")
     totals = assert_every_bar_ends_at_its_total(proc.stderr, {"ablate score"})
-    assert "ablate read" not in totals and "ablate read: no frames to do (cached)" in proc.stderr
+    assert "ablate read" not in totals and "ablate read: no frames to do (every cell table cached)" in proc.stderr
     assert totals["ablate score"] == per_dataset_rows(out / "ablation.csv")
 
 

@@ -168,10 +168,13 @@ def run_dense(dataset_dirs: Sequence[str | Path], out: str | Path, settings: Den
             plan.dense_path.unlink(missing_ok=True)
             plan.rows_path.unlink(missing_ok=True)
             plan.body_path.unlink(missing_ok=True)
-    counts = [Count("frames", "dense read", "frame", sum(p.frames_to_read for p in plans)),
+    counts = [Count("frames", "dense read", "frame", sum(p.frames_to_read for p in plans),
+                    idle="every table needed is cached"),
               Count("rows", "dense score", "row",
-                    dense_rows_per_dataset(settings) * sum(not p.rows_path.is_file() for p in plans)),
-              Count("fused", "dense fuse 3-D", "frame", sum(p.frames_to_fuse(settings) for p in plans))]
+                    dense_rows_per_dataset(settings) * sum(not p.rows_path.is_file() for p in plans),
+                    idle="every dataset's rows cached"),
+              Count("fused", "dense fuse 3-D", "frame", sum(p.frames_to_fuse(settings) for p in plans),
+                    idle="every 3-D body cached, or the arm moves")]
     results = map_datasets(partial(_dense_task, settings=settings), plans, labels, counts, workers, progress)
     rows = [row for rows, _ in results for row in rows]
     bodies = [row for (_, body), label, plan in zip(results, labels, plans) if body is not None
