@@ -266,8 +266,11 @@ def test_one_frame_bar_counts_the_frames_of_every_worker(two_datasets, tmp_path,
                  "--normalization", "minmax"]) == 0
     err = capsys.readouterr().err
     frames = 2 * CellTable.load(next((out / "cache").glob("*.npz"))).n_frames
-    final = err.replace("\r", "\n").strip().splitlines()[-2]   # the bar's last state, before "wrote"
-    assert final.startswith("ablate: 100%") and f"{frames}/{frames}" in final and "2/2 datasets" in final
+    lines = err.replace("\r", "\n").splitlines()
+    read = [line for line in lines if line.startswith("ablate read:")][-1]     # the bars' last states
+    score = [line for line in lines if line.startswith("ablate score:")][-1]
+    assert read.startswith("ablate read: 100%") and f"{frames}/{frames}" in read
+    assert score.startswith("ablate score: 100%") and "2/2 datasets" in score
     assert "cells " not in err                                 # no per-dataset bars under it
 
 
