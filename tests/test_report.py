@@ -45,7 +45,7 @@ from bodyx_eval.report.claims import (
 )
 from bodyx_eval.stats import holm
 from bodyx_eval.report.figures import EMPTY_CELL, cell_origins, mosaic
-from bodyx_eval.report.tables import present_subsets, pure_perfect
+from bodyx_eval.report.tables import markdown, not_run, present_subsets, pure_perfect
 from bodyx_eval.table_settings import CellTableSettings
 
 PAPER4 = ("disparity", "luminance", "chroma", "edge")
@@ -401,3 +401,59 @@ def test_a_table_with_one_cell_is_a_clear_error():
         setattr(table, name, getattr(table, name)[keep])
     with pytest.raises(BodyxError, match="only 1 posture cell.*at least 2"):
         evaluate_table(table, AblationSettings(table=CellTableSettings(("disparity",)), classifiers=("paper",)))
+
+
+def _sections(md: str) -> dict[str, str]:
+    """ablation.md's sections by heading (text up to the next heading)."""
+    parts = md.split("\n## ")
+    return {part.split("\n", 1)[0]: part.split("\n", 1)[1] if "\n" in part else "" for part in parts[1:]}
+
+
+def test_a_run_without_paper_says_what_was_not_run_instead_of_verdicts(tmp_path):
+    """No `paper`, no ceiling, one normalization, one scene of one dataset: every section
+    that needs the missing piece says so, none prints "undetermined", "n/a" or a ceiling
+    verdict about ceilings that were not run."""
+    result = synthetic_result(tmp_path, seeds=(0,), classifiers=("kmeans",), normalizations=("minmax",))
+    assert set(not_run(result)) == {"paper", "ceiling", "chance", "normalization", "control", "single"}
+    claims = claims_markdown(result)
+    assert "Claims not judged: they need classifier `paper`" in claims and "--classifiers kmeans" in claims
+    assert "undetermined" not in claims
+    md = markdown(result, result.tables(), {}, tmp_path / "r")
+    sections = _sections(md)
+    assert "the claims are not judged" in md.split("\n## ")[0]
+    assert "Not tabulated: they need classifier `paper`" in sections["The paper's attribute sets"]
+    assert sections["Ceilings"].strip().startswith("No supervised ceiling was run (add `forest-oracle`")
+    assert "beats the best supervised ceiling" not in md
+    assert "only one normalization (`minmax`) was run" in sections["Sensitivity to the normalization"]
+    assert "Not judged: both separation rules read classifier `paper`" in \
+        sections["Is there a separation at all? (the negative control)"]
+    assert "No `chance` row was run" in sections["Classifiers"]
+    assert "have one dataset" in md.split("\n## ")[0]
+    assert "n/a" not in md
+
+
+def test_a_run_with_paper_but_no_control_or_second_policy_says_so(tmp_path):
+    settings = AblationSettings(table=CellTableSettings(PAPER4), classifiers=("paper", "chance"),
+                                normalizations=("minmax",), failure_policies=("zero",))
+    paths, rows, names = [], [], []
+    for seed in (0, 1):
+        table = synthetic_table(seed)
+        paths.append(table.save(tmp_path / f"t{seed}.npz"))
+        rows += evaluate_table(table, settings, scene="synthetic")
+        names.append(f"synthetic-seed{seed}")
+    result = AblationResult(settings, names, paths, rows, aggregate(rows), scenes=dict.fromkeys(names, "synthetic"))
+    assert set(not_run(result)) == {"ceiling", "normalization", "control"}
+    md = markdown(result, result.tables(), {}, tmp_path / "r")
+    assert "no control scene beside it" in _sections(md)["Is there a separation at all? (the negative control)"]
+    assert "`exclude`: fewer than" not in md   # the exclude policy was not run
+    claims = claims_markdown(result)
+    skipped = next(line for line in claims.splitlines() if line.startswith("Models not judged in this run: "))
+    assert "`sgbm-exclude` (failure policy `exclude` not run" in skipped
+    assert "`bm-raw` (attribute `disparity_bm` not computed" in skipped
+    assert "With n = 2 dataset(s) no v3 claim can hold" in claims
+
+
+def test_a_run_with_everything_has_no_not_run_lines(story):
+    assert not_run(story) == {}
+    md = markdown(story, story.tables(), {}, story.table_paths[0].parent / "r")
+    assert "Not in this run" not in md and "Not tabulated" not in md

@@ -234,7 +234,7 @@ class Judged:
     def text(self) -> str:
         """The value, its interval, the seeds' median and range, and the test's p."""
         if self.missing:
-            return f"not in this run (needs classifier `{CLASSIFIER}` and these attributes)"
+            return "not in this run (this attribute set was not scored)"
         if math.isnan(self.mean):
             return "undefined"
         ci = "" if math.isnan(self.low) else f" [{self.low:.2f}, {self.high:.2f}]"
@@ -377,9 +377,33 @@ def _verdict_cell(d: Decision) -> str:
     return f"**{d.verdict}**{p}"
 
 
+def unavailable_models(result: AblationResult, models: Sequence[Model] = MODELS) -> list[str]:
+    """Each model the run cannot judge, with what it would need, as a phrase."""
+    attributes, policies = set(result.settings.table.attributes), result.settings.failure_policies
+    return [f"`{m.key}` (attribute `{m.disparity}` not computed: add it to --attributes)" if m.disparity not in attributes
+            else f"`{m.key}` (failure policy `{m.policy}` not run: add it to --failure-policy)"
+            for m in models if m not in available_models(result, models)]
+
+
+def not_judged(result: AblationResult, datasets: Sequence[str]) -> str | None:
+    """Why no claim can be judged at all, or None when some can."""
+    s = result.settings
+    if CLASSIFIER not in s.classifiers:
+        return (f"Claims not judged: they need classifier `{CLASSIFIER}` (the paper's method), which this run "
+                f"did not include (--classifiers {' '.join(s.classifiers)}); add `{CLASSIFIER}` to --classifiers.")
+    if not available_models(result):
+        return ("Claims not judged: no measurement model of disparity can be read from this run; "
+                + "; ".join(unavailable_models(result)) + ".")
+    return None
+
+
 def claims_markdown(result: AblationResult) -> str:
     scene = result.reference_scene
     datasets = [d for d in result.datasets if result.scenes[d] == scene]
+    why = not_judged(result, datasets)
+    if why is not None:
+        return "\n".join(["# Claims C1-C4 against the measured numbers", "",
+                          f"Scene `{scene}`, n = {len(datasets)} datasets ({', '.join(datasets)}).", "", why]) + "\n"
     models = available_models(result)
     primary = next((m for m in models if m.key == PRIMARY_MODEL), None)
     decided = decide(result, models)
@@ -395,6 +419,13 @@ def claims_markdown(result: AblationResult) -> str:
         lines += [f"The primary measurement model `{PRIMARY_MODEL}` was not in this run (it needs the "
                   f"attribute `{MODELS[0].disparity}`): its verdicts are not given; the models that were "
                   "are listed as sensitivity rows.", ""]
+    skipped = unavailable_models(result)
+    if skipped:
+        lines += ["Models not judged in this run: " + "; ".join(skipped) + ".", ""]
+    if 2.0 ** -len(datasets) >= ALPHA:
+        lines += [f"With n = {len(datasets)} dataset(s) no v3 claim can hold: the smallest p a sign-flip test "
+                  f"of n datasets gives, 2^−n = {2.0 ** -len(datasets):.3g}, is not below {ALPHA}, so a v3 "
+                  "verdict is \"not shown\" at best.", ""]
     lines += [
         ("**Rules v3** (docs/METHOD.md, fixed in `bodyx_eval/report/claims.py` before the numbers they "
          f"decide): the primary measurement model is `{PRIMARY_MODEL}` ({MODELS[0].text}); the others are "

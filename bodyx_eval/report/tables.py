@@ -20,7 +20,7 @@ from bodyx_eval.separation import INVARIANCE_MAX, N_BOOT, STABILITY_MIN
 from bodyx_eval.groundtruth import PURE_BODY, PURE_WORLD, pure_cells
 from bodyx_eval.metrics import METRICS, cell_metrics, mean_and_ci, texture_of_cells
 from bodyx_eval.report.io import write_csv, write_text
-from bodyx_eval.table_settings import TableSettings
+from bodyx_eval.table_settings import DEFAULT_MIN_VISITS, TableSettings
 
 HEADERS = {
     "recall_fine": "fine recall", "recall_coarse": "coarse recall", "precision": "precision",
@@ -34,6 +34,45 @@ CONTROL_MAJORITY = 0.5
 """A scene shows a separation for an attribute set, under a rule, when the rule holds
 (`separation`, the old rule, or `separation_v2`: bodyx_eval.ablation.evaluate_table) on
 more than this share of its datasets."""
+
+
+PAPER = "paper"
+"""The paper's own method: the classifier the claims, the paper's-sets tables, the
+normalization sensitivity and the negative control read."""
+
+
+def not_run(result: AblationResult) -> dict[str, str]:
+    """What this run did not include that a section of the report reads, as the sentence
+    the section says instead of a table of "n/a" or a verdict about nothing:
+    `paper` (the paper's classifier), `ceiling` (a supervised ceiling), `chance`,
+    `normalization` (a second one), `control` (a second scene) and `single` (a scene
+    of one dataset). A run that has everything gets {}."""
+    s = result.settings
+    given = f"--classifiers {' '.join(s.classifiers)}"
+    missing: dict[str, str] = {}
+    if PAPER not in s.classifiers:
+        missing["paper"] = (f"they need classifier `{PAPER}`, which this run did not include ({given}); "
+                            f"add `{PAPER}` to --classifiers")
+    if not any(get_classifier(c).uses_labels for c in s.classifiers):
+        missing["ceiling"] = (f"no supervised ceiling was run (add `forest-oracle` or `lda-oracle` to "
+                              f"--classifiers; this run: {given})")
+    if "chance" not in s.classifiers:
+        missing["chance"] = ("no `chance` row was run (add `chance` to --classifiers); the level a classifier has "
+                             "to beat is still balanced accuracy 0.5 by construction")
+    if len(s.normalizations) < 2:
+        missing["normalization"] = (f"only one normalization (`{s.normalizations[0]}`) was run, so there is no "
+                                    "sensitivity to compare (add others with --normalization)")
+    if len(_scene_list(result)) < 2:
+        missing["control"] = (f"this run has one scene (`{result.reference_scene}`) and no control scene beside it "
+                              "(e.g. datasets of the `static` preset, whose world never changes, given after the "
+                              "reference): no verdict here is checked against a scene where the invariance cue "
+                              "has nothing to work with")
+    single = [sc for sc in _scene_list(result) if _n(result, sc) < 2]
+    if single:
+        missing["single"] = (f"scene(s) {', '.join(f'`{sc}`' for sc in single)} have one dataset: their values "
+                             "have no interval over datasets, and no test over datasets reaches p < 0.05 "
+                             "(the smallest p of n datasets is 2^−n)")
+    return missing
 
 
 def number(v: Any) -> str:
@@ -140,6 +179,9 @@ def _ceiling_flags(result: AblationResult) -> list[str]:
     .compare_with_ceiling): the family, the test and the correction, the rows flagged
     after the correction, and how many the uncorrected interval rule flags."""
     compared = [r for r in result.aggregates if r.get("ceiling_family")]
+    if "ceiling" in not_run(result):
+        return [not_run(result)["ceiling"][0].upper() + not_run(result)["ceiling"][1:] + ": no row is compared "
+                "with a ceiling, and none is said to beat one."]
     if not compared:
         return ["No unsupervised row has a supervised ceiling to compare with (same scene, attributes and "
                 "failure policy), so no ceiling comparison is made."]
@@ -271,6 +313,12 @@ def decomposition_table(result: AblationResult, tables: Sequence[CellTable]) -> 
                       "pure world cells"], rows)]
 
 
+def _min_visits_note(table: TableSettings) -> str:
+    """The posture cells' minimum visits, as a clause, when a run set it away from the
+    default ("" otherwise: a run with the defaults reads as before)."""
+    return "" if table.min_visits == DEFAULT_MIN_VISITS else f"; posture cells kept with ≥ {table.min_visits} visits"
+
+
 def attribute_params_note(table: TableSettings) -> str:
     """The attributes' parameters a run set, as one more clause of a report's first
     paragraph ("" when none: a run with the defaults reads as before)."""
@@ -285,20 +333,25 @@ def markdown(result: AblationResult, tables: Sequence[CellTable], figures: dict[
     ref = result.reference_scene
     n_ref = _n(result, ref)
     scenes = _scene_list(result)
+    missing = not_run(result)
+    judged = (f"the claims are judged on `{ref}`" if "paper" not in missing
+              else f"the claims are not judged ({missing['paper']})")
+    exclude = (f" (`exclude`: fewer than {s.min_valid} valid visits = no value, such cells are not judged body)"
+               if "exclude" in s.failure_policies else "")
     parts = [
         f"# Ablation: {out.name}",
         "",
-        (f"Scenes: {', '.join(f'`{sc}` (n = {_n(result, sc)} datasets)' for sc in scenes)}; the claims are "
-         f"judged on `{ref}`. Attributes {', '.join(s.table.attributes)}{attribute_params_note(s.table)}; "
-         f"quantizer `{json.dumps(s.table.quantizer)}`; "
-         f"failure policies {', '.join(f'`{p}`' for p in s.failure_policies)} (`exclude`: fewer than "
-         f"{s.min_valid} valid visits = no value, such cells are not judged body); normalizations "
+        (f"Scenes: {', '.join(f'`{sc}` (n = {_n(result, sc)} datasets)' for sc in scenes)}; {judged}. "
+         f"Attributes {', '.join(s.table.attributes)}{attribute_params_note(s.table)}; "
+         f"quantizer `{json.dumps(s.table.quantizer)}`{_min_visits_note(s.table)}; "
+         f"failure policies {', '.join(f'`{p}`' for p in s.failure_policies)}{exclude}; normalizations "
          f"{', '.join(f'`{x}`' for x in s.normalizations)} (the first is primary); seed {s.seed}; evaluation "
          f"code {evaluation_code_version()}. Values are means over the datasets of a scene with the 95 % "
          "bootstrap percentile interval over datasets in brackets, then · the datasets' median and "
          "(min–max). *Pure* cells have a body share ≥ "
          f"{PURE_BODY} or ≤ {PURE_WORLD}; the rest are boundary cells. Every per-dataset number is in "
          "`ablation.csv`; the claims are checked in `claims.md`."),
+        *(["", f"Not in this run: {missing['single']}."] if "single" in missing else []),
         "",
         *(f"![{p.stem}]({p.relative_to(out).as_posix()})\n" for p in summary),
         "## Datasets",
@@ -314,9 +367,18 @@ def markdown(result: AblationResult, tables: Sequence[CellTable], figures: dict[
                  [[f"`{classifier_label(c)}`", get_classifier(c).summary] for c in s.classifiers]),
         "",
         ORACLE_NOTE,
+        *(["", missing["chance"][0].upper() + missing["chance"][1:] + "."] if "chance" in missing else []),
     ]
     paper_sets = paper_subsets(result)
     cols = ("recall_fine", "recall_coarse", "fpr", "precision", "recall", "balanced_accuracy", "auroc")
+    if "paper" in missing:
+        parts += ["", "## The paper's attribute sets", "",
+                  f"Not tabulated: {missing['paper']} (the other classifiers' rows are in the last tables and "
+                  "`ablation.csv`)."]
+    elif not paper_sets:
+        parts += ["", "## The paper's attribute sets", "",
+                  f"Not tabulated: none of the paper's attribute sets was scored (attributes "
+                  f"{', '.join(s.table.attributes)})."]
     if "paper" in s.classifiers and paper_sets:
         rows = []
         for label in paper_sets:
@@ -345,7 +407,10 @@ def markdown(result: AblationResult, tables: Sequence[CellTable], figures: dict[
                       f"(means, n = {n_ref})", "",
                   md_table(["attributes", "classifier", *(HEADERS[m] for m in cols), "bal. acc. (pure)"], rows)]
     parts += ["", "## Ceilings", "", *_ceiling_flags(result)]
-    if len(s.normalizations) > 1 and paper_sets:
+    if ("normalization" in missing or "paper" in missing) and paper_sets:
+        parts += ["", "## Sensitivity to the normalization", "",
+                  f"Not tabulated: {missing.get('normalization') or missing['paper']}."]
+    if len(s.normalizations) > 1 and paper_sets and "paper" not in missing:
         rows = []
         for label in paper_sets:
             for policy in s.failure_policies:
@@ -359,7 +424,12 @@ def markdown(result: AblationResult, tables: Sequence[CellTable], figures: dict[
                             *(f"fine / coarse recall (pure), `{x}`" for x in s.normalizations)], rows)]
     if paper_sets and "paper" in s.classifiers:
         parts += ["", "## Is there a separation at all? (the negative control)", "",
-                  separation_text(norm), "", *separation_table(result, lookup)]
+                  separation_text(norm), "",
+                  *([f"Not in this run: {missing['control']}.", ""] if "control" in missing else []),
+                  *separation_table(result, lookup)]
+    elif paper_sets:
+        parts += ["", "## Is there a separation at all? (the negative control)", "",
+                  f"Not judged: both separation rules read classifier `paper`; {missing['paper']}."]
     parts += ["", "## Where the observing variance comes from", "",
               ("Share of each cell's observing variance (over its valid visits) that lies between episodes "
                "(the world changed) rather than within one episode (gaze jitter inside the cell, sensor noise): "
