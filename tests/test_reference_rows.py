@@ -140,3 +140,36 @@ def test_a_table_of_another_run_is_refused_in_one_line(tmp_path, capsys, change)
     assert str(path) in err and "another run" in err
     assert {"key": "its key", "min_visits": "min_visits", "attribute_params": "disparity.matcher"}[change] in err
     assert not (out / "ablation.md").exists() and not (out / "rescore").exists()
+
+
+def test_rescore_writes_the_report_says_how_and_resumes_from_kept_rows(tmp_path, capsys):
+    """`ablate --rescore` on a one-dataset copy (two subsets, two classifiers): ablation.csv holds
+    the rows the committed report has for them, run.json's `rescored` and ablation.md's header
+    name the table code that built the table; the rows kept per table are what a second run
+    reuses (a mark put in them shows up), and `--report-only` keeps the record and the header."""
+    out, first = _report_copy(tmp_path)
+    run = json.loads((out / "run.json").read_text())
+    run["settings"].update(classifiers=["otsu", "chance"], subsets=[["luminance"], ["disparity", "luminance"]])
+    (out / "run.json").write_text(json.dumps(run))
+    args = ["ablate", "--rescore", "--out", str(out), "--figures", "none"]
+    assert main(args) == 0
+    rows = committed_rows(out).to_dict("records")
+    assert len(rows) == 2 * 2 * 3 and check_rows(rows, committed_rows(REPORTS[0])) == []
+    record = read_run(out)
+    entry = report_tables(out, record)[0]
+    assert record["evaluation_code"] == run["evaluation_code"]
+    assert record["rescored"]["table_code"] == run["evaluation_code"]
+    assert record["rescored"]["table_keys"] == {entry.name: entry.key}
+    assert header_sentence(record["rescored"]) in (out / "ablation.md").read_text()
+
+    kept = out / "rescore" / entry.path.name.replace(".npz", ".json")
+    held = json.loads(kept.read_text())
+    held["rows"][0]["note"] = "kept row"
+    kept.write_text(json.dumps(held))
+    assert main(args) == 0
+    assert "kept row" in set(committed_rows(out)["note"].dropna())
+
+    assert main(["ablate", "--report-only", "--out", str(out), "--figures", "none"]) == 0
+    after = read_run(out)
+    assert after["rescored"] == record["rescored"]
+    assert header_sentence(after["rescored"]) in (out / "ablation.md").read_text()

@@ -249,6 +249,13 @@ def _cached_rows(path: Path, scoring: str, table: ReportTable, settings: Ablatio
     return kept["rows"] if same else None
 
 
+def _plain(value: Any) -> Any:
+    """A numpy scalar in a row as the Python number it holds (json.dumps' `default`)."""
+    if hasattr(value, "item"):
+        return value.item()
+    raise TypeError(f"a row value of type {type(value).__name__} is not JSON")
+
+
 def _rescore_task(table: ReportTable, settings: AblationSettings, out: Path, scoring: str,
                   on_rows: Callable[[int], None] | None = None) -> list[dict[str, Any]]:
     """Worker: one table's rows, from `out/rescore/` if an earlier run made them, else scored
@@ -264,7 +271,8 @@ def _rescore_task(table: ReportTable, settings: AblationSettings, out: Path, sco
     kept.parent.mkdir(parents=True, exist_ok=True)
     write_text(kept, json.dumps({"scoring_code": scoring, "table_key": table.key,
                                  "settings": json.loads(json.dumps(asdict(settings), default=str)),
-                                 "cpu_seconds": time.process_time() - start, "rows": rows}) + "\n")
+                                 "cpu_seconds": time.process_time() - start, "rows": rows},
+                                default=_plain) + "\n")
     return rows
 
 
