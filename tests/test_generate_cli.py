@@ -11,7 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from conftest import ROOT, run_generate
+from bodyx.contract import SCHEMA_VERSION
+from conftest import ROOT, edit_manifest, run_generate
 from generate.config import ConfigError, load_toml
 
 
@@ -175,6 +176,16 @@ def test_existing_dataset_needs_resume(tiny_dataset, tmp_path):
     assert "different config" in line
     assert shard_hashes(tiny_dataset) == before
     assert sorted(os.listdir(tiny_dataset)) == listing   # refused before the lock: not even a .lock is left
+
+
+def test_a_dataset_of_another_schema_version_is_not_resumed(copy, tmp_path):
+    """Kept shards keep their layout: a 1.0 dataset resumed by a 1.1 generator would list
+    1.0 shards under a 1.1 manifest."""
+    edit_manifest(copy, lambda m: m.update(schema_version="1.0"))
+    before, listing = shard_hashes(copy), sorted(os.listdir(copy))
+    line = _fails(["--preset", "tiny", "--out", str(copy), "--resume"], tmp_path)
+    assert "schema 1.0" in line and SCHEMA_VERSION in line
+    assert shard_hashes(copy) == before and sorted(os.listdir(copy)) == listing
 
 
 def test_unwritable_output(tmp_path):
