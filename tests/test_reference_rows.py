@@ -9,6 +9,7 @@ import json
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from bodyx_eval.ablation import subset_label
@@ -31,6 +32,9 @@ ROOT = Path(__file__).resolve().parents[1]
 REPORTS = [ROOT / "reports" / "paper"]
 SAMPLE_SEED = 20261218
 UNITS = 3   # (dataset, subset) pairs, each with every classifier, policy and normalization: ~1 min on 2 cores
+NAMED = ("paper-seed1", ("disparity", "luminance", "chroma", "match_failure"))
+"""Always in the sample of reports/paper: the unit a discrepancy report named (paper, zero, rank:
+balanced accuracy 0.361 committed), whose rank-normalized mixture fit turns on the tables' last bits."""
 
 pytestmark = pytest.mark.integration
 
@@ -40,6 +44,7 @@ def _sample_rows(out: Path, seed: int = SAMPLE_SEED, units: int = UNITS) -> tupl
     settings = recorded_settings(run)
     tables = {t.name: t for t in report_tables(out, run)}
     sample = sample_units(list(tables), settings, seed, units)
+    sample += [NAMED] if NAMED[0] in tables and NAMED not in sample else []
     rows = []
     for name, subset in sample:
         table = load_report_table(tables[name], settings)
@@ -98,6 +103,20 @@ def test_a_changed_committed_row_is_found():
     nudged.loc[row, "balanced_accuracy"] += 10 * ATOL
     problems = check_rows(rows, nudged)
     assert len(problems) == 1 and "otsu" in problems[0] and "balanced_accuracy" in problems[0]
+
+
+def test_a_table_one_bit_off_is_found():
+    """Rows scored on a table whose variances are each one ulp above the committed ones are not
+    the committed rows: the tolerance does not hide a changed input (chance's coin is a hash of
+    each cell's z, so its rows move with any bit)."""
+    out = REPORTS[0]
+    run = read_run(out)
+    settings = recorded_settings(run)
+    entry = {t.name: t for t in report_tables(out, run)}[NAMED[0]]
+    table = load_report_table(entry, settings)
+    table.valid_variance = np.nextafter(table.valid_variance, np.inf)
+    rows = rescore_table(table, settings, entry.scene, subsets=[NAMED[1]], classifiers=["chance"])
+    assert len(check_rows(rows, committed_rows(out))) == len(rows) == 3
 
 
 def _report_copy(tmp_path: Path) -> tuple[Path, dict]:
