@@ -192,3 +192,10 @@ def test_a_dense_tab_with_nothing_predicted_says_why(tiny_dataset, dense_dir, tm
     assert "No predicted body" in note[0] and f"keeps {table.n_cells} posture cell(s)" in note[0]
     parts = read_blueprint(out)
     assert parts[view_named(parts, "no predicted body")]["ViewBlueprint:space_origin"] == dv.NOTE
+
+
+def test_a_dense_report_alone_without_its_tables_records_the_dataset_tab(tiny_dataset, without_dense_tables):
+    lines: list[str] = []
+    source = vr.open_source(tiny_dataset, results=without_dense_tables / "dense", max_frames=1, say=lines.append)
+    assert source.report is None and source.dense is None
+    assert len(lines) == 1 and lines[0].startswith("dense tab left out: ")

@@ -114,7 +114,8 @@ def open_source(
 def _results(results: Path, dataset: Dataset, notes: list[str]) -> tuple[Report | None, DenseView | None]:
     """An ablation report (run.json) and/or a dense report (dense.json, here or in
     dense/): a report directory holds either or both; one is needed. A dense report
-    without its tables is left out (a line in `notes`) unless it is all there is."""
+    without its tables is left out, with a line in `notes` (also when it is all there
+    is: the dataset tab is still worth recording)."""
     record = dense.find_record(results) if results.is_dir() else None
     report = None
     if record is None or (results / "run.json").is_file():
@@ -125,8 +126,6 @@ def _results(results: Path, dataset: Dataset, notes: list[str]) -> tuple[Report 
     try:
         view = dense.load_dense_view(record, dataset)
     except DenseDataMissing as exc:
-        if report is None:
-            raise BodyxError(f"{results}: nothing to show: {exc}") from None
         notes.append(f"dense tab left out: {exc}")
         return report, None
     if view.match is not None:
