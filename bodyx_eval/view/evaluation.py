@@ -71,7 +71,7 @@ CLASSIFIER = "paper"
 # What the maps, the extracted cells and the scatters show: z under the report figures'
 # failure policy and normalization (CellTable.normalized's defaults, the paper's).
 FAILURE_POLICY, NORMALIZATION = "zero", "minmax"
-POLICY_TEXT = {"zero": "a failed match counts as 0 px", "exclude": "failed matches left out",
+POLICY_TEXT = {"zero": "a failed match = 0 px", "exclude": "failed matches left out",
                "random": "a failed match as a uniform value"}
 
 # One annotation context for every evaluation image: class id -> (label, colour).
@@ -93,7 +93,10 @@ JUDGEMENT = (FOUND, FALSE_ALARM, MISSED, WORLD_JUDGED_WORLD)
 # Legends (one unit per row) and captions (in grid cells) of the evaluation views.
 LEGEND = f"{ROOT}/legend"
 TRUTH_LEGEND, EXTRACTED_LEGEND = f"{LEGEND}/truth", f"{LEGEND}/extracted"
-LEGEND_COLUMN = 2.4  # the judgement column's x; the truth column is at 0
+# The judgement column's x (the truth column is at 0): a legend view is as tall as its
+# rows, so this many rows apart leaves room for the longest name between the columns.
+LEGEND_COLUMN, LEGEND_HALF_WIDTH = 5.0, 2.5
+CAPTION_LINE = 0.8  # legend rows between two caption lines
 SUMMARY, SUMMARY_NORMALIZATIONS = f"{ROOT}/summary", f"{ROOT}/summary_normalizations"
 
 
@@ -401,10 +404,17 @@ def legend_bounds(table: CellTable, judgement: bool) -> tuple[tuple[float, float
     rows = len(legend_entries(table, annotation_classes(table), False))
     if judgement:
         rows = max(rows, len(JUDGEMENT))
-        (x0, _), (y0, y1) = legend.bounds(rows, x=0.0, top=0.0, step=1.0, half_width=1.2)
-        return (x0, LEGEND_COLUMN + 1.2), (y0 - 1.0, y1 + 3.2)
-    (x0, x1), (y0, y1) = legend.bounds(rows, x=0.0, top=0.0, step=1.0, half_width=1.2)
-    return (x0, x1), (y0 - 1.0, y1 + 1.0)
+        return ((-LEGEND_HALF_WIDTH, LEGEND_COLUMN + LEGEND_HALF_WIDTH),
+                (-1.6, rows + 0.5 + CAPTION_LINE * (1 + len(_judgement_caption(table, ()))) + 0.3))
+    return (-LEGEND_HALF_WIDTH, LEGEND_HALF_WIDTH), (-1.6, rows + 0.5 + CAPTION_LINE + 0.3)
+
+
+def _judgement_caption(table: CellTable, joint_names: Sequence[str]) -> list[str]:
+    """What `paper` was run on and where the cells lie, under the two legend columns."""
+    disparity = measurement("disparity")
+    return [f"`{CLASSIFIER}` on z: failure policy {FAILURE_POLICY}, normalization {NORMALIZATION}",
+            f"disparity = {disparity.key if disparity else 'disparity'} (filtered SGBM), as in the report's figures",
+            "cells laid out as on the variance maps: " + grid_layout(table, joint_names)]
 
 
 def log_legends(rec: rr.RecordingStream, table: CellTable, classes: Mapping[int, tuple[str, tuple[int, ...]]],
@@ -412,20 +422,15 @@ def log_legends(rec: rr.RecordingStream, table: CellTable, classes: Mapping[int,
     """The truth colours (with a note on empty grid places) and, beside them, the judgement
     colours with what `paper` was run on."""
     truth = legend_entries(table, classes, judgement=False)
-    log_legend(rec, TRUTH_LEGEND, truth, x=0.0, top=0.0, step=1.0)
-    note = len(truth) - 1 + legend.NAME_OFFSET + 0.9
-    legend.log_captions(rec, f"{TRUTH_LEGEND}/title", [(0.0, -1.1), (0.0, note)],
-                        ["true body cells", "empty: no cell (too few visits)"])
     judged = legend_entries(table, classes, judgement=True)
-    log_legend(rec, EXTRACTED_LEGEND, judged, x=LEGEND_COLUMN, top=0.0, step=1.0)
     rows = max(len(truth), len(judged))
-    disparity = measurement("disparity")
-    lines = [f"`{CLASSIFIER}` on z: failure policy {FAILURE_POLICY}, normalization {NORMALIZATION}",
-             f"disparity = {disparity.key if disparity else 'disparity'} (filtered SGBM), as in the report's figures",
-             "cells laid out as on the variance maps: " + grid_layout(table, joint_names)]
-    middle = LEGEND_COLUMN / 2
-    legend.log_captions(rec, f"{EXTRACTED_LEGEND}/title",
-                        [(LEGEND_COLUMN, -1.1)] + [(middle, rows + 0.6 + 0.8 * i) for i in range(len(lines))],
+    log_legend(rec, TRUTH_LEGEND, truth, x=0.0, top=0.0, step=1.0)
+    legend.log_captions(rec, f"{TRUTH_LEGEND}/title", [(0.0, -1.1), (0.0, rows + 0.5)],
+                        ["true body cells", "empty: no cell (too few visits)"])
+    log_legend(rec, EXTRACTED_LEGEND, judged, x=LEGEND_COLUMN, top=0.0, step=1.0)
+    lines = _judgement_caption(table, joint_names)
+    below = [(LEGEND_COLUMN / 2, rows + 0.5 + CAPTION_LINE * (i + 1)) for i in range(len(lines))]
+    legend.log_captions(rec, f"{EXTRACTED_LEGEND}/title", [(LEGEND_COLUMN, -1.1)] + below,
                         [f"`{CLASSIFIER}` judges", *lines])
 
 
@@ -493,7 +498,7 @@ def _log_mixture(rec: rr.RecordingStream, entity: str, table: CellTable, pair: t
     labels drawn on the data covered each other (a mean sits at its ellipse's centre)."""
     z = table.subset(list(pair), FAILURE_POLICY, NORMALIZATION)
     truth = truth_classes(table)
-    rec.log(entity, rr.Points2D(_to_view(z), class_ids=truth, radii=1.2), static=True)
+    rec.log(entity, rr.Points2D(_to_view(z), class_ids=truth, radii=1.2, show_labels=False), static=True)
     classes = annotation_classes(table)
     entries = [classes[k] for k in sorted(set(truth.tolist()))]
     classifier = make_classifier("paper", random_state=seed).fit(z)
