@@ -29,7 +29,6 @@ import json
 import os
 import re
 import resource
-import shlex
 import subprocess
 import sys
 import tempfile
@@ -167,8 +166,7 @@ def main(argv: list[str] | None = None) -> int:
                          "remove them for a fresh measurement, or pass --allow-existing")
     timed = []
     for i, line in enumerate(steps, 1):
-        print(f"job_costs: step {i} of {len(steps)}: {shlex.split(line)[0] if line.strip() else line}",
-              file=sys.stderr, flush=True)
+        print(f"job_costs: step {i} of {len(steps)}: {line[:100]}", file=sys.stderr, flush=True)
         timed.append(run_step(line))
     datasets = {str(d.relative_to(ROOT)): dataset_record(d) for d in demo_paths(args.make_vars)}
     record = {
