@@ -179,9 +179,9 @@ def _ceiling_flags(result: AblationResult) -> list[str]:
     .compare_with_ceiling): the family, the test and the correction, the rows flagged
     after the correction, and how many the uncorrected interval rule flags."""
     compared = [r for r in result.aggregates if r.get("ceiling_family")]
-    if "ceiling" in not_run(result):
-        return [not_run(result)["ceiling"][0].upper() + not_run(result)["ceiling"][1:] + ": no row is compared "
-                "with a ceiling, and none is said to beat one."]
+    if not any(r.get("uses_labels") for r in result.aggregates):   # read off the rows: `not_run`'s "ceiling"
+        return ["No supervised ceiling was run (add `forest-oracle` or `lda-oracle` to --classifiers): no row is "
+                "compared with a ceiling, and none is said to beat one."]
     if not compared:
         return ["No unsupervised row has a supervised ceiling to compare with (same scene, attributes and "
                 "failure policy), so no ceiling comparison is made."]
