@@ -135,8 +135,9 @@ def _kill_workers(pool: ProcessPoolExecutor) -> None:
     """SIGKILL the pool's workers and whatever they started, and wait for them: a worker
     mid-task would otherwise finish its dataset. Only this pool's (CPython keeps them in
     `_processes`): other children of this process (a test's dask cluster) are not ours."""
+    workers = list((getattr(pool, "_processes", None) or {}).values())
     procs = []
-    for worker in list((getattr(pool, "_processes", None) or {}).values()):
+    for worker in workers:
         try:
             parent = psutil.Process(worker.pid)
             procs += [parent, *parent.children(recursive=True)]
@@ -147,7 +148,13 @@ def _kill_workers(pool: ProcessPoolExecutor) -> None:
             proc.kill()
         except psutil.NoSuchProcess:
             pass
-    psutil.wait_procs(procs, timeout=5)
+    # A worker is reaped by its own multiprocessing handle, never by psutil: a worker reaped
+    # behind the executor's back reads as alive to it for ever (waitpid's ECHILD), and its
+    # manager thread then blocks the interpreter's exit.
+    for worker in workers:
+        worker.join(timeout=5)
+    worker_pids = {w.pid for w in workers}
+    psutil.wait_procs([p for p in procs if p.pid not in worker_pids], timeout=5)
 
 
 def _drain(queue: Any, bars: dict[str, tqdm], last: tqdm | None) -> None:

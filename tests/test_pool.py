@@ -42,10 +42,16 @@ def wait_workers(proc: subprocess.Popen, n: int = 2) -> list[psutil.Process]:
     pytest.fail("ablate did not start its workers in time")
 
 
-def test_ctrl_c_stops_ablate_with_130_and_no_traceback(two_links, tmp_path):
+@pytest.mark.parametrize("to", ["group", "parent"])
+def test_ctrl_c_stops_ablate_with_130_and_no_traceback(two_links, tmp_path, to):
+    """SIGINT to the process group (a terminal's Ctrl-C) or to the parent alone (`kill -INT`,
+    a supervisor): either way the run exits 130 and leaves no worker."""
     proc = start(two_links, tmp_path / "r")
     workers = wait_workers(proc)
-    os.killpg(proc.pid, signal.SIGINT)   # as a terminal's Ctrl-C: the whole process group
+    if to == "group":
+        os.killpg(proc.pid, signal.SIGINT)
+    else:
+        os.kill(proc.pid, signal.SIGINT)
     started = time.time()
     _, err = proc.communicate(timeout=30)
     assert proc.returncode == 130 and time.time() - started < 10
