@@ -1,7 +1,7 @@
 """The committed reference report (reports/paper) against the current code: a seeded sample of its
 rows scored again on its committed cell tables (bodyx_eval.report.rescore) must equal its
-ablation.csv, and a report whose tables were built by earlier table code must say that its rows
-were rescored from them. Then: the comparison finds a changed row, and a table of another run is
+ablation.csv, and its ablation.md must name the table code that built the tables (run.json's), or
+the rescore that scored them again. Then: the comparison finds a changed row, and a table of another run is
 refused in one line (exit 2)."""
 from __future__ import annotations
 
@@ -69,19 +69,20 @@ def test_committed_rows_are_what_the_current_code_scores_on_the_committed_tables
 
 
 @pytest.mark.parametrize("out", REPORTS, ids=lambda p: p.name)
-def test_rows_scored_on_tables_of_earlier_table_code_say_so(out):
-    """Tables built by other table code than today's are not what `ablate` would build now: the
-    report must say its rows were rescored from them, naming that code, in run.json and in
-    ablation.md's header."""
+def test_the_report_names_the_code_that_built_its_tables(out):
+    """ablation.md's header names the table code run.json records as having built the tables
+    (after a rescore: the rescore's sentence naming that code), never merely today's code: the
+    tables were not rebuilt by it, and the row check above is what ties the rows to today's
+    scoring code."""
     run = read_run(out)
-    if run.get("evaluation_code") == evaluation_code_version():
-        pytest.skip("the tables were built by the current table code")
-    rescored = run.get("rescored")
-    assert rescored, f"{out / 'run.json'}: tables built by table code {run.get('evaluation_code')} " \
-                     f"(now {evaluation_code_version()}) and no `rescored` record"
-    assert rescored["table_code"] == run["evaluation_code"]
-    assert rescored["table_keys"] == {t.name: t.key for t in report_tables(out, run)}
-    assert header_sentence(rescored) in (out / "ablation.md").read_text(encoding="utf-8")
+    header = (out / "ablation.md").read_text(encoding="utf-8")
+    if run.get("rescored"):
+        assert run["rescored"]["table_code"] == run["evaluation_code"]
+        assert run["rescored"]["table_keys"] == {t.name: t.key for t in report_tables(out, run)}
+        assert header_sentence(run["rescored"]) in header
+    else:
+        assert f"evaluation code {run['evaluation_code']}" in header, \
+            f"{out / 'ablation.md'} does not name the table code {run['evaluation_code']} of {out / 'run.json'}"
 
 
 def test_a_changed_committed_row_is_found():
