@@ -13,7 +13,7 @@ REFERENCE_SEEDS ?= 0 1 2 3 4 5 6 7 8 9
 CONTROL_SEEDS ?= 0 1 2
 REFERENCE_OUT ?= reports/paper
 
-.PHONY: demo reference sweeps test test-slow test-fuzz setup sysdeps bench clean
+.PHONY: demo reference sweeps test test-slow test-fuzz test-readme setup sysdeps bench clean
 
 setup: $(VENV)/.installed sysdeps
 
@@ -71,10 +71,15 @@ sweeps: setup
 	$(PY) -m bodyx_sweep.agreement reports/sweeps/resolution
 
 test: setup
-	$(PY) -m pytest -q -m "not slow"
+	$(PY) -m pytest -q -m "not slow and not readme"
 
 test-slow: setup
-	$(PY) -m pytest -q -m slow
+	$(PY) -m pytest -q -m "slow and not readme"
+
+# Every command line of the README on tiny data (tests/test_readme_commands.py): long, since
+# every README ablation scores all 47 attribute subsets with every classifier.
+test-readme: setup
+	$(PY) -m pytest -q -m readme
 
 # The hypothesis fuzz of every input kind (argv, config, spec, manifest, resume record) with
 # more examples than the fast suite draws (BODYX_FUZZ_EXAMPLES there: 25 by default).

@@ -3,15 +3,19 @@
 Scope: every command line of every ```sh block of README.md (a backslash continuation joined,
 a trailing `# comment` dropped). They run with bash (so `{0..9}` and `paper-seed*` expand) in
 a sandbox directory that holds, as `make demo` and `make reference` would leave them,
-`datasets/paper-seed0`, `paper-seed1`, `static-seed0`, `static-seed1` (the `tiny` preset:
-3 episodes x 40 frames at 96 x 72; the static ones with `world.static=true`), and the
+`datasets/paper-seed0`, `paper-seed1`, `static-seed0`, `static-seed1` (the `tiny` preset at
+96 x 72, 3 episodes x 240 lattice postures: CELLS; the static ones with `world.static=true`), and the
 committed `sweeps/` specs replaced by the tiny lattice sweep. Each line is first rewritten by
-REWRITES, every rule with its reason: what changes is the scale (preset, seeds, episodes),
+`rewrites`, every rule with its reason: what changes is the scale (preset, seeds, episodes),
 never an option's name or a command's shape, so a renamed option or a removed command in the
 README fails here. A line is run, or started in the background (BACKGROUND: the cluster's
 scheduler and worker, up before any line runs), or listed in NOT_RUN with why; a README line
 that is none of these fails the test, and so does a NOT_RUN or BACKGROUND entry the README no
 longer has.
+
+Running the lines is long (every README ablation scores all 47 attribute subsets with every
+classifier), so that test has its own marker, `readme`, and target, `make test-readme`, outside
+`make test` and `make test-slow`; the check that every line is accounted for is fast.
 """
 from __future__ import annotations
 
@@ -95,6 +99,11 @@ def wait_for_port(port: int, proc: subprocess.Popen, timeout_s: float = 60) -> N
     raise AssertionError(f"nothing listens on 127.0.0.1:{port} after {timeout_s} s")
 
 
+CELLS = ("--set", "frames_per_episode=240", "--set", "robot.postures=lattice")
+"""Enough visits for the evaluator's default 12 x 12 posture grid (720 frames, every cell
+visited about 5 times): the README's evaluation lines give no --quantizer."""
+
+
 @pytest.fixture(scope="module")
 def sandbox(tmp_path_factory) -> Path:
     """A directory laid out like the repository after `make demo` and `make reference`."""
@@ -102,7 +111,7 @@ def sandbox(tmp_path_factory) -> Path:
     for name, seed, extra in (("paper-seed0", 0, []), ("paper-seed1", 1, []),
                               ("static-seed0", 0, ["--set", "world.static=true"]),
                               ("static-seed1", 1, ["--set", "world.static=true"])):
-        run_generate("--preset", "tiny", "--seed", str(seed), "--out", str(root / "datasets" / name), *extra)
+        run_generate("--preset", "tiny", "--seed", str(seed), "--out", str(root / "datasets" / name), *CELLS, *extra)
     (root / "sweeps").mkdir()
     shutil.copy(TINY_SPEC, root / "sweeps" / "tiny.toml")
     (root / "out").mkdir()
@@ -116,6 +125,7 @@ def test_every_readme_line_is_run_or_said_why_not() -> None:
     assert len(lines) > 10, "the README's ```sh blocks were not found"
 
 
+@pytest.mark.readme
 def test_the_readme_commands_run_on_tiny_data(sandbox: Path) -> None:
     port = free_port()
     env = {**os.environ, "PATH": f"{BIN}{os.pathsep}{os.environ['PATH']}"}
