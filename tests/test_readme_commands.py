@@ -49,6 +49,7 @@ def rewrites(port: int) -> list[tuple[str, str, str]]:
     return [
         (r"--preset paper\b", "--preset tiny", "the same scene code at 96 x 72, 3 x 40 frames"),
         (r"--episodes 20\b", "--episodes 2", "a tiny dataset has 3 episodes"),
+        (r'"num_disparities": 64', '"num_disparities": 16', "a 96 px wide image holds a 16 px disparity range, not 64"),
         (r"\{0\.\.9\}", "{0..1}", "two seeds stand for ten"),
         (r"\{0,1,2\}", "{0,1}", "two seeds stand for three"),
         (r"sweeps/[\w-]+\.toml|\bSPEC\.toml", "sweeps/tiny.toml", "the tiny lattice sweep stands for a committed spec"),
