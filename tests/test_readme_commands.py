@@ -26,10 +26,12 @@ import socket
 import subprocess
 import sys
 import time
+from functools import partial
 from pathlib import Path
 
 import pytest
 
+from bodyx.lifecycle import die_with_parent
 from conftest import ROOT, run_generate
 
 pytestmark = pytest.mark.integration
@@ -47,7 +49,8 @@ NOT_RUN = {
 def rewrites(port: int) -> list[tuple[str, str, str]]:
     """(pattern, replacement, why), applied in order to every README line before it runs."""
     return [
-        (r"--preset paper\b", "--preset tiny", "the same scene code at 96 x 72, 3 x 40 frames"),
+        (r"--preset paper\b", "--preset tiny --frames-per-episode 360",
+         "the same scene code at 96 x 72; 360 frames an episode give the default 12 x 12 grid cells of 5 visits"),
         (r"--episodes 20\b", "--episodes 2", "a tiny dataset has 3 episodes"),
         (r'"num_disparities": 64', '"num_disparities": 16', "a 96 px wide image holds a 16 px disparity range, not 64"),
         (r"\{0\.\.9\}", "{0..1}", "two seeds stand for ten"),
@@ -135,7 +138,10 @@ def test_the_readme_commands_run_on_tiny_data(sandbox: Path) -> None:
     started: list[subprocess.Popen] = []
     try:
         for line in sorted(background, key=lambda line: not line.startswith("dask scheduler")):
-            started.append(subprocess.Popen(["bash", "-c", line], cwd=sandbox, env=env, start_new_session=True,
+            # `exec env`: the line's own process replaces bash (an environment prefix kept), so the
+            # parent-death signal armed here reaches it: a killed test leaves no cluster behind
+            started.append(subprocess.Popen(["bash", "-c", f"exec env {line}"], cwd=sandbox, env=env,
+                                            start_new_session=True, preexec_fn=partial(die_with_parent, os.getpid()),
                                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE))
             if line.startswith("dask scheduler"):
                 wait_for_port(port, started[-1])
