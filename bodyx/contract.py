@@ -114,8 +114,10 @@ def mask_labels(parts: dict[str, object]) -> tuple[int, ...]:
 # Opaque and far apart, so a part is seen at a glance even as a sliver at the image's edge;
 # the world near-black rather than transparent, which showed the (white) view background.
 MASK_WORLD_COLOUR = (30, 30, 30)
-MASK_PART_COLOURS = ((230, 25, 75), (60, 180, 75), (0, 130, 200), (245, 130, 48),
-                     (145, 30, 180), (70, 240, 240), (240, 50, 230), (210, 245, 60))
+# Yellow, orange, magenta and cyan are left out: a judgement's colours (bodyx_eval/colours.py)
+# are those, and a part must not be taken for one.
+MASK_PART_COLOURS = ((230, 25, 75), (60, 180, 75), (0, 130, 200), (145, 30, 180),
+                     (0, 128, 128), (170, 110, 40), (128, 128, 0), (0, 0, 128))
 
 
 def mask_colour(label: int) -> tuple[int, int, int]:

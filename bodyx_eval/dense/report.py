@@ -27,6 +27,7 @@ from bodyx_eval.dataset import Dataset
 from bodyx_eval.dense.body3d import SOURCES, TAU_M, Body3D
 from bodyx_eval.dense.evaluate import KEY_BOUND, METHODS, DenseSettings, shown_decisions
 from bodyx_eval.dense.masks import cell_masks, mosaic
+from bodyx_eval.colours import FALSE_ALARM, FOUND, MISSED
 from bodyx_eval.dense.run import DenseResult
 from bodyx_eval.dense.table import DenseTable
 from bodyx_eval.metrics import mean_and_ci
@@ -35,7 +36,7 @@ from bodyx_eval.report.tables import attribute_params_note
 
 UNSUPERVISED = "paper"
 METHOD_COLOURS = {"dense": "#1f77b4", "dense-per-row": "#17becf", "centre": "#7f7f7f"}
-AGREEMENT = {"found (TP)": (26, 152, 80), "false alarm (FP)": (215, 48, 39), "missed (FN)": (253, 174, 97)}
+AGREEMENT = {"found (TP)": FOUND, "false alarm (FP)": FALSE_ALARM, "missed (FN)": MISSED}
 EXAMPLE_FRAMES = 4
 FEW_CELLS = 30
 """Fewer kept posture cells than this on a dataset is said on stderr: its decisions are

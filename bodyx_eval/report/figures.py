@@ -41,6 +41,7 @@ from bodyx_eval.ablation import PAPER_SETS, AblationResult, dataset_label, subse
 from bodyx_eval.cells import CellTable
 from bodyx_eval.classifiers import make_classifier
 from bodyx_eval.classifiers.protocol import score_cells
+from bodyx_eval.colours import FALSE_ALARM, FOUND, MISSED, hex_colour
 from bodyx_eval.metrics import texture_of_cells
 from bodyx_eval.report.io import save_figure
 
@@ -48,7 +49,7 @@ from bodyx_eval.report.io import save_figure
 # that carries the texture: 1 fine, 2 coarse, 3 plain, as docs/DATASET.md has them).
 CLASS_COLOURS = {"world": "#9e9e9e", **{f"body: {texture}": "#%02x%02x%02x" % mask_colour(label)
                                         for label, texture in ((1, "fine"), (2, "coarse"), (3, "plain"))}}
-TP, FP, FN = "#1a9850", "#d73027", "#fdae61"
+TP, FP, FN = (hex_colour(c) for c in (FOUND, FALSE_ALARM, MISSED))
 EMPTY_CELL = 200  # grey level of a grid cell with no kept visits
 
 

@@ -34,6 +34,7 @@ import numpy as np
 import rerun as rr
 
 from bodyx_eval.cells import PostureCells
+from bodyx_eval.colours import FALSE_ALARM, FOUND, MISSED
 from bodyx_eval.dataset import Dataset
 from bodyx_eval.dense.body3d import Body3D
 from bodyx_eval.dense.evaluate import DenseSettings, shown_decisions
@@ -52,8 +53,8 @@ RECORD = "dense.json"
 MOSAIC_SCALE = 4
 # Agreement classes: the report's frame figure's colours (bodyx_eval.dense.report.AGREEMENT).
 TN, TP, FP, FN = 0, 1, 2, 3
-AGREEMENT_CLASSES = [(TN, "world, called world", (30, 30, 30, 255)), (TP, "found (TP)", (26, 152, 80, 255)),
-                     (FP, "false alarm (FP)", (215, 48, 39, 255)), (FN, "missed (FN)", (253, 174, 97, 255))]
+AGREEMENT_CLASSES = [(TN, "world, called world", (30, 30, 30, 255)), (TP, "found (TP)", (*FOUND, 255)),
+                     (FP, "false alarm (FP)", (*FALSE_ALARM, 255)), (FN, "missed (FN)", (*MISSED, 255))]
 PREDICTED_COLOUR = (0, 130, 200, 150)   # the predicted body, translucent over the image
 CLOUD_COLOURS = {"predicted": (31, 119, 180), "truth-mask": (255, 127, 14)}
 SURFACE_COLOUR = (170, 170, 170)

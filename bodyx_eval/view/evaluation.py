@@ -42,6 +42,7 @@ import numpy as np
 import pandas as pd
 import rerun as rr
 
+from bodyx_eval import colours
 from bodyx_eval.ablation import PAPER_ATTRIBUTES, PAPER_SETS, subset_label
 from bodyx_eval.cells import CellTable
 from bodyx_eval.classifiers import make_classifier
@@ -82,9 +83,9 @@ TRUTH_BASE = 16  # a true body cell whose dominant part has mask value k is clas
 CLASSES = {
     NO_CELL: ("no cell (too few visits)", (0, 0, 0, 0)),
     WORLD: ("world", (158, 158, 158, 255)),
-    FOUND: ("body, found", (26, 152, 80, 255)),
-    FALSE_ALARM: ("world judged body", (215, 48, 39, 255)),
-    MISSED: ("body missed", (253, 174, 97, 255)),
+    FOUND: ("body, found", (*colours.FOUND, 255)),
+    FALSE_ALARM: ("world judged body", (*colours.FALSE_ALARM, 255)),
+    MISSED: ("body missed", (*colours.MISSED, 255)),
     WORLD_JUDGED_WORLD: ("world judged world", (224, 224, 224, 255)),
     NO_VALUE: ("no cell (too few visits)", (128, 128, 128, 255)),
 }
