@@ -17,7 +17,7 @@ from sklearn.metrics import matthews_corrcoef, roc_auc_score
 import bodyx_eval.cells
 from bodyx_eval.ablation import AGGREGATE, AblationSettings, attribute_subsets, dataset_label
 from bodyx_eval.ablation import plan_table as plan_dataset
-from bodyx_eval.cells import CellTable, cell_table_key
+from bodyx_eval.cells import CellTable, cell_table_key, evaluation_code_version
 from bodyx_eval.classifiers import classifier_names, get_classifier
 from bodyx_eval.classifiers.protocol import score_cells
 from bodyx_eval.cli import main
@@ -116,6 +116,21 @@ def test_report_only_rewrites_the_same_report_from_its_files(ablated, tmp_path):
     before = pd.read_csv(ablated / "ablation.csv")
     after = pd.read_csv(copy / "ablation.csv")
     pd.testing.assert_frame_equal(before, after)
+
+
+def test_report_only_names_the_code_that_built_the_tables(ablated, tmp_path):
+    """A report rewritten by `--report-only` after the table code changed keeps naming the code
+    that built its tables (run.json's `evaluation_code`), not the code that rewrote it."""
+    copy = tmp_path / "copy"
+    shutil.copytree(ablated, copy)
+    run = json.loads((copy / "run.json").read_text())
+    run["evaluation_code"] = "0123456789ab"
+    (copy / "run.json").write_text(json.dumps(run))
+    assert main(["ablate", "--report-only", "--out", str(copy), "--figures", "none"]) == 0
+    header = (copy / "ablation.md").read_text().split("\n\n")[1]
+    assert "evaluation code 0123456789ab" in header
+    assert evaluation_code_version() not in header
+    assert json.loads((copy / "run.json").read_text())["evaluation_code"] == "0123456789ab"
 
 
 @pytest.mark.filterwarnings("ignore:A single label was found")   # MCC on all-world pure cells

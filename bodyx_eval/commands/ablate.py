@@ -84,6 +84,7 @@ def run(args: argparse.Namespace) -> int:
         import json
 
         from bodyx_eval.ablation import scoring_code_version
+        from bodyx_eval.cells import evaluation_code_version
         from bodyx_eval.report import read_report
         from bodyx_eval.report.io import write_text
         result = read_report(args.out)
@@ -97,6 +98,9 @@ def run(args: argparse.Namespace) -> int:
             from bodyx_eval.report.rescore import mark_header
             record.update(rescored=rescored)
             mark_header(args.out, rescored)
+        elif made_by and made_by != evaluation_code_version():   # the tables are the scoring run's
+            from bodyx_eval.report.rescore import replace_header_code
+            replace_header_code(args.out, f"evaluation code {made_by}")
         write_text(args.out / "run.json", json.dumps(record, indent=2, default=str) + "\n")
         print(f"ablate: wrote {args.out / 'ablation.md'}, {args.out / 'claims.md'} again from "
               f"{args.out / 'ablation.csv'}", file=sys.stderr)

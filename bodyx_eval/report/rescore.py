@@ -230,12 +230,19 @@ def header_sentence(rescored: dict[str, Any]) -> str:
 def mark_header(out: Path, rescored: dict[str, Any]) -> Path:
     """ablation.md's header names the code that built its tables (tables.markdown writes the
     current table code): in a rescored report, the sentence of `header_sentence` instead."""
+    return replace_header_code(out, header_sentence(rescored))
+
+
+def replace_header_code(out: Path, sentence: str) -> Path:
+    """ablation.md's header with `sentence` in place of the current table code tables.markdown
+    wrote: a report rewritten without rebuilding its tables (`--report-only`, `--rescore`) names
+    the code that built them, not the code that rewrote it."""
     path = Path(out) / "ablation.md"
     text = path.read_text(encoding="utf-8")
     written = f"evaluation code {evaluation_code_version()}"
     if written not in text:
-        raise BodyxError(f"{path}: no '{written}' in its header to replace with the rescoring's provenance")
-    return write_text(path, text.replace(written, header_sentence(rescored), 1))
+        raise BodyxError(f"{path}: no '{written}' in its header to replace with the code that built its tables")
+    return write_text(path, text.replace(written, sentence, 1))
 
 
 def _cached_rows(path: Path, scoring: str, table: ReportTable, settings: AblationSettings) -> list[dict] | None:
