@@ -238,7 +238,8 @@ def extraction_figure(table: CellTable, predicted: np.ndarray, label: str) -> Fi
                                        ("missed body cell", ~predicted & truth, FN, "--")):
         _outline(ax, table, cells, colour, style)
         counts[name] = int(cells.sum())
-    ax.legend(handles=[Patch(fill=False, edgecolor=c, linestyle=s, label=f"{n} ({counts[n]})")
+    # filled swatches with a dark edge: a yellow or cyan outline alone hardly shows on white
+    ax.legend(handles=[Patch(facecolor=c, edgecolor="0.25", linestyle=s, label=f"{n} ({counts[n]})")
                        for n, c, s in (("true positive", TP, "-"), ("false positive", FP, "-"),
                                        ("missed body cell", FN, "--"))],
               fontsize=8, frameon=False, loc="upper left", bbox_to_anchor=(1.0, 1.0))
