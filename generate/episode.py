@@ -11,7 +11,7 @@ from typing import Callable
 
 import numpy as np
 
-from bodyx.lifecycle import die_with_parent
+from bodyx.lifecycle import children_ignore_interrupts, die_with_parent
 from generate import seeds
 from generate.config import GeneratorConfig
 from generate.encode import encode_frame
@@ -28,10 +28,14 @@ PIPELINE = 4  # frames rendered ahead of the encoder
 
 def encoder() -> ProcessPoolExecutor:
     """An encoder process for one episode, forked (and warmed up) before this episode's
-    PyBullet client exists, so the child inherits no live renderer."""
+    PyBullet client exists, so the child inherits no live renderer. It is forked with
+    Ctrl-C blocked, so that Ctrl-C stays the run's to handle also when the episode renders
+    in the command's own process (generate.run, one worker)."""
     pool = ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("fork"), initializer=die_with_parent,
                                initargs=(os.getpid(),))   # its parent: this worker
-    pool.submit(int).result()
+    with children_ignore_interrupts():   # the fork happens in submit
+        warm = pool.submit(int)
+    warm.result()
     return pool
 
 
