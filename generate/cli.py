@@ -12,30 +12,44 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
-
-from annotated_types import Ge, Le
+from typing import TYPE_CHECKING
 
 from bodyx.cli import OneLineParser, int_in, path_arg, run_cli, seed_arg
-from generate.config import PRESETS, RENDERERS, ConfigError, GeneratorConfig, build_config, load_toml
+from generate.choices import PRESET_NAMES, RENDERERS
+from generate.errors import ConfigError
+
+if TYPE_CHECKING:
+    from generate.config import GeneratorConfig
 
 PROG = "bodyx-generate"
 WORKERS_MAX = 256
 
 
-def _bounded(key: str, what: str):
-    """An int_in argument type with the schema's bounds for `key` (one source of a range)."""
+def schema_bounds(key: str) -> tuple[int, int]:
+    """The schema's (ge, le) bounds of the integer config key `key`."""
+    from annotated_types import Ge, Le
+
+    from generate.config import GeneratorConfig
+
     section, _, name = key.rpartition(".")
     model = GeneratorConfig.model_fields[section].annotation if section else GeneratorConfig
     meta = model.model_fields[name].metadata
-    lo = next(m.ge for m in meta if isinstance(m, Ge))
-    hi = next(m.le for m in meta if isinstance(m, Le))
-    return int_in(lo, hi, what)
+    return next(m.ge for m in meta if isinstance(m, Ge)), next(m.le for m in meta if isinstance(m, Le))
+
+
+def _bounded(key: str, what: str):
+    """An int_in argument type with the schema's bounds for `key` (one source of a range),
+    read when the flag is parsed: building the parser (and `--help`) loads no schema."""
+    def parse(text: str) -> int:
+        return int_in(*schema_bounds(key), what)(text)
+    parse.__name__ = "integer"
+    return parse
 
 
 def build_parser() -> argparse.ArgumentParser:
     ap = OneLineParser(prog=PROG, description=__doc__.splitlines()[0],
                  epilog="Order (later wins): --preset < --config FILE < the flags above < --set KEY=VALUE.")
-    ap.add_argument("--preset", default="paper", help=f"one of: {', '.join(PRESETS)} (default: paper)")
+    ap.add_argument("--preset", default="paper", help=f"one of: {', '.join(PRESET_NAMES)} (default: paper)")
     ap.add_argument("--out", required=True, type=path_arg, help="dataset directory to write")
     ap.add_argument("--seed", type=seed_arg, help="master seed, 0..2**32-1 (default 0)")
     ap.add_argument("--episodes", type=_bounded("episodes", "an episode count"),
@@ -46,6 +60,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--height", type=_bounded("camera.height", "a height (px)"), help="image height (px)")
     ap.add_argument("--renderer", help=f"one of: {', '.join(RENDERERS)}")
     ap.add_argument("--format", help="comma-separated shard formats: parquet, mcap or an installed plugin's (default parquet)")
+    ap.add_argument("--image-codec", help="Parquet image cells: png (default; Foxglove and rerun read it) or raw-zstd "
+                    "(cheaper to write and read; docs/DATASET.md, Image codecs)")
     ap.add_argument("--workers", type=int_in(1, WORKERS_MAX, "a worker count"), default=1,
                     help=f"parallel episode workers, 1..{WORKERS_MAX} (default 1)")
     ap.add_argument("--resume", action="store_true", help="keep finished episodes whose checksums match, redo the rest")
@@ -59,6 +75,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def config_from_args(args: argparse.Namespace) -> GeneratorConfig:
     """The config the arguments ask for: preset < --config file < flags < --set."""
+    from generate.config import build_config, load_toml   # pydantic and the schema load here, after parsing
+
     set_values: dict[str, str] = {}
     for item in args.set:
         if "=" not in item:
@@ -67,7 +85,8 @@ def config_from_args(args: argparse.Namespace) -> GeneratorConfig:
         set_values[key.strip()] = value.strip()
     flags = {"seed": args.seed, "episodes": args.episodes, "frames_per_episode": args.frames_per_episode,
              "camera.width": args.width, "camera.height": args.height, "renderer": args.renderer,
-             "formats": None if args.format is None else [f.strip() for f in args.format.split(",")]}
+             "formats": None if args.format is None else [f.strip() for f in args.format.split(",")],
+             "image_codec": args.image_codec}
     file_values = load_toml(args.config) if args.config else None
     return build_config(args.preset, file_values, {k: v for k, v in flags.items() if v is not None}, set_values)
 
