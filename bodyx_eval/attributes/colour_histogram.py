@@ -7,7 +7,7 @@ from typing import Any
 import numpy as np
 
 from bodyx_eval.attributes import register
-from bodyx_eval.attributes.base import Attribute, CentreRegion
+from bodyx_eval.attributes.base import Attribute, CentreRegion, PatchGrid
 
 
 @register
@@ -36,13 +36,26 @@ class ColourHistogram(Attribute):
 
     def measure(self, frame: dict[str, Any], region: CentreRegion) -> np.ndarray:
         rgb = region.crop(frame["left_rgb"]).reshape(-1, 3).astype(np.float64)
-        # Position in bin-centre units: centre of bin b is (b + 0.5) * 256 / bins.
-        pos = np.clip(rgb * (self.bins / 256.0) - 0.5, 0.0, self.bins - 1.0)
-        lo = np.floor(pos).astype(np.int64)
-        hi = np.minimum(lo + 1, self.bins - 1)
-        w_hi = pos - lo
+        lo, hi, w_hi = self._split(rgb)
         out = np.zeros((3, self.bins))
         for c in range(3):
             np.add.at(out[c], lo[:, c], 1.0 - w_hi[:, c])
             np.add.at(out[c], hi[:, c], w_hi[:, c])
         return (out / len(rgb)).ravel()
+
+    def measure_grid(self, frame: dict[str, Any], grid: PatchGrid) -> tuple[np.ndarray, np.ndarray]:
+        """Every patch's histograms at once: one weighted bincount over (patch, channel, bin)."""
+        rgb = grid.windows(frame["left_rgb"]).reshape(grid.n, -1, 3).astype(np.float64)
+        lo, hi, w_hi = self._split(rgb)
+        base = (np.arange(grid.n)[:, None, None] * 3 + np.arange(3)[None, None, :]) * self.bins
+        size = grid.n * 3 * self.bins
+        out = (np.bincount((base + lo).ravel(), (1.0 - w_hi).ravel(), minlength=size)
+               + np.bincount((base + hi).ravel(), w_hi.ravel(), minlength=size))
+        return out.reshape(grid.n, -1) / rgb.shape[1], np.zeros(grid.n, dtype=bool)
+
+    def _split(self, rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Each value's lower and upper bin and the upper one's weight."""
+        # Position in bin-centre units: centre of bin b is (b + 0.5) * 256 / bins.
+        pos = np.clip(rgb * (self.bins / 256.0) - 0.5, 0.0, self.bins - 1.0)
+        lo = np.floor(pos).astype(np.int64)
+        return lo, np.minimum(lo + 1, self.bins - 1), pos - lo

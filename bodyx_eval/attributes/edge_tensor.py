@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 
 from bodyx_eval.attributes import register
-from bodyx_eval.attributes.base import Attribute, CentreRegion, grey
+from bodyx_eval.attributes.base import Attribute, CentreRegion, PatchGrid, frame_grey, grey
 
 
 @register
@@ -55,6 +55,18 @@ class EdgeTensor(Attribute):
         # Gradient doubled angle is (jxx - jyy, 2 jxy); the edge is perpendicular (+pi/2),
         # which flips the sign of the doubled-angle vector.
         return np.array([jyy - jxx, -2.0 * jxy]) / energy
+
+    def measure_grid(self, frame: dict[str, Any], grid: PatchGrid) -> tuple[np.ndarray, np.ndarray]:
+        """The structure tensor of every patch from one Sobel of the whole image (reflected
+        at the image border, where `measure` has no room for its 1 px margin)."""
+        g = frame_grey(frame)
+        gx = cv2.Sobel(g, cv2.CV_64F, 1, 0, ksize=3)
+        gy = cv2.Sobel(g, cv2.CV_64F, 0, 1, ksize=3)
+        jxx, jyy, jxy = (grid.windows(v).sum(axis=(1, 2)) for v in (gx * gx, gy * gy, gx * gy))
+        energy = jxx + jyy
+        flat = energy <= 1e-9 * grid.size * grid.size
+        vectors = np.stack([jyy - jxx, -2.0 * jxy], axis=1) / np.where(flat, 1.0, energy)[:, None]
+        return np.where(flat[:, None], 0.0, vectors), np.zeros(grid.n, dtype=bool)
 
     @staticmethod
     def angle(vector: np.ndarray) -> np.ndarray:

@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 
 from bodyx_eval.attributes import register
-from bodyx_eval.attributes.base import Attribute, CentreRegion, grey
+from bodyx_eval.attributes.base import Attribute, CentreRegion, PatchGrid, frame_grey, grey
 
 
 @register
@@ -29,3 +29,12 @@ class GradientEnergy(Attribute):
         gx = cv2.Sobel(g, cv2.CV_64F, 1, 0, ksize=3)[1:-1, 1:-1] / 8.0
         gy = cv2.Sobel(g, cv2.CV_64F, 0, 1, ksize=3)[1:-1, 1:-1] / 8.0
         return np.array([np.sqrt(np.mean(gx * gx + gy * gy))])
+
+    def measure_grid(self, frame: dict[str, Any], grid: PatchGrid) -> tuple[np.ndarray, np.ndarray]:
+        """The same Sobel over the whole image (reflected at the image border, where
+        `measure` has no room for its 1 px margin), gx^2 + gy^2 summed per patch."""
+        g = frame_grey(frame)
+        gx = cv2.Sobel(g, cv2.CV_64F, 1, 0, ksize=3) / 8.0
+        gy = cv2.Sobel(g, cv2.CV_64F, 0, 1, ksize=3) / 8.0
+        energy = grid.windows(gx * gx + gy * gy).sum(axis=(1, 2)) / (grid.size * grid.size)
+        return np.sqrt(energy)[:, None], np.zeros(grid.n, dtype=bool)

@@ -4,10 +4,11 @@ from __future__ import annotations
 
 from typing import Any
 
+import cv2
 import numpy as np
 
 from bodyx_eval.attributes import register
-from bodyx_eval.attributes.base import Attribute, CentreRegion, grey
+from bodyx_eval.attributes.base import Attribute, CentreRegion, PatchGrid, frame_grey, grey
 
 # The 8 neighbours at radius 1, in circular order (dy, dx).
 _NEIGHBOURS = ((0, 1), (1, 1), (1, 0), (1, -1), (0, -1), (-1, -1), (-1, 0), (-1, 1))
@@ -53,10 +54,23 @@ class LocalBinaryPatterns(Attribute):
         self.threshold = threshold
 
     def measure(self, frame: dict[str, Any], region: CentreRegion) -> np.ndarray:
-        g = grey(region.crop(frame["left_rgb"], pad=1))
+        code = self._codes(grey(region.crop(frame["left_rgb"], pad=1)))
+        return np.bincount(_RIU2[code].ravel(), minlength=10).astype(np.float64) / code.size
+
+    def measure_grid(self, frame: dict[str, Any], grid: PatchGrid) -> tuple[np.ndarray, np.ndarray]:
+        """Every pixel's label from the whole image (reflected at the image border, where
+        `measure` has no room for its 1 px margin), histogrammed per patch."""
+        g = cv2.copyMakeBorder(frame_grey(frame), 1, 1, 1, 1, cv2.BORDER_REFLECT_101)
+        labels = grid.windows(_RIU2[self._codes(g)]).reshape(grid.n, -1)
+        offset = (np.arange(grid.n) * 10)[:, None]
+        counts = np.bincount((labels + offset).ravel(), minlength=grid.n * 10).reshape(grid.n, 10)
+        return counts / labels.shape[1], np.zeros(grid.n, dtype=bool)
+
+    def _codes(self, g: np.ndarray) -> np.ndarray:
+        """(h - 2, w - 2) LBP codes of the interior of a grey image with a 1 px margin."""
         h, w = g.shape[0] - 2, g.shape[1] - 2
         centre = g[1:-1, 1:-1] + self.threshold
         code = np.zeros((h, w), dtype=np.int64)
         for bit, (dy, dx) in enumerate(_NEIGHBOURS):
             code |= (g[1 + dy : 1 + dy + h, 1 + dx : 1 + dx + w] >= centre).astype(np.int64) << bit
-        return np.bincount(_RIU2[code].ravel(), minlength=10).astype(np.float64) / code.size
+        return code
