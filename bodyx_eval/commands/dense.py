@@ -11,7 +11,8 @@ from bodyx_eval.ablation import dataset_dirs_and_labels
 from bodyx_eval.attributes import PAPER_ATTRIBUTES
 from bodyx_eval.commands import table_options
 from bodyx_eval.commands.table_options import FRAMES, POLICY_HELP, WORKERS
-from bodyx_eval.dense.evaluate import DENSE_CLASSIFIERS, DenseSettings
+from bodyx_eval.attributes.disparity import MATCHERS
+from bodyx_eval.dense.evaluate import DENSE_CLASSIFIERS, DENSE_MATCHER, DenseSettings, dense_attribute_params
 from bodyx_eval.report.io import check_report_dir
 from bodyx_eval.table_settings import DenseTableSettings
 from bodyx_eval.variance import FAILURE_POLICIES, NORMALIZATIONS
@@ -25,6 +26,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         __doc__, "reports/paper/dense")
     p.add_argument("--patch", type=PIXELS, default=8, metavar="PX", help="patch side (default 8, the paper's centre)")
     p.add_argument("--stride", type=PIXELS, default=8, metavar="PX", help="patch spacing (default 8: tiles)")
+    p.add_argument("--matcher", default=None, metavar="NAME",
+                   help=f"the disparity attribute's stereo matcher, for the dense table and its centre baseline: "
+                        f"{', '.join(MATCHERS)} (default {DENSE_MATCHER}; -half matches at half resolution, "
+                        f"about 1/8 of the time; `ablate` keeps sgbm)")
     p.add_argument("--classifiers", nargs="+", default=list(DENSE_CLASSIFIERS), metavar="NAME",
                    help=f"classifiers (default: {' '.join(DENSE_CLASSIFIERS)})")
     # no argparse choices/type: the settings check the value, so a bad one is one error line (exit 2)
@@ -52,7 +57,8 @@ def run(args: argparse.Namespace) -> int:
 
     table = DenseTableSettings(
         attributes=tuple(PAPER_ATTRIBUTES), quantizer=table_options.quantizer_spec(args.quantizer),
-        attribute_params=table_options.json_object("--attribute-params", args.attribute_params),
+        attribute_params=dense_attribute_params(
+            table_options.json_object("--attribute-params", args.attribute_params), args.matcher),
         max_frames=args.max_frames, patch=args.patch, stride=args.stride, min_visits=args.min_visits,
     )
     settings = DenseSettings(
@@ -62,6 +68,7 @@ def run(args: argparse.Namespace) -> int:
     dataset_dirs_and_labels(args.datasets, "dense")   # every manifest checked before --out is touched
     check_report_dir(args.out)
     print(f"dense: {len(args.datasets)} dataset(s), {args.patch}px patches every {args.stride}px, "
+          f"disparity matcher {table.attribute_params['disparity']['matcher']}, "
           f"{len(settings.classifiers)} classifiers x {len(settings.failure_policies)} failure policies -> {args.out}",
           file=sys.stderr)
     result = run_dense(args.datasets, args.out, settings, workers=args.workers, rebuild=args.rebuild)

@@ -59,6 +59,36 @@ the IoU bound of the keyed method itself. The fitted ceilings (`lda-oracle`,
 `forest-oracle`) bound rules on the attributes learnt out of fold, on posture blocks
 they were not fitted on, while the unsupervised classifiers fit the keys they judge:
 they can beat a fitted ceiling, never this bound."""
+DENSE_MATCHER = "sgbm-half"
+"""The disparity attribute's matcher `bodyx-eval dense` uses unless told otherwise
+(`--matcher`, or `matcher` in --attribute-params), for the dense table and its centre
+baseline alike: one whole-image match per frame is most of a dense pass's time, and at
+half resolution it costs about an eighth of the full-resolution SGBM (the ablation's
+default). Its cost in IoU: docs/METHOD.md, "The dense body image"; its speed:
+reports/bench/dense_throughput.json."""
+
+
+def dense_attribute_params(params: dict[str, Any], matcher: str | None = None) -> dict[str, Any]:
+    """The attribute parameters of a dense run: `params` with the disparity attribute's
+    matcher set to `matcher`, else to the one `params` names, else to DENSE_MATCHER, so
+    the settings (the tables' keys, dense.json, dense.md) always name the matcher. A
+    `matcher` that contradicts `params` is one BodyxError line."""
+    disparity = params.get("disparity", {})
+    if not isinstance(disparity, dict):
+        return params   # the settings say what is wrong with it
+    given = disparity.get("matcher")
+    if matcher is not None and given is not None and given != matcher:
+        raise BodyxError(f"--matcher {matcher}: --attribute-params sets the disparity matcher to {given!r}; give one")
+    return {**params, "disparity": {**disparity, "matcher": matcher or given or DENSE_MATCHER}}
+
+
+def matcher_of(table: TableSettings) -> str | None:
+    """The disparity matcher a table was built with (None without the disparity attribute)."""
+    if "disparity" not in table.attributes:
+        return None
+    return str(table.attribute_params.get("disparity", {}).get("matcher", "sgbm"))
+
+
 DENSE_CLASSIFIER_PARAMS = {"forest-oracle": {"n_estimators": 30}}
 """30 trees, not the forest's 100 (set for ~150 centre cells): on thousands of dense keys a
 forest of 30 gives the same masks to rounding (paper seed 0, per patch row, all four

@@ -25,7 +25,7 @@ from bodyx_eval.ablation import subset_label
 from bodyx_eval.cells import PostureCells
 from bodyx_eval.dataset import Dataset
 from bodyx_eval.dense.body3d import SOURCES, TAU_M, Body3D
-from bodyx_eval.dense.evaluate import KEY_BOUND, METHODS, DenseSettings, shown_decisions
+from bodyx_eval.dense.evaluate import KEY_BOUND, METHODS, DenseSettings, matcher_of, shown_decisions
 from bodyx_eval.dense.masks import cell_masks, mosaic
 from bodyx_eval.colours import FALSE_ALARM, FOUND, MISSED
 from bodyx_eval.dense.run import DenseResult
@@ -105,6 +105,16 @@ def _pick(agg: pd.DataFrame, **where: Any) -> pd.Series | None:
     return None if sel.empty else sel.iloc[0]
 
 
+def matcher_note(settings: DenseSettings) -> str:
+    """The sentence naming the stereo matcher of both tables' disparity ("" without it)."""
+    matcher = matcher_of(settings.table)
+    if matcher is None:
+        return ""
+    resolution = "half" if matcher.endswith("-half") else "full"
+    return (f" Disparity (both methods) from `{matcher}`: {matcher.split('-')[0].upper()} at {resolution} "
+            f"resolution, one match of the whole image per frame for the dense keys.")
+
+
 def dense_markdown(result: DenseResult) -> str:
     s = result.settings
     agg = pd.DataFrame(result.aggregates)
@@ -118,7 +128,7 @@ def dense_markdown(result: DenseResult) -> str:
         f"normalization `{s.normalization}`; classifiers fitted on at "
         f"most {s.max_fit} rows each (estimator parameters set: "
         f"{', '.join(f'{k} {v}' for k, v in s.classifier_params.items()) or 'none'}); the centre-only baseline judges "
-        f"one {s.centre}×{s.centre} region per cell.",
+        f"one {s.centre}×{s.centre} region per cell.{matcher_note(s)}",
         "Mean over datasets with a 95 % bootstrap percentile interval over seeds (n = " + str(n) + "). IoU over "
         "every pixel of every frame of the kept posture cells; **interior** = pixels on which all visits to the "
         "cell agree about robot vs world, **band** = pixels where they disagree (the outline's sweep under "

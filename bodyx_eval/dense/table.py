@@ -108,10 +108,16 @@ def build_dense_table(dataset: Dataset | str | Path, settings: DenseTableSetting
     patch_of_pixel = np.repeat(np.arange(grid.n), patch * patch)
     for cell, frame, where in run.visits(moments, progress, on_frames):
         keys = cell * grid.n + np.arange(grid.n)
+        block = slice(cell * grid.n, (cell + 1) * grid.n)   # the frame's keys, contiguous
         for k, attr in enumerate(attrs):
             values, failed = attr.measure_grid(frame, grid)
             ok = ~failed & support[:, k]
-            moments.update(k, keys[ok], values[ok])
+            # every key measured: the Welford update works on views of the block (no
+            # gather, no scatter); the same arithmetic either way
+            if ok.all():
+                moments.update(k, block, values)
+            else:
+                moments.update(k, keys[ok], values[ok])
         mask = frame["left_mask"]
         if int(mask.max()) >= n_values:
             raise BodyxError(f"{where}: left_mask has part value(s) the manifest's robot.parts does not list")
