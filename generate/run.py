@@ -1,6 +1,11 @@
 """A generation run: check and lock the output directory, write assets, render episodes
-in a process pool (one PyBullet client per episode), keep a resume record, write the
-manifest. The pool's workers die with the run, however it ends (generate.lifecycle).
+(one PyBullet client per episode), keep a resume record, write the manifest.
+
+With one worker's worth of episodes to render (`--workers 1`, or a single episode left) the
+episodes render in this process: a pool of one would only add a spawned worker's start-up
+(seconds of imports) to the run. With more, they render in a process pool whose workers die
+with the run, however it ends (generate.lifecycle). Either way an episode's shards and
+their bytes are the same: they depend on the seeds, never on where they were rendered.
 """
 from __future__ import annotations
 
@@ -30,7 +35,7 @@ from generate.lifecycle import LOCK, DatasetLock
 from generate.manifest import (MANIFEST, PROGRESS, WRITE_PROBE, config_hash, header, links_outside,
                                read_resume_record, run_leftovers, write_json_atomic)
 from generate.robot import JOINT_ORDER
-from generate.scene import probe_egl
+from generate.scene import probe_egl, quiet_stdout
 
 
 class OutputError(ConfigError):
@@ -193,8 +198,8 @@ def generate(cfg: GeneratorConfig, out: Path, workers: int = 1, resume: bool = F
 
 def _render(cfg: GeneratorConfig, out: Path, record: dict | None, workers: int, progress: bool,
             on_frames: Callable[[int], None] | None) -> tuple[dict, dict[int, dict]]:
-    """The manifest's header and every episode's shards and statistics: kept ones, and the rest rendered in a pool
-    that is terminated (not drained) if anything, Ctrl-C included, interrupts it."""
+    """The manifest's header and every episode's shards and statistics: kept ones, and the rest rendered here (one
+    worker's worth) or in a pool that is terminated (not drained) if anything, Ctrl-C included, interrupts it."""
     kept = _kept_shards(out, record, cfg)
     renderer = resolve_renderer(cfg.renderer)
     if record and record.get("pybullet", {}).get("renderer") not in (None, renderer):
@@ -222,13 +227,32 @@ def _render(cfg: GeneratorConfig, out: Path, record: dict | None, workers: int, 
             if on_frames is not None:
                 on_frames(n)
 
+    def finished(res: EpisodeResult) -> None:
+        episodes[res.episode] = {"shards": [asdict(s) for s in res.shards], "frames": res.frames,
+                                 "body_at_centre": res.body_at_centre}
+        save_progress()
+
     save_progress()
     total = cfg.episodes * cfg.frames_per_episode
+    here = bool(todo) and min(workers, len(todo)) == 1
+    stream = _bar_stream() if here and progress else sys.stderr
     bar = tqdm(total=total, initial=len(kept) * cfg.frames_per_episode, unit="frame", desc="generate",
-               disable=not progress, file=sys.stderr, dynamic_ncols=True)
+               disable=not progress, file=stream, dynamic_ncols=True)
+
+    def frame_written() -> None:
+        bar.update(1)
+        if on_frames is not None:
+            on_frames(1)
+
     ctx = mp.get_context("spawn")
     try:
-        if todo:
+        if here:
+            for e in todo:
+                # A worker's silence, here: PyBullet prints from C on fds 1 and 2 (the bar has its own fd)
+                with quiet_stdout():
+                    res = generate_episode(cfg, out, e, renderer, head, on_frame=frame_written)
+                finished(res)
+        elif todo:
             queue = ctx.Queue()   # one item per written frame (the progress bar), and the workers' pids
             pool = ProcessPoolExecutor(max_workers=max(1, min(workers, len(todo))), mp_context=ctx,
                                        initializer=_worker_init, initargs=(queue, os.getpid()))
@@ -239,10 +263,7 @@ def _render(cfg: GeneratorConfig, out: Path, record: dict | None, workers: int, 
                     done, futures = wait(futures, timeout=0.2, return_when=FIRST_COMPLETED)
                     count(queue)
                     for fut in done:
-                        res = fut.result()
-                        episodes[res.episode] = {"shards": [asdict(s) for s in res.shards], "frames": res.frames,
-                                                 "body_at_centre": res.body_at_centre}
-                        save_progress()
+                        finished(fut.result())
             except BaseException:
                 count(queue)
                 _stop(workers_pids)   # now, not after the queued episodes: their shards stay .tmp
@@ -252,7 +273,20 @@ def _render(cfg: GeneratorConfig, out: Path, record: dict | None, workers: int, 
             count(queue)
     finally:
         bar.close()
+        if stream is not sys.stderr:
+            stream.close()
     return head, episodes
+
+
+def _bar_stream():
+    """A stream on this process's stderr that stays open while an in-process episode sends
+    fd 2 to /dev/null (generate.scene.quiet_stdout); sys.stderr itself where it has no fd."""
+    try:
+        fd = sys.stderr.fileno()
+    except (AttributeError, OSError, ValueError):   # a test's capture, a closed stream
+        return sys.stderr
+    return os.fdopen(os.dup(fd), "w", buffering=1, encoding=sys.stderr.encoding or "utf-8",
+                     errors="backslashreplace")
 
 
 def _stop(pids: set[int]) -> None:
