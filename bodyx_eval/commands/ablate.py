@@ -6,21 +6,10 @@ import argparse
 import sys
 
 from bodyx.cli import int_in, seed_arg
-from bodyx_eval.ablation import (
-    DEFAULT_ATTRIBUTES,
-    AblationSettings,
-    dataset_dirs_and_labels,
-    run_ablation,
-)
-from bodyx_eval.attributes import ATTRIBUTES
-from bodyx_eval.classifiers import classifier_names
 from bodyx_eval.commands import table_options
+from bodyx_eval.commands.choices import (DEFAULT_ATTRIBUTES, DEFAULT_CENTRE, DEFAULT_MIN_VALID, FAILURE_POLICIES,
+                                         NORMALIZATIONS, attribute_names, classifier_names, reader_formats)
 from bodyx_eval.commands.table_options import FRAMES, POLICY_HELP, WORKERS
-from bodyx_eval.readers import reader_formats
-from bodyx_eval.report import write_report
-from bodyx_eval.report.io import check_report_dir
-from bodyx_eval.table_settings import DEFAULT_CENTRE, CellTableSettings, first_episodes
-from bodyx_eval.variance import DEFAULT_MIN_VALID, FAILURE_POLICIES, NORMALIZATIONS
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -30,7 +19,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--attributes", nargs="+", default=list(DEFAULT_ATTRIBUTES), metavar="NAME",
                    help=f"attributes to combine (default: the paper's four, match_failure and the unfiltered matchers' "
                         f"disparities, each standing in for disparity in the paper's sets: "
-                        f"{' '.join(DEFAULT_ATTRIBUTES)}); valid: {', '.join(sorted(ATTRIBUTES))}")
+                        f"{' '.join(DEFAULT_ATTRIBUTES)}); valid: {', '.join(attribute_names())}")
     p.add_argument("--classifiers", nargs="+", default=None, metavar="NAME",
                    help=f"classifiers (default: all): {', '.join(classifier_names())}")
     table_options.register(p, quantizer_help="posture quantizer: a name (grid, kmeans) or a JSON object, "
@@ -74,6 +63,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    # the evaluator loads here, not with the parser: --help and a refused argument answer at once
+    from bodyx_eval.report import write_report
+
     if args.rescore:
         from bodyx_eval.report.rescore import rescore_report
         rescore_report(args.out, workers=args.workers, figures=args.figures)
@@ -105,6 +97,10 @@ def run(args: argparse.Namespace) -> int:
         print(f"ablate: wrote {args.out / 'ablation.md'}, {args.out / 'claims.md'} again from "
               f"{args.out / 'ablation.csv'}", file=sys.stderr)
         return 0
+    from bodyx_eval.ablation import AblationSettings, dataset_dirs_and_labels, run_ablation
+    from bodyx_eval.report.io import check_report_dir
+    from bodyx_eval.table_settings import CellTableSettings, first_episodes
+
     table = CellTableSettings(
         attributes=tuple(args.attributes), quantizer=table_options.quantizer_spec(args.quantizer),
         attribute_params=table_options.json_object("--attribute-params", args.attribute_params),

@@ -6,16 +6,9 @@ import argparse
 import sys
 
 from bodyx.cli import int_in, seed_arg
-from bodyx.progress import stage
-from bodyx_eval.ablation import dataset_dirs_and_labels
-from bodyx_eval.attributes import PAPER_ATTRIBUTES
 from bodyx_eval.commands import table_options
+from bodyx_eval.commands.choices import DENSE_CLASSIFIERS, DENSE_MATCHER, FAILURE_POLICIES, MATCHERS, NORMALIZATIONS
 from bodyx_eval.commands.table_options import FRAMES, POLICY_HELP, WORKERS
-from bodyx_eval.attributes.disparity import MATCHERS
-from bodyx_eval.dense.evaluate import DENSE_CLASSIFIERS, DENSE_MATCHER, DenseSettings, dense_attribute_params
-from bodyx_eval.report.io import check_report_dir
-from bodyx_eval.table_settings import DenseTableSettings
-from bodyx_eval.variance import FAILURE_POLICIES, NORMALIZATIONS
 
 PIXELS = int_in(1, 4096, "a size in pixels")   # the table settings check it against the images
 
@@ -52,8 +45,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from bodyx.progress import stage   # the evaluator loads here, not with the parser
+    from bodyx_eval.ablation import dataset_dirs_and_labels
+    from bodyx_eval.attributes import PAPER_ATTRIBUTES
+    from bodyx_eval.dense.evaluate import DenseSettings, dense_attribute_params
     from bodyx_eval.dense.report import few_cells_lines, write_dense_report   # matplotlib loads for this command only
     from bodyx_eval.dense.run import run_dense
+    from bodyx_eval.report.io import check_report_dir
+    from bodyx_eval.table_settings import DenseTableSettings
 
     table = DenseTableSettings(
         attributes=tuple(PAPER_ATTRIBUTES), quantizer=table_options.quantizer_spec(args.quantizer),

@@ -11,7 +11,7 @@ from typing import Any
 
 from bodyx.cli import int_in, path_arg
 from bodyx_eval.errors import BodyxError
-from bodyx_eval.table_settings import DEFAULT_MIN_VISITS
+from bodyx_eval.commands.choices import DEFAULT_MIN_VISITS
 
 # Counts checked as they are parsed (a negative or absurd count is refused before any
 # dataset is opened); the upper bounds only keep a typo from reading as "all of it".

@@ -6,9 +6,7 @@ import argparse
 from pathlib import Path
 
 from bodyx.cli import path_arg
-from bodyx_eval.dataset import read_manifest
 from bodyx_eval.errors import BodyxError
-from bodyx_eval.verify import CHECKED, DEEP_CHECKED, verify_dataset
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -26,6 +24,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from bodyx_eval.dataset import read_manifest   # the readers load here, not with the parser
+    from bodyx_eval.verify import CHECKED, DEEP_CHECKED, verify_dataset
+
     root: Path = args.dir
     if not root.is_dir():
         raise BodyxError(f"{root}: not a directory (expected a bodyx dataset directory)")

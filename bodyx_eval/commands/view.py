@@ -18,8 +18,6 @@ import os
 import sys
 from pathlib import Path
 
-import rerun as rr  # for its script options only: the recording's heavy modules load in `run`
-
 from bodyx.cli import int_in, int_list_arg, path_arg
 from bodyx_eval.errors import BodyxError
 
@@ -72,13 +70,25 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--voxel", type=voxel_arg, default=0.05, metavar="M",
                         help=f"point-cloud voxel size in metres, {VOXEL_MIN_M:g}..{VOXEL_MAX_M:g}, "
                              f"or 0 for none (default 0.05)")
-    rr.script_add_args(parser)
-    for action in parser._actions:   # rerun's --save is a plain string: the same check as --out
-        if action.dest == "save":
-            action.type = path_arg
+    rerun_script_args(parser)
     parser.add_argument("--spawn", action="store_true",
                         help="open a new native viewer (the default without another destination)")
     parser.set_defaults(func=run)
+
+
+def rerun_script_args(parser: argparse.ArgumentParser) -> None:
+    """rerun's script options, as `rr.script_add_args` adds them (rerun 0.41), without
+    importing rerun (a second of start-up before `--help` could answer); `rr.script_setup`
+    reads them in `run`. tests/test_startup.py keeps them equal to rerun's own. `--save`
+    gets the same check as `--out` (rerun's is a plain string)."""
+    parser.add_argument("--headless", action="store_true", help="Don't show GUI")
+    parser.add_argument("--connect", dest="connect", action="store_true", help="Connect to an external viewer")
+    parser.add_argument("--serve", dest="serve", action="store_true",
+                        help="Host a GRPC & web server and open a web viewer connecting to it.")
+    parser.add_argument("--url", type=str, default=None, help="Connect to this Rerun URL")
+    parser.add_argument("--save", type=path_arg, default=None, help="Save data to a .rrd file at this path")
+    parser.add_argument("--stdout", dest="stdout", action="store_true",
+                        help="Log data to standard output, to be piped into a Rerun Viewer")
 
 
 def run(args: argparse.Namespace) -> int:
