@@ -101,7 +101,8 @@ class DenseSettings:
     """What a dense run computes: `table` decides the dense table (its cache key hashes
     it, dense.json records it whole); the centre baseline's table is `centre_table()`."""
 
-    table: DenseTableSettings = field(default_factory=lambda: DenseTableSettings(PAPER_ATTRIBUTES))
+    table: DenseTableSettings = field(
+        default_factory=lambda: DenseTableSettings(PAPER_ATTRIBUTES, dense_attribute_params({})))
     subsets: tuple[tuple[str, ...], ...] = PAPER_SETS
     classifiers: tuple[str, ...] = DENSE_CLASSIFIERS
     failure_policies: tuple[str, ...] = (FAILURE_POLICIES[0],)   # the primary; the others on request
