@@ -26,7 +26,6 @@ import json
 import logging
 import os
 import signal
-import sys
 import threading
 import time
 import uuid
@@ -34,7 +33,7 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import Any
 
 import pandas as pd
 import psutil
@@ -44,6 +43,7 @@ from bodyx.progress import bar
 from bodyx_sweep.spec import GeneratorPoint, Point, SweepSpec
 from bodyx_sweep.store import dataset_path, episodes_rendered, is_complete
 from bodyx_sweep.tasks import TableRef, build_table, generate_dataset, generate_on_worker, rows_with_axes, score_table
+from generate.config import GeneratorConfig
 from generate.manifest import MANIFEST
 
 PRIORITY_RESULTS = 10   # a stored dataset's table and score tasks go before any render
@@ -51,9 +51,30 @@ POLL_SECONDS = 0.25     # how often the driver updates the bars
 CLOSE_SECONDS = 1.0     # a LocalCluster whose workers were killed closes within this (else it is left to exit)
 
 
+@dataclass(frozen=True)
+class DatasetState:
+    """One dataset as planning found it: its resolved config (built once, as each build
+    validates the whole config), its store path and how many episodes were finished."""
+
+    config: GeneratorConfig
+    path: Path
+    complete: bool
+    episodes_done: int
+
+    @property
+    def frames_left(self) -> int:
+        """Frames still to draw: a partly rendered dataset resumes at its first unfinished episode."""
+        return 0 if self.complete else (self.config.episodes - self.episodes_done) * self.config.frames_per_episode
+
+
 @dataclass
 class SweepPlan:
-    """Every task of a sweep, keyed so that shared work appears once."""
+    """Every task of a sweep, keyed so that shared work appears once.
+
+    The store is read once, when the plan is made (`plan_sweep`): `states` holds each
+    dataset's config, path and rendered state from then on, for the plan line, the render
+    estimate, the bars and the driver's choice of what to render. A dataset another run
+    finishes afterwards is found by its generate task, which looks again before it renders."""
 
     spec: SweepSpec
     renderer: str
@@ -62,17 +83,27 @@ class SweepPlan:
     tables: set[tuple[GeneratorPoint, int, tuple]] = field(default_factory=set)   # (generator, seed, table build)
     scores: list[tuple[Point, int]] = field(default_factory=list)
     skipped: list[tuple[GeneratorPoint, int]] = field(default_factory=list)       # --only-existing
+    states: dict[tuple[GeneratorPoint, int], DatasetState] = field(default_factory=dict, repr=False)
 
     @property
     def n_tasks(self) -> int:
         return len(self.datasets) + len(self.tables) + len(self.scores)
 
+    def state(self, gen: GeneratorPoint, seed: int) -> DatasetState:
+        """The dataset's state as planning found it (read from the store on first use)."""
+        key = (gen, seed)
+        if key not in self.states:
+            cfg = gen.config(seed, self.renderer)
+            path = dataset_path(self.store, cfg)
+            complete = is_complete(path)
+            self.states[key] = DatasetState(cfg, path, complete, 0 if complete else episodes_rendered(path))
+        return self.states[key]
+
     def is_rendered(self, gen: GeneratorPoint, seed: int) -> bool:
-        return is_complete(dataset_path(self.store, gen.config(seed, self.renderer)))
+        return self.state(gen, seed).complete
 
     def frames_to_render(self) -> int:
-        """The frames still to draw (the render bar's total): a partly rendered dataset
-        resumes at its first unfinished episode."""
+        """The frames still to draw (the render bar's total)."""
         return sum(self.frames_by_resolution().values())
 
     def frames_by_resolution(self) -> dict[tuple[int, int], int]:
@@ -80,11 +111,10 @@ class SweepPlan:
         depends on it."""
         totals: dict[tuple[int, int], int] = {}
         for gen, seed in self.datasets:
-            if not self.is_rendered(gen, seed):
-                cfg = gen.config(seed, self.renderer)
-                frames = (cfg.episodes - episodes_rendered(dataset_path(self.store, cfg))) * cfg.frames_per_episode
-                size = (cfg.camera.width, cfg.camera.height)
-                totals[size] = totals.get(size, 0) + frames
+            state = self.state(gen, seed)
+            if not state.complete:
+                size = (state.config.camera.width, state.config.camera.height)
+                totals[size] = totals.get(size, 0) + state.frames_left
         return totals
 
 
@@ -183,14 +213,19 @@ def run_serial(plan: SweepPlan, out: Path, progress: bool = True) -> pd.DataFram
 def run_dask(plan: SweepPlan, out: Path, client, progress: bool = True,
              on_start: Callable[[str], None] = lambda link: None) -> pd.DataFrame:
     """Submit the tasks to `client` (a distributed.Client) chain by chain (see the module
-    docstring), follow them on the bars."""
+    docstring), follow them on the bars. Each result is fetched once, when its task is
+    seen finished, and its future dropped then: a score's rows are on disk by the time it
+    finishes (`score_table` writes them), so the cluster holds no finished result longer
+    than one poll, whatever the sweep's size."""
     from distributed import Queue
 
     on_start(client.dashboard_link)
     queue_name = f"bodyx-frames-{uuid.uuid4().hex}"
     queue = Queue(queue_name, client=client)
     store = str(plan.store)
-    score_futures: dict[tuple[Point, int], Any] = {}
+    order = point_order(plan.spec)
+    score_of: dict[str, tuple[Point, int]] = {}   # a score future's key -> its (point, seed)
+    results: dict[tuple[Point, int], pd.DataFrame] = {}
     points_of: dict[tuple[GeneratorPoint, int], list[Point]] = {}
     for point, seed in plan.scores:
         points_of.setdefault((point.generator, seed), []).append(point)
@@ -208,11 +243,27 @@ def run_dask(plan: SweepPlan, out: Path, client, progress: bool = True,
                     build_table, generated, plan.spec.settings(point), store,
                     key=f"table-{index}-{uuid.uuid4().hex[:8]}", pure=False, priority=PRIORITY_RESULTS)
                 chain.append(tables[point.table_build])
-            score_futures[(point, seed)] = client.submit(
+            scored = client.submit(
                 score_table, tables[point.table_build], plan.spec.settings(point), str(out),
                 key=f"score-{index}-{uuid.uuid4().hex[:8]}", pure=False, priority=PRIORITY_RESULTS + 1)
-            chain.append(score_futures[(point, seed)])
+            score_of[scored.key] = (point, seed)
+            chain.append(scored)
         return chain
+
+    def reap() -> int:
+        """Fetch the result of every finished task once (a task's error is raised here, on
+        the driver; a score's becomes its rows with the point's axes) and drop its future,
+        so the cluster releases the result. Returns how many finished."""
+        nonlocal pending, chains
+        done = {f for f in [*pending, *(f for c in chains for f in c)] if f.done()}
+        for future in done:
+            value = future.result()
+            ps = score_of.pop(future.key, None)
+            if ps is not None:
+                results[ps] = rows_with_axes(value, order[ps[0]], dict(ps[0].values), ps[1])
+        pending = [f for f in pending if f not in done]
+        chains = [kept for c in chains if (kept := [f for f in c if f not in done])]
+        return len(done)
 
     to_render = [(i, d) for i, d in enumerate(plan.datasets) if not plan.is_rendered(*d)]
     rendering = {i for i, _ in to_render}
@@ -226,19 +277,11 @@ def run_dask(plan: SweepPlan, out: Path, client, progress: bool = True,
                     chains.append(submit(dataset, index))
                 time.sleep(POLL_SECONDS)
                 frames.update(sum(queue.get(batch=True)))
-                done = {f for f in [*pending, *(f for c in chains for f in c)] if f.done()}
-                for future in done:
-                    future.result()   # a task's error is raised here, on the driver
-                    tasks.update()
-                pending = [f for f in pending if f not in done]
-                chains = [kept for c in chains if (kept := [f for f in c if f not in done])]
+                tasks.update(reap())
             frames.update(sum(queue.get(batch=True)))
         except BaseException:
             client.cancel([*pending, *(f for c in chains for f in c)])
             raise
-    order = point_order(plan.spec)
-    results = {ps: rows_with_axes(f.result(), order[ps[0]], dict(ps[0].values), ps[1])
-               for ps, f in score_futures.items()}
     return _ordered(plan, results)
 
 
@@ -264,21 +307,6 @@ def _bars(plan: SweepPlan, progress: bool) -> Iterator[tuple[tqdm, tqdm]]:
     finally:
         tasks.close()
         frames.close()
-
-
-def exit_interrupted(code: int = 130) -> NoReturn:
-    """End the process at once after a Ctrl-C whose line is printed: flush the streams and
-    skip the interpreter's teardown. By then nothing is left for it to do for the sweep
-    (every result is on disk, written atomically; the cluster is closed and its workers
-    killed; the generator stopped its render processes itself), and freeing the modules a
-    sweep imports took 1.7 s on a loaded 2-core machine, most of a Ctrl-C's latency
-    (benchmarks/sweep_interrupt.py). For a program's `main` only: it never returns."""
-    for stream in (sys.stdout, sys.stderr):
-        try:
-            stream.flush()
-        except (OSError, ValueError):   # a closed or broken stream: nothing more can be said
-            pass
-    os._exit(code)
 
 
 @contextmanager

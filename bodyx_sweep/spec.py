@@ -123,6 +123,9 @@ class SweepSpec:
     fixed: tuple[tuple[str, Any], ...]
     axes: tuple[Axis, ...]
     evaluator: dict[str, Any] = field(default_factory=dict)   # fixed evaluator values
+    _settings: dict[tuple, AblationSettings] = field(default_factory=dict, init=False, repr=False, compare=False)
+    """`settings` of each evaluator point, built once: a sweep asks for them per table and
+    per score task, up to 100,000 times."""
 
     @property
     def swept(self) -> tuple[Axis, ...]:
@@ -140,7 +143,14 @@ class SweepSpec:
             yield Point(values, GeneratorPoint(preset, overrides), table, ev["failure_policy"], ev["normalization"])
 
     def settings(self, point: Point) -> AblationSettings:
-        """The evaluator settings of one point, as `bodyx-eval ablate` would build them."""
+        """The evaluator settings of one point, as `bodyx-eval ablate` would build them
+        (built once per evaluator point: settings are frozen values)."""
+        key = (point.table_build, point.failure_policy, point.normalization)
+        if key not in self._settings:
+            self._settings[key] = self._build_settings(point)
+        return self._settings[key]
+
+    def _build_settings(self, point: Point) -> AblationSettings:
         e, build = self.evaluator, dict(point.table_build)
         bins = build.get("grid_bins")
         table = CellTableSettings(
