@@ -18,14 +18,12 @@ import sys
 from pathlib import Path
 
 from bodyx.cli import OneLineParser, int_in, path_arg, run_cli
-from bodyx.progress import stage
+from bodyx.schema.config import RENDERERS
 from bodyx_eval.errors import BodyxError
-from bodyx_sweep.report import read_rows, write_report
-from bodyx_sweep.runner import cluster_client, exit_interrupted, plan_sweep, render_estimate, run_dask, run_serial
-from bodyx_sweep.spec import load_spec
-from bodyx_sweep.store import adopt, manifest_config
-from generate.config import RENDERERS
-from generate.run import resolve_renderer
+from bodyx_sweep.interrupt import exit_interrupted
+
+# Dask, pandas, matplotlib, PyBullet and the evaluator are imported in `run`, where they are
+# used: `--help` and a bad argument answer without them.
 
 DEFAULT_STORE = Path("datasets/store")
 MAX_WORKERS = 1024
@@ -104,6 +102,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="renderer the datasets are drawn with (default: EGL where it loads); part of a dataset's address")
     p.add_argument("--report-only", action="store_true",
                    help="run nothing: write summary.md, points.csv and figures again from --out's sweep.csv")
+    p.add_argument("--plan-only", action="store_true",
+                   help="check the spec and print the plan and its render estimate, then stop: "
+                        "nothing is rendered or written")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     return p
 
@@ -111,6 +112,13 @@ def build_parser() -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     """The sweep; everything that can refuse (the spec and its whole plan, --out, the
     scheduler) is checked before the first directory is made."""
+    from bodyx.progress import stage
+    from bodyx_sweep.report import read_rows, write_report
+    from bodyx_sweep.runner import cluster_client, plan_sweep, render_estimate, run_dask, run_serial
+    from bodyx_sweep.spec import load_spec
+    from bodyx_sweep.store import adopt, manifest_config
+    from generate.run import resolve_renderer
+
     spec = load_spec(args.spec)
     check_directory("--out", args.out)
     check_directory("--datasets", args.datasets, writable=False)
@@ -132,6 +140,8 @@ def run(args: argparse.Namespace) -> int:
           f"{len(plan.scores)} score task(s); store {args.datasets}"
           + (f"; {len(plan.skipped)} dataset(s) not rendered yet, skipped" if plan.skipped else ""), file=sys.stderr)
     print(render_estimate(plan), file=sys.stderr, flush=True)
+    if args.plan_only:
+        return 0
     args.out.mkdir(parents=True, exist_ok=True)
     if args.serial:
         rows = run_serial(plan, args.out, progress=not args.quiet)
@@ -151,7 +161,7 @@ def main(argv: list[str] | None = None) -> int:
     130 Ctrl-C: each one line on stderr (`bodyx.cli.run_cli`)."""
     code = run_cli("bodyx-sweep", lambda: run(build_parser().parse_args(argv)),
                    interrupted="interrupted; run the same command again to finish (finished tasks are kept)")
-    if code == 130 and argv is None:   # the program's own Ctrl-C, not a caller's: exit now (runner.exit_interrupted)
+    if code == 130 and argv is None:   # the program's own Ctrl-C, not a caller's: exit now (interrupt.exit_interrupted)
         exit_interrupted(code)
     return code
 
