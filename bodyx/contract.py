@@ -12,7 +12,9 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
-SCHEMA_VERSION = "1.1"
+# The newest version this contract knows (readers take every minor of its major). A writer
+# stamps a dataset with `dataset_schema_version(image_codec)`: the oldest version that holds it.
+SCHEMA_VERSION = "1.2"
 SCHEMA_MAJOR = int(SCHEMA_VERSION.partition(".")[0])
 
 # What each minor version of the current major holds or adds (docs/DATASET.md, Version
@@ -22,6 +24,8 @@ SCHEMA_HISTORY = {
     "1.0": "Parquet and MCAP shards; an MCAP message is stamped with its frame's `t_ns`.",
     "1.1": "MCAP shards add the colour-coded masks `/camera/left/mask_colour` and `/camera/right/mask_colour`, "
            "and stamp every message `t_ns` after 2000-01-01T00:00:00Z (`MCAP_EPOCH_NS`).",
+    "1.2": "Parquet image cells may be `raw-zstd` (manifest `image_codec`): the image's NPY file "
+           "in one zstd frame; a dataset without `image_codec` is PNG.",
 }
 
 # The schema version is also stored inside each Parquet shard, under this metadata key.
@@ -99,6 +103,38 @@ def column(name: str) -> Column:
 # a reader checks these eight bytes before it decodes, so a JPEG (or anything else OpenCV
 # would happily decode) is refused instead of scored.
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+# ----------------------------------------------------------------------- image codecs
+# How Parquet image cells are encoded (`bodyx-generate --image-codec`). `png` is every
+# dataset's before 1.2 and the default. `raw-zstd` is the image as an NPY file (numpy's
+# own format: its header names dtype and shape) compressed into one zstd frame with a
+# content size and a checksum, so any zstd library plus numpy decodes a cell alone:
+# `numpy.load(io.BytesIO(zstandard.ZstdDecompressor().decompress(cell)))`. It encodes
+# in a tenth and decodes in a fifth of a PNG's time, at about 1.4x the bytes for noisy RGB
+# and fewer for depth and masks (benchmarks/generate_overhead.py, eval_throughput.py).
+# MCAP shards keep their layout whatever the codec (Foxglove reads neither as an image):
+# a non-PNG codec with the `mcap` format is refused.
+PNG_CODEC = "png"
+IMAGE_CODECS = (PNG_CODEC, "raw-zstd")
+DEFAULT_IMAGE_CODEC = PNG_CODEC
+IMAGE_CODECS_SINCE = "1.2"   # the schema version whose manifests may name a codec other than PNG
+MANIFEST_IMAGE_CODEC = "image_codec"   # the manifest key; absent = PNG
+ZSTD_MAGIC = b"\x28\xb5\x2f\xfd"   # every zstd frame starts with it (RFC 8878)
+CODEC_SIGNATURES = {PNG_CODEC: PNG_SIGNATURE, "raw-zstd": ZSTD_MAGIC}
+
+
+def dataset_schema_version(image_codec: str) -> str:
+    """The version a dataset with `image_codec` is written under: the oldest that holds it.
+    A PNG dataset uses nothing 1.2 adds, so it stays 1.1 and its shards keep their bytes
+    (older readers read it too); any other codec needs IMAGE_CODECS_SINCE."""
+    return "1.1" if image_codec == PNG_CODEC else IMAGE_CODECS_SINCE
+
+
+def manifest_image_codec(manifest: dict[str, object]) -> object:
+    """The codec of a manifest's Parquet image cells: its `image_codec`, PNG when absent
+    (every dataset before 1.2). Not checked here: the manifest schema refuses an unknown one."""
+    return manifest.get(MANIFEST_IMAGE_CODEC, PNG_CODEC)
+
+
 # Mask values: 0 is the world, every other value must be a key of the manifest's robot.parts.
 WORLD_LABEL = 0
 MASK_COLUMNS = tuple(name for name in IMAGE_COLUMNS if name.endswith("_mask"))

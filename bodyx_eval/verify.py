@@ -20,7 +20,8 @@ from typing import Any
 
 from tqdm import tqdm
 
-from bodyx.contract import MANIFEST_KEYS, SCHEMA_MAJOR
+from bodyx.contract import (IMAGE_CODECS, IMAGE_CODECS_SINCE, MANIFEST_IMAGE_CODEC, MANIFEST_KEYS, PNG_CODEC,
+                            SCHEMA_MAJOR, manifest_image_codec)
 from bodyx.files import sha256_file
 from bodyx_eval.dataset import manifest_problems, read_manifest
 from bodyx_eval.errors import BodyxError
@@ -29,7 +30,7 @@ from bodyx_eval.readers import get_frame_source
 
 CHECKED = ("the manifest's keys, schema version, shard list and totals; every shard's size, sha256, "
            "columns and types, schema metadata, row count, episode/frame order; the images of each "
-           "shard's first row (codec, size, dtype, channels, mask values), an MCAP shard's colour-coded "
+           "shard's first row (the manifest's image codec, size, dtype, channels, mask values), an MCAP shard's colour-coded "
            "masks against its exact masks there and its time base on every frame; robot.urdf's sha256")
 DEEP_CHECKED = ("and every column of every row with its checksums (Parquet pages; every MCAP record, "
                 "every message decoded), each row's episode, every image's codec, size, dtype, channels "
@@ -56,6 +57,9 @@ def verify_dataset(path: str | Path, progress: bool = False, deep: bool = False)
         or int(version.partition(".")[0]) != SCHEMA_MAJOR
     ):
         return problems  # nothing else can be interpreted under an unknown schema
+    codec = _codec_problems(manifest, manifest_path)
+    if codec:
+        return problems + codec   # no image can be decoded under an unknown codec
     shards = manifest.get("shards")
     if isinstance(shards, list):
         shards = [s for s in shards if isinstance(s, dict) and all(k in s for k in ("path", "format", "episode"))]
@@ -64,6 +68,19 @@ def verify_dataset(path: str | Path, progress: bool = False, deep: bool = False)
             problems += _check_shard(root, shard, manifest, deep)
     problems += _check_robot_files(root, manifest, manifest_path)
     return problems
+
+
+def _codec_problems(manifest: dict[str, Any], where: Path) -> list[str]:
+    """The manifest's `image_codec`: one the contract knows, and only in a schema version
+    that has it (a 1.1 dataset is PNG, whatever a hand-edited key says)."""
+    codec = manifest_image_codec(manifest)
+    if codec not in IMAGE_CODECS:
+        return [f"{where}: {MANIFEST_IMAGE_CODEC}: expected one of {', '.join(IMAGE_CODECS)}, got {codec!r}"]
+    minor = manifest["schema_version"].partition(".")[2]
+    if codec != PNG_CODEC and int(minor) < int(IMAGE_CODECS_SINCE.partition(".")[2]):
+        return [f"{where}: {MANIFEST_IMAGE_CODEC} {codec} needs schema_version {IMAGE_CODECS_SINCE} or later, "
+                f"got {manifest['schema_version']}"]
+    return []
 
 
 def _check_shard_list(shards: list[dict[str, Any]], manifest: dict[str, Any], where: Path) -> list[str]:

@@ -17,6 +17,7 @@ from typing import Any
 
 from pydantic import ValidationError
 
+from bodyx.contract import DEFAULT_IMAGE_CODEC
 from bodyx.schema.config import (POSTURE_MODES, RENDERERS, CameraConfig, GeneratorConfig, NoiseConfig,
                                  RobotConfig, TextureConfig, WorldConfig, config_problem, is_text, leaf,
                                  section_models, type_name)
@@ -60,8 +61,14 @@ PRESETS: dict[str, dict[str, Any]] = {
 def to_dict(cfg: GeneratorConfig) -> dict[str, Any]:
     """The config as plain JSON-able data (tuples become lists), in field order: hashed
     sorted into `config_sha256` and the sweep store's address, written as is into the
-    manifest."""
-    return cfg.model_dump(mode="json")
+    manifest. `image_codec` is left out at its default (PNG): it is the one field added
+    after datasets and sweep stores were addressed by these bytes, and a PNG config must
+    keep its identity (tests/data/config_dicts.json); any other codec is in, so its
+    datasets are another identity."""
+    data = cfg.model_dump(mode="json")
+    if data["image_codec"] == DEFAULT_IMAGE_CODEC:
+        del data["image_codec"]
+    return data
 
 
 def valid_keys() -> list[str]:

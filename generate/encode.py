@@ -1,4 +1,4 @@
-"""Camera effects and PNG encoding of one rendered stereo frame.
+"""Camera effects and image encoding (PNG, or raw-zstd: `--image-codec`) of one rendered stereo frame.
 
 Runs in a separate encoder process beside the renderer, so encoding overlaps rendering
 instead of following it (a thread would not do: PyBullet holds the GIL while it renders,
@@ -9,9 +9,13 @@ of half a million fresh normal draws (which took as long as the PNG encoding).
 """
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import cv2
 import numpy as np
 
+from bodyx import raw_zstd
+from bodyx.contract import IMAGE_CODECS
 from generate.scene import StereoFrame
 from generate.writers.base import EncodedFrame
 
@@ -61,6 +65,11 @@ def png(img: np.ndarray) -> bytes:
     return buf.tobytes()
 
 
+# Encoders by codec name (bodyx.contract.IMAGE_CODECS); raw-zstd keeps RGB in R,G,B order.
+ENCODERS: dict[str, Callable[[np.ndarray], bytes]] = {"png": png, "raw-zstd": raw_zstd.encode}
+assert tuple(ENCODERS) == IMAGE_CODECS
+
+
 _BANK: tuple[tuple, NoiseBank] | None = None  # the encoder process's bank for its current episode
 
 
@@ -75,8 +84,10 @@ def _noise_bank(seed: int, n_pixels: int, sigma: float) -> NoiseBank | None:
 
 
 def encode_frame(sf: StereoFrame, *, episode: int, frame: int, t_ns: int, joints: np.ndarray,
-                 base_pose: np.ndarray, gain: float, sigma: float, noise_seed: int) -> EncodedFrame:
-    """Camera effects + PNG encoding of one frame (run in the encoder process)."""
+                 base_pose: np.ndarray, gain: float, sigma: float, noise_seed: int,
+                 image_codec: str = "png") -> EncodedFrame:
+    """Camera effects + encoding of one frame in `image_codec` (run in the encoder process)."""
+    encode = ENCODERS[image_codec]
     noise = _noise_bank(noise_seed, sf.left_rgb.size, sigma)
     rng = np.random.default_rng([noise_seed, frame])
     left = apply_camera(sf.left_rgb, gain, noise.draw(rng) if noise else None)
@@ -84,9 +95,9 @@ def encode_frame(sf: StereoFrame, *, episode: int, frame: int, t_ns: int, joints
     return EncodedFrame(
         episode=episode, frame=frame, t_ns=t_ns,
         joints=joints.astype(np.float32), base_pose=base_pose.astype(np.float32),
-        left_rgb=png(left), right_rgb=png(right),
-        left_depth=png(sf.left_depth_mm),
-        left_mask=png(sf.left_mask), right_mask=png(sf.right_mask),
+        left_rgb=encode(left), right_rgb=encode(right),
+        left_depth=encode(sf.left_depth_mm),
+        left_mask=encode(sf.left_mask), right_mask=encode(sf.right_mask),
         T_world_left=sf.T_world_left.reshape(-1).astype(np.float64),
         link_poses=sf.link_poses,
     )

@@ -98,7 +98,7 @@ def generate_episode(cfg: GeneratorConfig, root: Path, episode: int, renderer: s
             pending.append(pool.submit(
                 encode_frame, sf, episode=episode, frame=i, t_ns=i * cfg.frame_period_ns, joints=joints,
                 base_pose=base_pose, gain=world.exposure_gain, sigma=cfg.noise.sensor_sigma,
-                noise_seed=noise_seed))
+                noise_seed=noise_seed, image_codec=cfg.image_codec))
             drain(keep=PIPELINE)
         drain(keep=0)
         shards = [wr.close() for wr in active]

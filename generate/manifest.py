@@ -14,7 +14,7 @@ import re
 from pathlib import Path
 from typing import Any
 
-from bodyx.contract import SCHEMA_VERSION, SHARD_LAYOUT
+from bodyx.contract import DEFAULT_IMAGE_CODEC, MANIFEST_IMAGE_CODEC, SHARD_LAYOUT, dataset_schema_version
 from bodyx.files import atomic_path
 from bodyx.schema.manifest import read_record
 from generate.lifecycle import LOCK
@@ -108,13 +108,17 @@ def config_hash(cfg: GeneratorConfig) -> str:
 
 def header(cfg: GeneratorConfig, robot: RobotFiles, joint_names: list[str], renderer: str,
            textures: dict) -> dict[str, Any]:
-    """Everything in the manifest except shards and totals (also given to shard writers)."""
+    """Everything in the manifest except shards and totals (also given to shard writers).
+    A PNG dataset has no `image_codec` key and its schema version stays the one before
+    codecs (`dataset_schema_version`), so its manifest and shard bytes are as before."""
     r = cfg.robot
     limits = {"head_pan": r.pan_range, "head_tilt": r.tilt_range}
     limits.update(dict(zip(ARM_JOINTS, arm_limits(cfg))))
     cam = cfg.camera
+    codec = {} if cfg.image_codec == DEFAULT_IMAGE_CODEC else {MANIFEST_IMAGE_CODEC: cfg.image_codec}
     return {
-        "schema_version": SCHEMA_VERSION,
+        "schema_version": dataset_schema_version(cfg.image_codec),
+        **codec,
         "generator": {"name": "bodyx-generate", "version": generate.__version__},
         "config": to_dict(cfg),
         "config_sha256": config_hash(cfg),

@@ -81,7 +81,7 @@ def test_the_documented_mcap_topics_are_the_contracts():
 def test_a_written_shard_has_the_contracts_schema(tiny_dataset):
     shard = next((tiny_dataset / contract.SHARD_LAYOUT["parquet"][0]).glob("*.parquet"))
     schema = pq.read_schema(shard)
-    expected = arrow_schema(schema.field("joints").type.list_size, contract.SCHEMA_VERSION)
+    expected = arrow_schema(schema.field("joints").type.list_size, contract.dataset_schema_version("png"))
     assert schema.names == expected.names and schema.metadata == expected.metadata
     assert all(schema.field(f.name).type.equals(f.type) for f in expected)   # list item names aside
     assert shard.relative_to(tiny_dataset).as_posix() == contract.shard_path("parquet", 0)

@@ -964,8 +964,9 @@ def _mcap_entry(root: Path) -> dict:
 
 
 def test_a_new_dataset_says_schema_1_1_everywhere(one_episode):
+    """A PNG dataset (MCAP's only codec) is written under 1.1, the newest version it needs."""
     manifest = json.loads((one_episode / "manifest.json").read_text())
-    assert manifest["schema_version"] == contract.SCHEMA_VERSION == "1.1"
+    assert manifest["schema_version"] == contract.dataset_schema_version("png") == "1.1"
     assert read_shard_manifest(one_episode / _mcap_entry(one_episode)["path"])["schema_version"] == "1.1"
     parquet = next(s for s in manifest["shards"] if s["format"] == "parquet")
     assert pq.read_schema(one_episode / parquet["path"]).metadata[b"bodyx.schema_version"] == b"1.1"

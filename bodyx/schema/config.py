@@ -25,6 +25,7 @@ from pydantic import ConfigDict, Field, ValidationError, ValidationInfo, field_v
 from pydantic.fields import FieldInfo
 
 from bodyx.cli import SEED_MAX
+from bodyx.contract import DEFAULT_IMAGE_CODEC, IMAGE_CODECS
 from bodyx.schema import ClosedModel, FiniteFloat
 
 INT64_MAX = 2**63 - 1   # Parquet's t_ns column and MCAP's log time are 64-bit nanoseconds
@@ -179,6 +180,11 @@ class GeneratorConfig(_Section):
     robot: RobotConfig = Field(default_factory=RobotConfig)
     world: WorldConfig = Field(default_factory=WorldConfig)
     noise: NoiseConfig = Field(default_factory=NoiseConfig)
+    # How Parquet image cells are encoded (bodyx.contract.IMAGE_CODECS). A config field, so
+    # that it is part of the dataset's identity (`config_sha256`: `--resume` with another
+    # codec is refused as another config), but the last one and left out of `to_dict` at
+    # its default (`generate.config.to_dict`), so a PNG config keeps its bytes and identity.
+    image_codec: Literal[IMAGE_CODECS] = _f(DEFAULT_IMAGE_CODEC, "one of " + ", ".join(IMAGE_CODECS))
 
     @field_validator("formats", mode="before")
     @classmethod
@@ -195,6 +201,15 @@ class GeneratorConfig(_Section):
         if len(set(value)) != len(value):
             raise _bad("formats", "each format at most once", list(value))
         return value
+
+    @model_validator(mode="after")
+    def _codec_fits_formats(self) -> GeneratorConfig:
+        # MCAP shards are for Foxglove and rerun, which read neither raw-zstd cells nor
+        # their NPY payload as images; the writer passes PNG colour images through.
+        if self.image_codec != DEFAULT_IMAGE_CODEC and "mcap" in self.formats:
+            raise _bad("image_codec", f"{DEFAULT_IMAGE_CODEC} with the mcap format (MCAP shards carry PNG images "
+                       "for Foxglove and rerun)", self.image_codec)
+        return self
 
     @model_validator(mode="after")
     def _last_timestamp_fits(self) -> GeneratorConfig:

@@ -7,9 +7,12 @@ trusted to look: a 95x72 image in a 96x72 dataset, a JPEG, an 8-bit depth or a m
 no part has would otherwise be scored silently. It costs what the decode already does
 plus a few comparisons: the PNG signature before decoding, the decoded array's shape and
 dtype, and for masks one `max()` (and a `bincount` only when the labels are not 0..n).
+The codec is the manifest's (`image_codec`, PNG when absent): a `raw-zstd` cell is checked
+by its zstd magic, its declared content size and its NPY header against the same contract.
 """
 from __future__ import annotations
 
+import dataclasses
 import struct
 import zlib
 from abc import ABC, abstractmethod
@@ -21,12 +24,15 @@ from typing import Any, ClassVar
 import cv2
 import numpy as np
 
-from bodyx.contract import COLUMN_NAMES, MASK_COLUMNS, PNG_SIGNATURE, column, mask_labels
+from bodyx import raw_zstd
+from bodyx.contract import (COLUMN_NAMES, IMAGE_CODECS, MANIFEST_IMAGE_CODEC, MASK_COLUMNS, PNG_CODEC, PNG_SIGNATURE,
+                            ZSTD_MAGIC, column, manifest_image_codec, mask_labels)
 from bodyx_eval.errors import BodyxError
 
 # Signatures of the formats OpenCV would also decode, to say what a wrong cell holds.
 _OTHER_CODECS = ((b"\xff\xd8\xff", "JPEG"), (b"GIF8", "GIF"), (b"BM", "BMP"), (b"II*\x00", "TIFF"),
-                 (b"MM\x00*", "TIFF"), (b"RIFF", "RIFF/WebP"), (b"\x00\x00\x00\x0cjP", "JPEG 2000"))
+                 (b"MM\x00*", "TIFF"), (b"RIFF", "RIFF/WebP"), (b"\x00\x00\x00\x0cjP", "JPEG 2000"),
+                 (b"qoif", "QOI"), (b"\xff\x0a", "JPEG XL"), (PNG_SIGNATURE, "PNG"), (ZSTD_MAGIC, "zstd"))
 # A PNG's IHDR chunk right after the signature: length 13, b"IHDR", width, height, bit depth, colour type.
 _IHDR = struct.Struct(">I4sIIBB")
 _CHUNK = struct.Struct(">I4s")   # every chunk: data length, type; then the data and a CRC-32 of type + data
@@ -39,20 +45,37 @@ _PNG_CHANNELS = {0: 1, 2: 3, 3: 3, 4: 2, 6: 4}
 class ImageContract:
     """What a dataset's manifest says every image must be beyond its column's type: the
     cameras' `width` x `height`, and the mask values allowed (0 and the robot.parts keys).
-    None = not known (a reader built without a manifest checks codec, dtype and channels only)."""
+    None = not known (a reader built without a manifest checks codec, dtype and channels only).
+    `codec`: how the cells are encoded (bodyx.contract.IMAGE_CODECS)."""
 
     width: int | None = None
     height: int | None = None
     labels: tuple[int, ...] | None = None
+    codec: str = PNG_CODEC
 
     @classmethod
     def from_manifest(cls, manifest: dict[str, Any]) -> "ImageContract":
+        """The manifest's cameras, parts and image codec; an unknown codec is one line."""
         cameras = manifest.get("cameras") or {}
         parts = (manifest.get("robot") or {}).get("parts")
-        return cls(cameras.get("width"), cameras.get("height"), None if parts is None else mask_labels(parts))
+        codec = manifest_image_codec(manifest)
+        if codec not in IMAGE_CODECS:
+            raise BodyxError(f"manifest.json: {MANIFEST_IMAGE_CODEC}: expected one of {', '.join(IMAGE_CODECS)}, "
+                             f"got {codec!r}")
+        return cls(cameras.get("width"), cameras.get("height"), None if parts is None else mask_labels(parts), codec)
 
-    def expected(self, name: str, codec: str = "PNG") -> str:
+    def as_png(self) -> "ImageContract":
+        """This contract for cells that are PNG whatever the dataset's codec (MCAP's colour images)."""
+        return self if self.codec == PNG_CODEC else dataclasses.replace(self, codec=PNG_CODEC)
+
+    @property
+    def codec_label(self) -> str:
+        """The codec as an error line names it."""
+        return "PNG" if self.codec == PNG_CODEC else self.codec
+
+    def expected(self, name: str, codec: str | None = None) -> str:
         """The contract for column `name`, as the error line says it: `a 96x72 PNG of uint16 (1 channel)`."""
+        codec = self.codec_label if codec is None else codec
         spec = column(name)
         size = f"{self.width}x{self.height} " if self.width is not None and self.height is not None else ""
         plural = "s" if spec.channels != 1 else ""
@@ -69,13 +92,13 @@ def _describe(shape: tuple[int, ...], dtype: np.dtype | str, codec: str = "PNG")
     return f"a {shape[1]}x{shape[0]} {codec} of {np.dtype(dtype).name} ({channels} channel{plural})"
 
 
-def _not_png(data: bytes) -> str | None:
-    """What `data` is if it is not a PNG (None if it starts with the PNG signature)."""
+def _not_png(data: bytes, signature: bytes = PNG_SIGNATURE) -> str | None:
+    """What `data` is if it does not start with `signature` (the PNG one unless told)."""
     if not data:
         return "an empty cell"
     if not isinstance(data, bytes):
         return f"a {type(data).__name__}, not bytes"
-    if data[:8] == PNG_SIGNATURE:
+    if data[:len(signature)] == signature:
         return None
     for signature, codec in _OTHER_CODECS:
         if data.startswith(signature):
@@ -83,7 +106,7 @@ def _not_png(data: bytes) -> str | None:
     return f"{len(data)} bytes that are not an image (starting {data[:8].hex()})"
 
 
-def _fail(name: str, where: str, contract: ImageContract, got: str, codec: str = "PNG") -> BodyxError:
+def _fail(name: str, where: str, contract: ImageContract, got: str, codec: str | None = None) -> BodyxError:
     prefix = f"{where} column {name}" if where else f"column {name}"
     return BodyxError(f"{prefix}: expected {contract.expected(name, codec)}, got {got}")
 
@@ -114,6 +137,7 @@ def check_png(name: str, data: bytes, where: str = "", contract: ImageContract =
     whole check for an image passed on as bytes (`encoded`), and run by `decode_image`
     before it decodes, so a header claiming 100000x100000 is refused before OpenCV
     allocates it. Mask values cannot be seen without decoding: `decode_image` checks them."""
+    contract = contract.as_png()
     other = _not_png(data)
     if other is not None:
         raise _fail(name, where, contract, other)
@@ -131,7 +155,8 @@ def check_png(name: str, data: bytes, where: str = "", contract: ImageContract =
 
 
 def _check_array(name: str, shape: tuple[int, ...], dtype: np.dtype, where: str, contract: ImageContract,
-                 codec: str = "PNG") -> None:
+                 codec: str | None = None) -> None:
+    codec = contract.codec_label if codec is None else codec
     spec = column(name)
     channels = 1 if len(shape) == 2 else shape[2]
     size_ok = (contract.height is None or shape[0] == contract.height) and (
@@ -141,7 +166,7 @@ def _check_array(name: str, shape: tuple[int, ...], dtype: np.dtype, where: str,
 
 
 def check_image(name: str, image: np.ndarray, where: str = "", contract: ImageContract = ImageContract(),
-                codec: str = "PNG") -> None:
+                codec: str | None = None) -> None:
     """A decoded image of column `name` against the contract: size, dtype, channels and,
     for a mask, that every value is 0 or a robot.parts key. One max() per mask; the
     bincount that names the wrong values runs only when the labels are not 0..n or on failure."""
@@ -160,9 +185,58 @@ def check_image(name: str, image: np.ndarray, where: str = "", contract: ImageCo
                          f"(0 = world, the rest robot.parts keys), got {listed}")
 
 
+def decode_raw_zstd(name: str, data: bytes, where: str = "", contract: ImageContract = ImageContract()) -> np.ndarray:
+    """A raw-zstd cell (bodyx.raw_zstd) -> array, checked against the contract like a PNG:
+    the zstd magic, then the content size its frame declares against the manifest's size,
+    dtype and channels, before anything is decompressed (a cell declaring a huge image is
+    refused without allocating it), then the frame's checksum (as it decodes) and its NPY
+    header. The mismatch path peeks at the header to say what the cell holds instead."""
+    other = _not_png(data, ZSTD_MAGIC)
+    if other is not None:
+        raise _fail(name, where, contract, other)
+    spec = column(name)
+    try:
+        size = raw_zstd.content_size(data)
+        if contract.width is not None and contract.height is not None:
+            shape = (contract.height, contract.width) + (() if spec.channels == 1 else (spec.channels,))
+            header = raw_zstd.npy_header(shape, np.dtype(spec.image_dtype).str)
+            if size == len(header) + int(np.prod(shape)) * np.dtype(spec.image_dtype).itemsize:
+                buf = raw_zstd.decompress(data, size)
+                if buf.startswith(header):
+                    image = np.frombuffer(buf, spec.image_dtype, offset=len(header)).reshape(shape)
+                    check_image(name, image, where, contract)
+                    return image
+        got_shape, got_dtype = raw_zstd.peek(data)
+        _check_array(name, got_shape, got_dtype, where, contract)
+        image = raw_zstd.decode(data, max_bytes=max(size, 0))
+    except raw_zstd.RawZstdError as exc:
+        raise _fail(name, where, contract, str(exc)) from None
+    check_image(name, image, where, contract)
+    return image
+
+
+def to_png(image: np.ndarray) -> bytes:
+    """A decoded contract image (RGB or 16-bit grey) as PNG bytes, for a consumer that asked
+    for `encoded` images of a dataset stored otherwise (lossless: it decodes to `image`)."""
+    ok, buf = cv2.imencode(".png", cv2.cvtColor(image, cv2.COLOR_RGB2BGR) if image.ndim == 3 else image)
+    if not ok:
+        raise BodyxError("cv2.imencode failed on a decoded image")
+    return buf.tobytes()
+
+
+def encoded_image(name: str, data: bytes, where: str = "", contract: ImageContract = ImageContract()) -> bytes:
+    """A cell as PNG bytes (what `encoded` asks for): a PNG checked up to its header and
+    passed on, any other codec decoded, checked and PNG-encoded."""
+    if contract.codec == PNG_CODEC:
+        check_png(name, data, where, contract)
+        return data
+    return to_png(decode_image(name, data, where, contract))
+
+
 def decode_image(name: str, data: bytes, where: str = "", contract: ImageContract = ImageContract()) -> np.ndarray:
-    """PNG bytes of an image column -> array: RGB HxWx3 uint8, or HxW uint16 (depth mm,
-    masks), checked against the contract (`check_image`) before it is returned.
+    """The bytes of an image column -> array: RGB HxWx3 uint8, or HxW uint16 (depth mm,
+    masks), checked against the contract (`check_image`) before it is returned. The
+    contract's codec says how the cell is encoded: PNG here, raw-zstd in `decode_raw_zstd`.
 
     The PNG itself is checked first (`check_png`: OpenCV decodes JPEG, BMP, ... just as readily);
     IMREAD_UNCHANGED keeps an 8-bit or 3-channel depth what it is, so it fails the dtype
@@ -170,6 +244,8 @@ def decode_image(name: str, data: bytes, where: str = "", contract: ImageContrac
     are RGB, so they are swapped here, once, for every frame source.
     """
     contract = contract if contract is not None else ImageContract()
+    if contract.codec != PNG_CODEC:
+        return decode_raw_zstd(name, data, where, contract)
     check_png(name, data, where, contract)
     image = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
     if image is None:

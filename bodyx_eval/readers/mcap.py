@@ -259,9 +259,9 @@ class McapFrameSource(FrameSource):
             if image.format != "png":
                 raise BodyxError(f"{where}: {column} is {image.format!r}, expected 'png'")
             if encoded:
-                check_png(column, image.data, where, self.images)
+                check_png(column, image.data, where, self.images.as_png())
                 return image.data
-            return decode_image(column, image.data, where, self.images)
+            return decode_image(column, image.data, where, self.images.as_png())
         raw = _decode_raw(where, column, RawImage.FromString(data))
         check_image(column, raw, where, self.images, codec=f"{IMAGE_TOPICS[column].encoding} RawImage")
         return _png16(raw, where) if encoded else raw

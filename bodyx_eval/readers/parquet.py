@@ -1,6 +1,7 @@
 """Parquet shards (`frames/episode-NNNNNN.parquet`): read a few rows at a time, checked
 against the contract's Arrow schema (`bodyx.parquet`), every row's episode against the
-manifest and every decoded image against the contract (`bodyx_eval.readers.base`)."""
+manifest and every decoded image against the contract (`bodyx_eval.readers.base`), in the
+manifest's image codec (`image_codec`: PNG, or raw-zstd from schema 1.2)."""
 from __future__ import annotations
 
 from collections.abc import Iterable, Iterator, Sequence
@@ -19,8 +20,8 @@ from bodyx_eval.readers.base import (
     FrameSource,
     ImageContract,
     check_episode,
-    check_png,
     decode_image,
+    encoded_image,
     first_line,
     frame_where,
 )
@@ -76,7 +77,7 @@ class ParquetFrameSource(FrameSource):
                             value = decoded[name][i]
                             if name in IMAGE_COLUMNS:
                                 if name in encoded:
-                                    check_png(name, value, where, self.images)
+                                    value = encoded_image(name, value, where, self.images)
                                 else:
                                     value = decode_image(name, value, where, self.images)
                             frame[name] = value
