@@ -92,6 +92,7 @@ bench: setup
 	$(PY) benchmarks/eval_throughput.py
 	$(PY) benchmarks/mixture_restarts.py
 	$(PY) benchmarks/sweep_overhead.py
+	$(PY) benchmarks/sweep_plan.py
 	$(PY) benchmarks/dense_throughput.py
 	$(PY) benchmarks/kill_resume.py
 
