@@ -119,7 +119,6 @@ DEFAULT_IMAGE_CODEC = PNG_CODEC
 IMAGE_CODECS_SINCE = "1.2"   # the schema version whose manifests may name a codec other than PNG
 MANIFEST_IMAGE_CODEC = "image_codec"   # the manifest key; absent = PNG
 ZSTD_MAGIC = b"\x28\xb5\x2f\xfd"   # every zstd frame starts with it (RFC 8878)
-CODEC_SIGNATURES = {PNG_CODEC: PNG_SIGNATURE, "raw-zstd": ZSTD_MAGIC}
 
 
 def dataset_schema_version(image_codec: str) -> str:
