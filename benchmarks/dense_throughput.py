@@ -3,17 +3,22 @@
     python benchmarks/dense_throughput.py                         # datasets/paper-seed0, 600 frames
     python benchmarks/dense_throughput.py --dataset DIR --frames 1000
 
-1. Throughput, in one process on the same first N frames: the centre-only cell-table
-   pass (`build_cell_table`, the paper's four attributes at the centre region) against
-   the dense pass (`build_dense_table`: the same attributes on every 8x8 patch, one
-   stereo match of the whole image per frame). Alternated twice, the best of each kept
-   (the machine is shared). Target: dense <= 3x the centre pass. Measured for each
-   matcher the disparity attribute offers (SGBM, the default, and OpenCV's block
-   matcher BM), both passes with the same one: the whole-image match is the part of
-   the dense pass the centre pass, matching a small region, does not pay.
-2. Memory: the dense pass on the first N and the first 2N frames, each in a fresh
-   process: peak resident memory (sampled every 2 ms) and the Python/numpy heap peak
-   (tracemalloc, a separate run). The pass streams: memory grows with posture cells x
+1. Throughput, in one process on the same first N frames of one dataset (so both passes
+   decode the same images with the same codec, named in the record): the centre-only
+   cell-table pass (`build_cell_table`, the paper's four attributes at the centre region,
+   with the ablation's default matcher, full-resolution SGBM) against the dense pass
+   (`build_dense_table`: the same attributes on every 8x8 patch, one stereo match of the
+   whole image per frame) with each matcher `bodyx-eval dense` offers: its default
+   (bodyx_eval.dense.evaluate.DENSE_MATCHER), full-resolution SGBM and BM. Alternated
+   twice, the best of each kept (the machine is shared). `dense_over_centre_time` (above
+   1 = the dense pass is slower); target: <= 3 with the dense default. The whole-image
+   match alone (decoded images, per frame) is timed too: it is the part of the dense pass
+   the centre pass, matching a small region, does not pay. Both passes run with freed
+   memory kept for reuse (bodyx_eval.dense.heap, which the dense pass sets for its process),
+   so the centre pass gets the same allocator.
+2. Memory: the dense pass (default matcher) on the first N and the first 2N frames, each in
+   a fresh process: peak resident memory (sampled every 2 ms) and the Python/numpy heap
+   peak (tracemalloc, a separate run). The pass streams: memory grows with posture cells x
    patches, not frames. Target: < 1.2x for twice the frames.
 
 Prints a summary and writes it to reports/bench/dense_throughput.json.
@@ -35,12 +40,15 @@ sys.path.insert(0, str(ROOT))
 from bodyx_eval.attributes import CentreRegion, get_attribute  # noqa: E402
 from bodyx_eval.cells import build_cell_table  # noqa: E402
 from bodyx_eval.dataset import Dataset  # noqa: E402
+from bodyx_eval.dense.evaluate import DENSE_MATCHER  # noqa: E402
+from bodyx_eval.dense.heap import keep_freed_memory  # noqa: E402
 from bodyx_eval.dense.table import DenseTable, build_dense_table  # noqa: E402
 from bodyx_eval.table_settings import CellTableSettings, DenseTableSettings  # noqa: E402
 from _record import default_out, relative, write_record  # noqa: E402
 
 PAPER = ["disparity", "luminance", "chroma", "edge"]
-MATCHERS = ("sgbm", "bm")   # the disparity attribute's `matcher` choices
+CENTRE_MATCHER = "sgbm"   # the disparity attribute's default: the ablation's centre pass
+MATCHERS = tuple(dict.fromkeys((DENSE_MATCHER, "sgbm", "bm")))   # the dense pass's, its default first
 # the builder and its kind of settings: each pass on the paper's four, every cell kept
 PASSES = {"centre": (build_cell_table, CellTableSettings), "dense": (build_dense_table, DenseTableSettings)}
 
@@ -54,7 +62,8 @@ def timed(kind: str, ds: Dataset, frames: int, matcher: str = "sgbm") -> float:
 
 
 def dense_pass(ds: Dataset, frames: int) -> DenseTable:
-    return build_dense_table(ds, DenseTableSettings(PAPER, max_frames=frames, min_visits=1), progress=False)
+    return build_dense_table(ds, DenseTableSettings(PAPER, {"disparity": {"matcher": DENSE_MATCHER}},
+                                                    max_frames=frames, min_visits=1), progress=False)
 
 
 def stereo_alone(ds: Dataset, frames: int, matcher: str = "sgbm") -> float:
@@ -123,23 +132,32 @@ def main() -> None:
     frames = min(args.frames, ds.n_frames)
     if 2 * frames > ds.n_frames:
         raise SystemExit(f"{args.dataset}: {ds.n_frames} frames; the memory part needs 2 x {frames}")
-    print(f"dense vs centre pass on {args.dataset} ({ds.cameras['width']}x{ds.cameras['height']}, {frames} frames)")
+    codec = str(ds.manifest.get("image_codec", "png"))   # absent = PNG (bodyx.contract)
+    print(f"dense vs centre pass on {args.dataset} ({ds.cameras['width']}x{ds.cameras['height']}, {frames} frames, "
+          f"{codec} images)")
+    # The dense pass keeps freed memory for its next temporaries (bodyx_eval.dense.heap), which
+    # would speed up a centre pass run after it in this process: set for both from the start.
+    heap_kept = keep_freed_memory()
     timed("centre", ds, 16)   # warm the file cache and first-use imports
+    centre: list[float] = []
+    dense: dict[str, list[float]] = {m: [] for m in MATCHERS}
+    for _ in range(2):
+        centre.append(timed("centre", ds, frames, CENTRE_MATCHER))
+        for matcher in MATCHERS:
+            dense[matcher].append(timed("dense", ds, frames, matcher))
+    print(f"  centre-only pass ({CENTRE_MATCHER}): {frames / min(centre):6.1f} frames/s "
+          f"(runs {', '.join(f'{x:.1f}' for x in centre)} s)")
     throughput = {}
     for matcher in MATCHERS:
-        centre, dense = [], []
-        for _ in range(2):
-            centre.append(timed("centre", ds, frames, matcher))
-            dense.append(timed("dense", ds, frames, matcher))
         match = min(stereo_alone(ds, frames, matcher) for _ in range(2))
-        throughput[matcher] = {"centre_s": centre, "dense_s": dense, "ratio_dense_centre": min(dense) / min(centre),
+        ratio = min(dense[matcher]) / min(centre)
+        throughput[matcher] = {"dense_s": dense[matcher], "dense_over_centre_time": ratio,
                                "match_ms_per_frame": 1000 * match,
-                               "match_over_centre_pass": match * frames / min(centre)}
-        print(f"  {matcher}: centre-only pass {frames / min(centre):6.1f} frames/s, dense pass "
-              f"{frames / min(dense):6.1f} frames/s (runs: centre {', '.join(f'{x:.1f}' for x in centre)} s, "
-              f"dense {', '.join(f'{x:.1f}' for x in dense)} s)")
-        print(f"  {matcher}: ratio dense / centre {min(dense) / min(centre):.2f} (target <= 3); the whole-image "
-              f"match alone {1000 * match:.1f} ms/frame = {match * frames / min(centre):.2f} x the whole centre pass")
+                               "match_over_centre_time": match * frames / min(centre)}
+        print(f"  dense pass, {matcher:9s}: {frames / min(dense[matcher]):6.1f} frames/s "
+              f"(runs {', '.join(f'{x:.1f}' for x in dense[matcher])} s); dense / centre {ratio:.2f}"
+              f"{' (target <= 3)' if matcher == DENSE_MATCHER else ''}; the whole-image match alone "
+              f"{1000 * match:.1f} ms/frame = {match * frames / min(centre):.2f} x the centre pass")
     mib = 2.0**20
     memory = {}
     for label, n in (("N", frames), ("2N", 2 * frames)):
@@ -152,8 +170,10 @@ def main() -> None:
     live = memory["2N"]["python_peak"] / memory["N"]["python_peak"]
     print(f"  frames x2 -> peak RSS x{growth:.3f}, Python/numpy peak x{live:.3f} (target < 1.2)")
     write_record(args.out, {
-        "dataset": relative(args.dataset), "frames": frames, "throughput": throughput,
-        "ratio_dense_centre": throughput["sgbm"]["ratio_dense_centre"], "memory": memory,
+        "dataset": relative(args.dataset), "frames": frames, "codec": codec, "freed_memory_kept": heap_kept,
+        "centre_matcher": CENTRE_MATCHER,
+        "centre_s": centre, "dense_matcher": DENSE_MATCHER, "throughput": throughput,
+        "dense_over_centre_time": throughput[DENSE_MATCHER]["dense_over_centre_time"], "memory": memory,
         "peak_rss_growth_2x": growth, "python_peak_growth_2x": live})
 
 

@@ -116,6 +116,20 @@ class PatchGrid:
             view = np.moveaxis(view, (-2, -1), (2, 3))   # (rows, cols, size, size, ...)
         return view.reshape(self.n, s, s, *image.shape[2:])
 
+    def sums(self, image: np.ndarray) -> np.ndarray:
+        """(n, ...) the sum of an (H, W, ...) image over every patch, in the image's dtype
+        (integers are summed as int64). Tiles are reduced as one reshape of the covered
+        block, a contiguous reduction several times faster than over `windows`."""
+        dtype = np.int64 if image.dtype.kind in "biu" else None
+        if self.stride != self.size:
+            return self.windows(image).sum(axis=(1, 2), dtype=dtype)
+        rows, cols = self.shape
+        s = self.size
+        x0, y0 = int(self.x0s[0]), int(self.y0s[0])
+        block = image[y0:y0 + rows * s, x0:x0 + cols * s]
+        return block.reshape(rows, s, cols, s, *image.shape[2:]).sum(axis=(1, 3), dtype=dtype).reshape(
+            self.n, *image.shape[2:])
+
     @cached_property
     def pixel_patch(self) -> np.ndarray:
         """(H, W) int64: the patch that decides each pixel, -1 where no patch covers it.

@@ -29,7 +29,7 @@ class Chroma(Attribute):
     def measure_grid(self, frame: dict[str, Any], grid: PatchGrid) -> tuple[np.ndarray, np.ndarray]:
         """U and V are linear in RGB, so the mean over a patch is U, V of its mean colour
         (integer sums per patch: no per-pixel floating point)."""
-        rgb = grid.windows(frame["left_rgb"]).sum(axis=(1, 2), dtype=np.int64) / (grid.size * grid.size)
+        rgb = grid.sums(frame["left_rgb"]) / (grid.size * grid.size)
         return _uv(rgb), np.zeros(grid.n, dtype=bool)
 
 

@@ -57,9 +57,22 @@ class EdgeDirection(Attribute):
     def measure_grid(self, frame: dict[str, Any], grid: PatchGrid) -> tuple[np.ndarray, np.ndarray]:
         """The same per-pixel Sobel over the whole image (reflected at the image border,
         where `measure` would have no room for its 1 px margin), summed per patch."""
-        vectors, has = _pixel_orientations(frame_grey(frame))
-        sums = grid.windows(vectors).sum(axis=(1, 2))
-        return _mean_orientation(sums, grid.windows(has).sum(axis=(1, 2))), np.zeros(grid.n, dtype=bool)
+        g = frame_grey(frame)
+        gx = cv2.Sobel(g, cv2.CV_64F, 1, 0, ksize=3)
+        gy = cv2.Sobel(g, cv2.CV_64F, 0, 1, ksize=3)
+        # `_pixel_orientations`' unit vectors with fewer image-sized temporaries (each one
+        # costs its page faults on every frame): 1 / |g|^2 once, 0 where there is no gradient
+        gxy = gx * gy
+        gx *= gx
+        gy *= gy
+        mag2 = gx + gy
+        has = mag2 > _NO_GRADIENT**2
+        inv = np.divide(1.0, mag2, out=np.zeros_like(mag2), where=has)
+        gy -= gx
+        gy *= inv
+        gxy *= inv
+        sums = np.stack([grid.sums(gy), -2.0 * grid.sums(gxy)], axis=1)
+        return _mean_orientation(sums, grid.sums(has)), np.zeros(grid.n, dtype=bool)
 
     @staticmethod
     def angle(vector: np.ndarray) -> np.ndarray:

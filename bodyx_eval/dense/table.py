@@ -27,6 +27,7 @@ import numpy as np
 from bodyx_eval.attributes import PatchGrid
 from bodyx_eval.cells import _ARRAYS, CellTable, TablePass
 from bodyx_eval.dataset import Dataset
+from bodyx_eval.dense.heap import keep_freed_memory
 from bodyx_eval.errors import BodyxError
 from bodyx_eval.groundtruth import GroundTruthAccumulator
 from bodyx_eval.table_settings import DenseTableSettings
@@ -93,6 +94,7 @@ def build_dense_table(dataset: Dataset | str | Path, settings: DenseTableSetting
     table's rule applied to the key's patch (bodyx_eval.groundtruth). Cells with fewer
     than `min_visits` visits are dropped, with all their keys. Progress and `key` as in
     `build_cell_table`."""
+    keep_freed_memory()   # the pass's image-sized temporaries reuse freed memory (bodyx_eval.dense.heap)
     run = TablePass.open(dataset, settings, settings.patch)
     ds, attrs, cells = run.ds, run.attributes, run.cells
     width, height, patch = run.width, run.height, settings.patch
@@ -105,7 +107,7 @@ def build_dense_table(dataset: Dataset | str | Path, settings: DenseTableSetting
     n_values = truth.n_values
     part_visits = np.zeros((cells.n, max(n_values - 1, 0), height, width), dtype=np.uint16)
     patch_sum = np.zeros((n_keys, patch, patch, 3), dtype=np.float32)
-    patch_of_pixel = np.repeat(np.arange(grid.n), patch * patch)
+    value_base = np.repeat(np.arange(grid.n) * n_values, patch * patch)   # patch p's mask values count at p * n_values
     for cell, frame, where in run.visits(moments, progress, on_frames):
         keys = cell * grid.n + np.arange(grid.n)
         block = slice(cell * grid.n, (cell + 1) * grid.n)   # the frame's keys, contiguous
@@ -121,7 +123,7 @@ def build_dense_table(dataset: Dataset | str | Path, settings: DenseTableSetting
         mask = frame["left_mask"]
         if int(mask.max()) >= n_values:
             raise BodyxError(f"{where}: left_mask has part value(s) the manifest's robot.parts does not list")
-        counts = np.bincount(patch_of_pixel * n_values + grid.windows(mask).ravel(),
+        counts = np.bincount(value_base + grid.windows(mask).ravel(),
                              minlength=grid.n * n_values).reshape(grid.n, n_values)
         truth.add(keys, counts, where)
         for k in range(1, n_values):
