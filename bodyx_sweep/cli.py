@@ -103,8 +103,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--report-only", action="store_true",
                    help="run nothing: write summary.md, points.csv and figures again from --out's sweep.csv")
     p.add_argument("--plan-only", action="store_true",
-                   help="check the spec and print the plan and its render estimate, then stop: "
-                        "nothing is rendered or written")
+                   help="check the spec and print the plan and its render estimate, then stop: nothing is "
+                        "rendered, scored or written (but --adopt's links)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     return p
 
