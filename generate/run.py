@@ -9,6 +9,7 @@ their bytes are the same: they depend on the seeds, never on where they were ren
 """
 from __future__ import annotations
 
+import functools
 import json
 import multiprocessing as mp
 import os
@@ -23,7 +24,7 @@ from pathlib import Path
 import psutil
 from tqdm import tqdm
 
-from bodyx.contract import dataset_schema_version, shard_path
+from bodyx.contract import SCHEMA_VERSION, shard_path
 from bodyx.errors import InputError
 from bodyx.files import sha256_file
 from bodyx.lifecycle import children_ignore_interrupts, die_with_parent, ignore_interrupts
@@ -100,10 +101,18 @@ def check_output(out: Path, resume: bool) -> dict | None:
     return record
 
 
+@functools.cache
+def _egl_available() -> bool:
+    """`probe_egl`, once per process: whether the plugin loads does not change while a process
+    runs, and each probe costs a throw-away client with the plugin loaded (0.3-0.6 s here), paid
+    again by every dataset a sweep's worker generates and by every caller that resolves it."""
+    return probe_egl()
+
+
 def resolve_renderer(requested: str) -> str:
     if requested == "tiny":
         return "tiny"
-    if probe_egl():
+    if _egl_available():
         return "egl"
     if requested == "egl":
         raise ConfigError("renderer 'egl' is not available here (PyBullet's EGL plugin failed to load); valid: auto, tiny")
@@ -116,10 +125,9 @@ def _check_same_config(out: Path, record: dict | None, cfg: GeneratorConfig) -> 
     if record and record.get("config_sha256") != config_hash(cfg):
         raise OutputError(f"--out '{out}' was generated with a different config; "
                           "use the same preset/options to resume, or choose another --out")
-    version = dataset_schema_version(cfg.image_codec)
-    if record and record.get("schema_version") != version:
+    if record and record.get("schema_version") != SCHEMA_VERSION:
         raise OutputError(f"--out '{out}' was written under dataset schema {record.get('schema_version')}; this "
-                          f"generator writes {version} and its shards would mix the two layouts: finish it with "
+                          f"generator writes {SCHEMA_VERSION} and its shards would mix the two layouts: finish it with "
                           "the release that started it, or choose another --out")
 
 
