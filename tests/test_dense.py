@@ -5,16 +5,20 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import cv2
 import numpy as np
 import pandas as pd
 import pytest
 from sklearn.metrics import jaccard_score, precision_score, recall_score
 
-from bodyx_eval.attributes import CentreRegion, PatchGrid, get_attribute
+from bodyx_eval.attributes import ATTRIBUTES, CentreRegion, PatchGrid, get_attribute
+from bodyx_eval.attributes.disparity import MATCHERS, Disparity
+from bodyx_eval.attributes.match_failure import MatchFailure
+from bodyx_eval.attributes.raw_disparity import RawDisparity
 from bodyx_eval.cells import PostureCells, build_cell_table
 from bodyx_eval.classifiers.protocol import score_cells
 from bodyx_eval.dataset import Dataset
-from bodyx_eval.dense.evaluate import DenseSettings, dense_rows
+from bodyx_eval.dense.evaluate import DENSE_MATCHER, DenseSettings, dense_attribute_params, dense_rows
 from bodyx_eval.dense.masks import PixelTruth, best_key_decisions, cell_masks, key_pixels
 from bodyx_eval.dense.report import seed_ceiling_check
 from bodyx_eval.dense.table import DenseTable, build_dense_table
@@ -55,6 +59,21 @@ def test_grid_is_aligned_on_the_centre_region_and_windows_are_the_crops():
         PatchGrid(96, 72, 0, 8)
 
 
+def test_patch_sums_equal_numpy_sums_over_the_crops():
+    rng = np.random.default_rng(4)
+    images = [rng.integers(0, 256, (72, 96, 3), dtype=np.uint8), rng.random((72, 96)) * 255 - 40,
+              rng.random((72, 96)) > 0.3, rng.random((72, 96, 2))]
+    for size, stride in ((8, 8), (6, 6), (8, 4)):
+        grid = PatchGrid(96, 72, size, stride)
+        for image in images:
+            sums = grid.sums(image)
+            expected = np.stack([grid.region(p).crop(image).sum(axis=(0, 1)) for p in range(grid.n)])
+            if image.dtype.kind in "biu":   # integers exactly
+                assert sums.dtype == np.int64 and np.array_equal(sums, expected)
+            else:
+                np.testing.assert_allclose(sums, expected, rtol=1e-12, atol=1e-9)
+
+
 def test_composing_all_body_gives_the_union_of_patches():
     for size, stride in ((8, 8), (8, 4), (8, 11)):
         grid = PatchGrid(96, 72, size, stride)
@@ -90,6 +109,82 @@ def test_grid_measurements_equal_the_patch_by_patch_ones(tiny_dataset, frames):
             assert not failed.any()
             expected = np.stack([attr.measure(frame, grid.region(p)) for p in interior])
             np.testing.assert_allclose(values[interior], expected, atol=1e-9, err_msg=name)
+
+
+def _reference_grid(attr, frame: dict, grid: PatchGrid) -> tuple[np.ndarray, np.ndarray]:
+    """The slow reference for `measure_grid`: one patch at a time. Image attributes: their
+    own `measure` on the frame reflected by one pixel at the border (the whole-image
+    computation's border rule), the patch shifted with it. Stereo attributes: from the
+    frame's whole-image match, each supported patch's own rule with np.median."""
+    if isinstance(attr, Disparity):
+        disparity, valid = attr.disparity_image(dict(frame))
+        support = attr.grid_support(grid)
+        values, failed = np.full(grid.n, np.nan), np.zeros(grid.n, dtype=bool)
+        for p in range(grid.n):
+            if not support[p]:
+                continue
+            d, v = grid.region(p).crop(disparity), grid.region(p).crop(valid)
+            if isinstance(attr, RawDisparity):
+                values[p] = np.median(d)
+            elif v.sum() < attr.min_valid_fraction * v.size:
+                failed[p] = True
+            else:
+                values[p] = np.median(d[v])
+        if isinstance(attr, MatchFailure):
+            return np.where(support, failed.astype(float), np.nan)[:, None], np.zeros(grid.n, dtype=bool)
+        return values[:, None], failed
+    padded = dict(frame, left_rgb=cv2.copyMakeBorder(frame["left_rgb"], 1, 1, 1, 1, cv2.BORDER_REFLECT_101))
+    shifted = [CentreRegion(r.x0 + 1, r.y0 + 1, r.width, r.height) for r in map(grid.region, range(grid.n))]
+    return np.stack([attr.measure(padded, r) for r in shifted]), np.zeros(grid.n, dtype=bool)
+
+
+def _every_attribute():
+    """Every registered attribute, and the disparity attribute with each of its matchers."""
+    return [(name, {}) for name in sorted(ATTRIBUTES)] + [("disparity", {"matcher": m}) for m in MATCHERS[1:]]
+
+
+@pytest.mark.parametrize(("name", "params"), _every_attribute(), ids=lambda v: v if isinstance(v, str) else
+                         "-".join(map(str, v.values())) or "default")
+def test_measure_grid_equals_the_patch_by_patch_reference(tiny_dataset, frames, name, params):
+    ds = Dataset.open(tiny_dataset, verify_checksums=False)
+    grid = PatchGrid(int(ds.cameras["width"]), int(ds.cameras["height"]))
+    attr = get_attribute(name, **params)
+    attr.prepare(ds.cameras, CentreRegion.centred(grid.width, grid.height, 8))
+    for frame in frames[::29]:   # a few frames, of different episodes
+        values, failed = attr.measure_grid(dict(frame), grid)
+        expected, expected_failed = _reference_grid(attr, frame, grid)
+        assert values.shape == (grid.n, attr.dim)
+        np.testing.assert_array_equal(failed, expected_failed, err_msg=name)
+        np.testing.assert_allclose(values, expected, atol=1e-9, rtol=0, err_msg=name)
+        if attr.can_fail:   # what the reference checks is exercised: both outcomes occur
+            assert failed.any() and (~failed & attr.grid_support(grid)).any(), name
+
+
+def test_the_half_resolution_match_agrees_with_the_full_one(tiny_dataset, frames):
+    """Where both succeed, a half-resolution match's patch disparity is within a pixel of the
+    full-resolution one's on most patches (it loses detail, not scale)."""
+    ds = Dataset.open(tiny_dataset, verify_checksums=False)
+    grid = PatchGrid(int(ds.cameras["width"]), int(ds.cameras["height"]))
+    values = {}
+    for matcher in ("sgbm", "sgbm-half"):
+        attr = get_attribute("disparity", matcher=matcher)
+        attr.prepare(ds.cameras, CentreRegion.centred(grid.width, grid.height, 8))
+        values[matcher] = np.concatenate([attr.measure_grid(dict(f), grid)[0][:, 0] for f in frames[::7]])
+    both = np.isfinite(values["sgbm"]) & np.isfinite(values["sgbm-half"])
+    assert both.sum() > 50
+    assert np.median(np.abs(values["sgbm"] - values["sgbm-half"])[both]) < 1.0
+
+
+def test_the_dense_matcher_is_named_in_the_settings_and_a_contradiction_is_refused():
+    assert dense_attribute_params({})["disparity"]["matcher"] == DENSE_MATCHER
+    assert dense_attribute_params({}, "bm") == {"disparity": {"matcher": "bm"}}
+    given = {"disparity": {"matcher": "sgbm", "block_size": 7}, "lbp": {"threshold": 1}}
+    assert dense_attribute_params(given) == given
+    assert dense_attribute_params(given, "sgbm") == given
+    with pytest.raises(BodyxError, match="--matcher bm"):
+        dense_attribute_params(given, "bm")
+    with pytest.raises(BodyxError, match="matcher must be one of"):
+        DenseTableSettings(ATTRS, dense_attribute_params({}, "sgbm-quarter"))
 
 
 def test_the_disparity_band_has_no_value_under_any_failure_policy(dense, tiny_dataset):

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from functools import cached_property
 from typing import Any, ClassVar
 
+import cv2
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
@@ -117,18 +118,28 @@ class PatchGrid:
         return view.reshape(self.n, s, s, *image.shape[2:])
 
     def sums(self, image: np.ndarray) -> np.ndarray:
-        """(n, ...) the sum of an (H, W, ...) image over every patch, in the image's dtype
-        (integers are summed as int64). Tiles are reduced as one reshape of the covered
-        block, a contiguous reduction several times faster than over `windows`."""
-        dtype = np.int64 if image.dtype.kind in "biu" else None
-        if self.stride != self.size:
-            return self.windows(image).sum(axis=(1, 2), dtype=dtype)
+        """(n, ...) the sum of an (H, W) or (H, W, <= 4 channels) image over every patch:
+        int64 for integer and boolean images (exact), float64 otherwise.
+
+        Tiles are summed by OpenCV's area resize of the covered block (the mean of every
+        s x s block, times s^2), one pass over the image and ~10-20x faster than numpy's
+        reduction over a strided view. On integers it is exact (the float64 sum of at most
+        s^2 small integers, off by rounding far below 0.5, then rounded); on floats, for a
+        side that is a power of two (8, the default), it differs from numpy's sum by
+        rounding only (~1e-14 relative); other float cases are summed by numpy."""
+        integer = image.dtype.kind in "biu"
         rows, cols = self.shape
         s = self.size
+        # OpenCV weighs a float block by 1/s^2 in single precision unless s^2 is a power of two
+        weight_exact = integer or s & (s - 1) == 0
+        if self.stride != s or image.ndim > 3 or (image.ndim == 3 and image.shape[2] > 4) or not weight_exact:
+            return self.windows(image).sum(axis=(1, 2), dtype=np.int64 if integer else np.float64)
         x0, y0 = int(self.x0s[0]), int(self.y0s[0])
         block = image[y0:y0 + rows * s, x0:x0 + cols * s]
-        return block.reshape(rows, s, cols, s, *image.shape[2:]).sum(axis=(1, 3), dtype=dtype).reshape(
-            self.n, *image.shape[2:])
+        work = block if block.dtype == np.float64 else block.astype(np.float64)
+        total = cv2.resize(work, (cols, rows), interpolation=cv2.INTER_AREA) * (s * s)
+        total = total.reshape(self.n, *image.shape[2:])
+        return np.rint(total).astype(np.int64) if integer else total
 
     @cached_property
     def pixel_patch(self) -> np.ndarray:

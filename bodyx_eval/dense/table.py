@@ -134,7 +134,10 @@ def build_dense_table(dataset: Dataset | str | Path, settings: DenseTableSetting
     keep = np.repeat(keep_cells, grid.n)
     counts = truth.visits
     key_ids = (cells.ids[:, None] * grid.n + np.arange(grid.n)[None, :]).ravel()
-    fields = run.table_fields(moments, truth, keep, patch_sum, key)
+    # the mean patches computed here, in blocks of keys: table_fields' one expression over
+    # every key makes several temporaries of hundreds of MB (fresh pages each)
+    fields = run.table_fields(moments, truth, keep, np.zeros((len(keep), 1, 1, 1), dtype=np.float32), key)
+    fields["mean_patch"] = _mean_patches(patch_sum, counts, keep)
     means = dict(zip([a.name for a in attrs], moments.means(keep)))
     return DenseTable(
         **fields,
@@ -152,3 +155,14 @@ def build_dense_table(dataset: Dataset | str | Path, settings: DenseTableSetting
         posture_visits=counts[::grid.n][keep_cells],
         part_visits=part_visits[keep_cells],
     )
+
+
+def _mean_patches(patch_sum: np.ndarray, counts: np.ndarray, keep: np.ndarray, block: int = 2048) -> np.ndarray:
+    """(kept keys, size, size, 3) uint8 mean patch per kept key: table_fields' rounding
+    (float64 mean, rounded, clipped), a block of keys at a time."""
+    rows = np.flatnonzero(keep)
+    out = np.empty((len(rows), *patch_sum.shape[1:]), dtype=np.uint8)
+    for start in range(0, len(rows), block):
+        at = rows[start:start + block]
+        out[start:start + block] = np.clip(np.rint(patch_sum[at] / counts[at, None, None, None]), 0, 255)
+    return out
