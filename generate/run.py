@@ -24,7 +24,7 @@ from pathlib import Path
 import psutil
 from tqdm import tqdm
 
-from bodyx.contract import SCHEMA_VERSION, shard_path
+from bodyx.contract import dataset_schema_version, shard_path
 from bodyx.errors import InputError
 from bodyx.files import sha256_file
 from bodyx.lifecycle import children_ignore_interrupts, die_with_parent, ignore_interrupts
@@ -125,9 +125,10 @@ def _check_same_config(out: Path, record: dict | None, cfg: GeneratorConfig) -> 
     if record and record.get("config_sha256") != config_hash(cfg):
         raise OutputError(f"--out '{out}' was generated with a different config; "
                           "use the same preset/options to resume, or choose another --out")
-    if record and record.get("schema_version") != SCHEMA_VERSION:
+    version = dataset_schema_version(cfg.image_codec)
+    if record and record.get("schema_version") != version:
         raise OutputError(f"--out '{out}' was written under dataset schema {record.get('schema_version')}; this "
-                          f"generator writes {SCHEMA_VERSION} and its shards would mix the two layouts: finish it with "
+                          f"generator writes {version} and its shards would mix the two layouts: finish it with "
                           "the release that started it, or choose another --out")
 
 
