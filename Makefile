@@ -95,6 +95,7 @@ bench: setup
 	$(PY) benchmarks/sweep_plan.py
 	$(PY) benchmarks/dense_throughput.py
 	$(PY) benchmarks/kill_resume.py
+	$(PY) benchmarks/startup.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info
