@@ -185,12 +185,10 @@ class Disparity(Attribute):
         n_valid = valid.sum(axis=1)
         failed = n_valid < self.min_valid_fraction * valid.shape[1]
         # The median of the valid pixels: invalid ones sort last as +inf (np.nanmedian is
-        # ~10x slower on many short rows). Sorted as float32, which holds every value
-        # exactly (OpenCV's int16 fixed point / 16, or / 8 at half resolution), at about
-        # half the time of float64.
-        ordered = np.sort(np.where(valid, disparity.reshape(len(valid), -1), np.inf).astype(np.float32), axis=1)
-        lo = np.take_along_axis(ordered, np.maximum(n_valid - 1, 0)[:, None] // 2, axis=1)[:, 0].astype(np.float64)
-        hi = np.take_along_axis(ordered, (n_valid // 2)[:, None], axis=1)[:, 0].astype(np.float64)
+        # ~10x slower on many short rows).
+        ordered = np.sort(np.where(valid, disparity.reshape(len(valid), -1), np.inf), axis=1)
+        lo = np.take_along_axis(ordered, np.maximum(n_valid - 1, 0)[:, None] // 2, axis=1)[:, 0]
+        hi = np.take_along_axis(ordered, (n_valid // 2)[:, None], axis=1)[:, 0]
         with np.errstate(invalid="ignore"):
             return np.where(failed, np.nan, 0.5 * (lo + hi)), failed
 
