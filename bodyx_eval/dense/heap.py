@@ -5,9 +5,11 @@ images, gradients, the whole-image match, per-patch copies: 0.1 to 2 MB each). g
 serves each one above its mmap threshold with a fresh mapping, or trims the heap top once
 the array is freed, so every frame's temporaries arrive as new pages and page-fault on
 first touch. Where a page fault is expensive (sandboxed or virtualised kernels, such as
-the machines the benchmarks here run on) that was most of the dense pass's time outside
-the stereo match (cProfile and timings: reports/bench/dense_throughput.json). With the
-thresholds raised, freed arrays stay in the heap and the next frame's reuse them.
+the machines the benchmarks here run on) that is a large part of the dense pass's time
+outside the stereo match: the unit edge orientations of one 320 x 240 image took 10.2 ms
+with glibc's defaults and 1.7 ms with the thresholds raised (the same code, one process
+each, on a 2-core machine under load). With the thresholds raised, freed arrays stay in
+the heap and the next frame's temporaries reuse them.
 
 The setting is process-wide and only ever raises what the process keeps: memory freed
 stays mapped for reuse instead of returning to the system, so the peak resident memory
