@@ -101,18 +101,29 @@ class LoadWatch:
         self._thread.join()
 
 
-def run_step(line: str) -> dict[str, Any]:
-    """Run one recipe line with bash; its wall and CPU seconds, and the load it saw."""
+def run_step(line: str, capture: bool = False) -> dict[str, Any]:
+    """Run one recipe line with bash; its wall and CPU seconds, and the load it saw. With
+    `capture`, its output is also kept (`output`), still shown as it comes."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.monotonic()
+    kept: list[str] = []
     with LoadWatch() as load:
-        code = subprocess.run(["bash", "-c", line], cwd=ROOT).returncode
+        if capture:
+            with subprocess.Popen(["bash", "-c", line], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                  text=True, errors="replace") as proc:
+                for text in proc.stdout:
+                    sys.stderr.write(text)
+                    kept.append(text)
+            code = proc.returncode
+        else:
+            code = subprocess.run(["bash", "-c", line], cwd=ROOT).returncode
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if code != 0:
-        raise SystemExit(f"job_costs: step failed with exit {code}: {line}")
+        raise SystemExit(f"{Path(sys.argv[0]).stem}: step failed with exit {code}: {line}")
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     return {"command": " ".join(line.split()), "wall_s": round(time.monotonic() - start, 1),
-            "cpu_s": round(cpu, 1), "load_avg_peak": round(load.peak, 2)}
+            "cpu_s": round(cpu, 1), "load_avg_peak": round(load.peak, 2),
+            **({"output": "".join(kept)} if capture else {})}
 
 
 def dataset_record(path: Path) -> dict[str, Any]:

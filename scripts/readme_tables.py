@@ -1,5 +1,6 @@
 """The README's generated blocks: the reference-report tables, from the committed report,
-and the reliability benchmarks' summary, from their records under reports/bench/.
+and the reliability benchmarks' summary and the jobs' time and disk, from their records
+under reports/bench/.
 
     python scripts/readme_tables.py            # rewrite the generated blocks of README.md
     python scripts/readme_tables.py --check    # exit 1 when README.md is out of step
@@ -111,8 +112,121 @@ def reliability_benchmarks(_: AblationResult | None = None) -> str:
     ])
 
 
+JOB_COSTS = ROOT / "reports" / "bench" / "job_costs.json"
+REFERENCE_DATASETS = (("paper", 10), ("static", 3))   # `make reference`: REFERENCE_SEEDS, CONTROL_SEEDS
+
+
+def _duration(seconds: float) -> str:
+    if seconds < 90:
+        return f"{seconds:.0f} s"
+    return f"{seconds / 60:.0f} min" if seconds < 5400 else f"{seconds / 3600:.1f} h"
+
+
+def _size(n_bytes: float) -> str:
+    return f"{n_bytes / 1e9:.2f} GB" if n_bytes >= 1e9 else f"{n_bytes / 1e6:.0f} MB"
+
+
+def sweep_plans() -> list[dict]:
+    """Per committed sweep spec: its datasets (generator points x seeds), frames, and frames
+    per image size, from the spec alone (what `bodyx-sweep` would render into an empty store)."""
+    from bodyx_sweep.spec import load_spec
+    plans = []
+    for path in sorted((ROOT / "sweeps").glob("*.toml")):
+        spec = load_spec(path)
+        configs = [g.config(seed, "egl") for g in dict.fromkeys(p.generator for p in spec.points())
+                   for seed in spec.seeds]
+        by_size: dict[tuple[int, int], int] = {}
+        for c in configs:
+            size = (c.camera.width, c.camera.height)
+            by_size[size] = by_size.get(size, 0) + c.episodes * c.frames_per_episode
+        plans.append({"name": path.stem, "datasets": len(configs), "by_size": by_size})
+    return plans
+
+
+def job_costs(_: AblationResult | None = None) -> str:
+    """`make demo` as measured (benchmarks/job_costs.py demo), and estimates for `make
+    reference` and the committed sweeps from the rates that record measured, each labelled."""
+    record = json.loads(JOB_COSTS.read_text())
+    demo = record["demo"]
+    steps = {}
+    for step in demo["steps"]:
+        cmd = step["command"]
+        kind = ("render" if "datasets/paper-seed" in cmd and "bodyx-generate" in cmd else
+                "mcap" if "paper-mcap-sample" in cmd else "ablate" if "bodyx-eval ablate" in cmd else
+                "view" if "bodyx-eval view" in cmd else "setup")
+        steps.setdefault(kind, []).append(step)
+    seeds = {k: v for k, v in demo["datasets"].items() if "paper-seed" in k}
+    seed_frames = sum(d["frames"] for d in seeds.values())
+    seed_bytes = sum(d["bytes"] for d in seeds.values())
+    render_wall = sum(s["wall_s"] for s in steps["render"])
+    rates = {(320, 240): (seed_frames / render_wall, seed_bytes / seed_frames, "the demo's rendering")}
+    measured = {entry["preset"]: entry for key, entry in record.items() if key.startswith("rate:")}
+    for entry in measured.values():
+        rates.setdefault((entry["width"], entry["height"]),
+                         (entry["frames"] / entry["render_s"], entry["bytes"] / entry["frames"],
+                          f"`job_costs.py rate {entry['preset']}`, one episode at load "
+                          f"{entry['load_avg_1min_after']:.1f}"))
+    names = {"render": f"render paper seeds ({len(seeds)} x {seed_frames // len(seeds):,} frames)",
+             "mcap": "the MCAP sample (1 episode)", "ablate": f"`bodyx-eval ablate` ({len(seeds)} datasets)",
+             "view": "the rerun recording", "setup": "system packages check"}
+    rows = [f"| {names[k]} | {_duration(sum(s['wall_s'] for s in v))} | "
+            f"{_duration(sum(s['cpu_s'] for s in v))} | {max(s['load_avg_peak'] for s in v):.1f} |"
+            for k, v in steps.items() if k != "setup"]
+    mcap = demo["datasets"]["datasets/paper-mcap-sample"]["bytes"]
+    ablate_wall = sum(s["wall_s"] for s in steps["ablate"])
+    per_seed = seed_frames // len(seeds)
+    rate, per_frame, _ = rates[(320, 240)]
+    ref = []   # (preset, seeds, frames/s, bytes/frame, measured by)
+    for preset, n in REFERENCE_DATASETS:
+        entry = measured.get(preset)
+        ref.append((preset, n, entry["frames"] / entry["render_s"], entry["bytes"] / entry["frames"],
+                    f"`job_costs.py rate {preset}`, one episode at load {entry['load_avg_1min_after']:.1f}")
+                   if entry else (preset, n, rate, per_frame, "the demo's rendering"))
+    n_ref = sum(n for _, n, *_ in ref)
+    ref_s = sum(n * per_seed / r for _, n, r, _, _ in ref)
+    ref_bytes = sum(n * per_seed * b for _, n, _, b, _ in ref)
+    lines = [
+        f"Measured by `benchmarks/job_costs.py demo` on a fresh clone (`reports/bench/job_costs.json`: "
+        f"{demo['nproc']} cores, {demo['cpu_model']}, {demo['mem_gb']:g} GB; the environment already set up, "
+        f"peak 1-minute load {max(s['load_avg_peak'] for s in demo['steps']):.1f}):",
+        "",
+        "| `make demo` step | wall | CPU | peak load |",
+        "|---|---:|---:|---:|",
+        *rows,
+        f"| **all** | **{_duration(demo['wall_s'])}** | {_duration(demo['cpu_s'])} | |",
+        "",
+        f"Disk: {_size(seed_bytes / len(seeds))} per paper seed, {_size(seed_bytes + mcap)} of datasets in all "
+        f"(the MCAP sample {_size(mcap)}); `reports/demo` {_size(demo['report']['bytes'])}. "
+        f"Rendering ran at {rate:.1f} frames/s.",
+        "",
+        f"`make reference` is not timed here. Estimated, not measured: it renders {n_ref} x {per_seed:,} = "
+        f"{n_ref * per_seed:,} frames, about {_duration(ref_s)} ("
+        + "; ".join(f"{n} `{p}` seeds at {r:.1f} frames/s, {src}" for p, n, r, _, src in ref)
+        + f"), and its ablation scores {n_ref} datasets, about {_duration(ablate_wall * n_ref / len(seeds))} at "
+        f"the demo's {_duration(ablate_wall / len(seeds))} a dataset; its datasets take about {_size(ref_bytes)}.",
+        "",
+        "The committed sweeps (`make sweeps`), rendering into an empty store, estimated, not measured: their "
+        "frames from the specs, at the rate and bytes per frame measured at that image size (scoring not "
+        "included; a sweep's datasets are shared through the store, so sweeps that share points render less; "
+        + "; ".join(f"{w}x{h} at {r:.1f} frames/s, {src}" for (w, h), (r, _, src) in sorted(rates.items(), reverse=True))
+        + "):",
+        "",
+        "| sweep | datasets | frames (image size) | rendering, est. | disk, est. |",
+        "|---|---:|---|---:|---:|",
+    ]
+    for plan in sweep_plans():
+        sizes = sorted(plan["by_size"].items(), key=lambda kv: -kv[0][0])
+        frames = ", ".join(f"{n:,} ({w}x{h})" for (w, h), n in sizes)
+        known = all(size in rates for size, _ in sizes)
+        render = (_duration(sum(n / rates[size][0] for size, n in sizes)) if known else
+                  "not measured at " + ", ".join(f"{w}x{h}" for (w, h), _ in sizes if (w, h) not in rates))
+        disk = _size(sum(n * rates[size][1] for size, n in sizes)) if known else "-"
+        lines.append(f"| `{plan['name']}` | {plan['datasets']} | {frames} | {render} | {disk} |")
+    return "\n".join(lines)
+
+
 BLOCKS = {"reference-sets": sets_table, "reference-verdicts": verdict_table,
-          "reliability-benchmarks": reliability_benchmarks}
+          "reliability-benchmarks": reliability_benchmarks, "job-costs": job_costs}
 
 
 def render(text: str, result: AblationResult) -> str:
