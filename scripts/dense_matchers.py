@@ -6,7 +6,8 @@ datasets, one per matcher, side by side, each against full-resolution SGBM.
 
 Reads each run's dense.csv (its per-dataset rows) and writes matchers.csv (one row per
 matcher, attribute subset, method and metric) and matchers.md. The classifier is the
-unsupervised `paper`, failures `zero` (the dense report's first table). Per cell: the
+unsupervised `paper`, failures `zero` (the dense report's first table), so the runs need
+only `--classifiers paper`. Per cell: the
 mean over datasets with the dense report's interval (bodyx_eval.metrics.mean_and_ci, the
 seed-level percentile bootstrap), and the paired difference to the reference matcher on
 the same datasets with the same interval. A run on other datasets than the reference's
@@ -69,8 +70,8 @@ def markdown(table: pd.DataFrame, runs: dict[str, Path]) -> str:
     lines = [
         "# Dense pass: IoU per stereo matcher",
         "",
-        f"`bodyx-eval dense` with the default settings on {datasets} (n = {n}), once per matcher "
-        f"(`--matcher`), classifier `{CLASSIFIER}`, failures `{POLICY}`. Each cell: the mean over datasets "
+        f"`bodyx-eval dense --classifiers {CLASSIFIER}` (otherwise the default settings) on {datasets} "
+        f"(n = {n}), once per matcher (`--matcher`), failures `{POLICY}`. Each cell: the mean over datasets "
         f"[95 % seed-level bootstrap interval, as dense.md gives it; at n = 3 it is about the seeds' range], "
         f"then the paired difference to full-resolution `{REFERENCE}` on the same datasets, same interval. "
         f"The committed reference report (reports/paper/dense, n = 10, `{REFERENCE}`) was not rerun for this.",
