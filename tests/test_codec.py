@@ -200,7 +200,8 @@ def test_an_unknown_codec_in_the_manifest_is_one_line(datasets, tmp_path):
     root = Path(shutil.copytree(datasets["raw-zstd"], tmp_path / "copy"))
     edit_manifest(root, lambda m: m.update(image_codec="qoi"))
     with pytest.raises(BodyxError, match=r"image_codec: expected one of png, raw-zstd, got 'qoi'$"):
-        Dataset.open(root)
+        for _ in Dataset.open(root).iter_frames(["left_rgb"]):
+            pass
     assert verify_dataset(root) == [f"{root / 'manifest.json'}: image_codec: expected one of png, raw-zstd, got 'qoi'"]
 
 
