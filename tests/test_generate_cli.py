@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from bodyx.contract import SCHEMA_VERSION
+from bodyx.contract import dataset_schema_version
 from conftest import ROOT, edit_manifest, run_generate
 from generate.config import ConfigError, load_toml
 
@@ -184,7 +184,7 @@ def test_a_dataset_of_another_schema_version_is_not_resumed(copy, tmp_path):
     edit_manifest(copy, lambda m: m.update(schema_version="1.0"))
     before, listing = shard_hashes(copy), sorted(os.listdir(copy))
     line = _fails(["--preset", "tiny", "--out", str(copy), "--resume"], tmp_path)
-    assert "schema 1.0" in line and SCHEMA_VERSION in line
+    assert "schema 1.0" in line and f"writes {dataset_schema_version('png')}" in line
     assert shard_hashes(copy) == before and sorted(os.listdir(copy)) == listing
 
 

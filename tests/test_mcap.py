@@ -81,7 +81,7 @@ LINK_PARENTS = {
     "upper_arm": "base",
 }
 HEADER = {
-    "schema_version": contract.SCHEMA_VERSION,   # the layout the writer writes
+    "schema_version": contract.dataset_schema_version("png"),   # the layout the writer writes (MCAP is PNG only)
     "cameras": {"width": W, "height": H, "K": K, "baseline": BASELINE, "near": 0.05, "far": 10.0,
                 "depth_unit": "mm", "convention": "OpenCV", "left_to_right": [BASELINE, 0.0, 0.0]},
     "robot": {"joints": [{"name": n, "lower": -1.0, "upper": 1.0} for n in JOINT_NAMES],
