@@ -1,12 +1,16 @@
-"""Evaluator throughput and memory: attribute extraction vs decoding alone, and peak memory vs length.
+"""Evaluator throughput per image codec, and memory: attribute extraction vs decoding alone, and peak memory vs length.
 
-    python benchmarks/eval_throughput.py                       # generates two small paper-like datasets
+    python benchmarks/eval_throughput.py                       # generates small paper-like datasets
     python benchmarks/eval_throughput.py --dataset datasets/_dev-paper --frames 1000
 
-1. Throughput, in one process on the same frames: frames/s of decoding the images the
+1. Throughput, in one process on the same frames, once per image codec (the same config
+   and seed generated with each `--image-codec`): frames/s of decoding the images the
    pass needs (left_rgb, right_rgb, left_mask) alone, against frames/s of the whole
    cell-table pass (the same decoding + every attribute + Welford + truth + mean patch),
-   and their ratio; plus the cost of each attribute alone on decoded frames.
+   as the time ratio `pass_over_decode_time` (above 1: the pass is slower than decoding
+   alone); each codec's pass and decode time over PNG's, measured in the same run
+   (`pass_time_over_png`, above 1: slower than PNG), and its shard bytes per frame, per
+   image column and over PNG's; plus the cost of each attribute alone on decoded frames.
 2. Memory: the same pass on a dataset and on one twice as long (generated with
    `bodyx-generate`, same config and seed, twice the episodes), each in a fresh
    process: peak resident memory (sampled every 2 ms; target: < 1.2x for twice the
@@ -31,6 +35,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+import pyarrow.parquet as pq  # noqa: E402
+
+from bodyx.contract import IMAGE_CODECS, IMAGE_COLUMNS, PNG_CODEC  # noqa: E402
 from bodyx_eval.attributes import ATTRIBUTES, CentreRegion, get_attribute  # noqa: E402
 from bodyx_eval.cells import build_cell_table  # noqa: E402
 from bodyx_eval.dataset import Dataset  # noqa: E402
@@ -71,30 +78,78 @@ def attribute_ms(ds: Dataset, frames: int = 50) -> dict[str, float]:
     return out
 
 
-def throughput(path: Path, attributes: list[str], frames: int) -> dict:
-    ds = Dataset.open(path, verify_checksums=False)
-    frames = min(frames, ds.n_frames)
-    w, h = ds.cameras["width"], ds.cameras["height"]
-    print(f"throughput on {path} ({w}x{h}, {frames} frames, attributes: {', '.join(attributes)})")
-    decode_fps(ds, min(frames, 20))  # warm the file cache and first-use imports
-    # Alternate the two measurements twice and keep each one's best: the machine is shared.
-    dec, ext = [], []
+def shard_bytes(path: Path) -> dict:
+    """Bytes per frame of a dataset's Parquet shards: in all, and per image column (its
+    column chunks' stored size)."""
+    manifest = json.loads((path / "manifest.json").read_text())
+    shards = [s for s in manifest["shards"] if s["format"] == "parquet"]
+    rows = sum(s["rows"] for s in shards)
+    per_column = dict.fromkeys(IMAGE_COLUMNS, 0)
+    for s in shards:
+        meta = pq.ParquetFile(path / s["path"]).metadata
+        for g in range(meta.num_row_groups):
+            group = meta.row_group(g)
+            for c in range(group.num_columns):
+                name = group.column(c).path_in_schema
+                if name in per_column:
+                    per_column[name] += group.column(c).total_compressed_size
+    return {"bytes_per_frame": sum(s["bytes"] for s in shards) / rows,
+            "image_column_bytes_per_frame": {k: v / rows for k, v in per_column.items()}}
+
+
+def throughput(paths: list[Path], attributes: list[str], frames: int) -> dict[str, dict]:
+    """Per codec (one dataset each): the measurements below, alternated across the datasets
+    and between decode and pass, twice, keeping each one's best: the machine is shared, and
+    a codec measured after another would otherwise meet other load."""
+    sets = {}
+    for path in paths:
+        ds = Dataset.open(path, verify_checksums=False)
+        sets[ds.manifest.get("image_codec", PNG_CODEC)] = (path, ds)
+        frames = min(frames, ds.n_frames)
+        decode_fps(ds, min(frames, 20))  # warm the file cache and first-use imports
+    runs = {codec: ([], []) for codec in sets}
     for _ in range(2):
-        dec.append(decode_fps(ds, frames))
-        ext.append(pass_fps(ds, attributes, frames))
+        for codec, (_, ds) in sets.items():
+            runs[codec][0].append(decode_fps(ds, frames))
+            runs[codec][1].append(pass_fps(ds, attributes, frames))
+    return {codec: report(path, ds, codec, attributes, frames, *runs[codec]) for codec, (path, ds) in sets.items()}
+
+
+def report(path: Path, ds: Dataset, codec: str, attributes: list[str], frames: int, dec: list[float],
+           ext: list[float]) -> dict:
+    w, h = ds.cameras["width"], ds.cameras["height"]
+    print(f"throughput on {path} ({w}x{h}, image codec {codec}, {frames} frames, attributes: {', '.join(attributes)})")
     d, e = max(dec), max(ext)
     print(f"  decode only ({'+'.join(PASS_COLUMNS)}): {d:8.1f} frames/s   (runs: {', '.join(f'{x:.1f}' for x in dec)})")
     print(f"  cell-table pass (decode + attributes): {e:8.1f} frames/s   (runs: {', '.join(f'{x:.1f}' for x in ext)})")
     print(
-        f"  ratio pass / decode: {e / d:.2f}  (the attributes cost {1 / e * 1000 - 1 / d * 1000:.2f} ms/frame on top of decoding)"
+        f"  pass time / decode time: {d / e:.2f}  (the attributes cost {1 / e * 1000 - 1 / d * 1000:.2f} ms/frame on top of decoding)"
     )
+    size = shard_bytes(path)
+    print(f"  shard bytes per frame: {size['bytes_per_frame']:.0f} ("
+          + ", ".join(f"{k} {v:.0f}" for k, v in size["image_column_bytes_per_frame"].items()) + ")")
     print("  each attribute alone on decoded frames, ms/frame:")
     per_attribute = attribute_ms(ds)
     for name, ms in per_attribute.items():
         print(f"    {name:18s} {ms:7.3f}")
-    return {"dataset": relative(path), "frames": frames, "decode_fps": dec, "pass_fps": ext,
-            "ratio_pass_decode": e / d, "attributes_ms_per_frame_over_decode": 1000 / e - 1000 / d,
-            "attribute_ms_per_frame": per_attribute}
+    return {"dataset": relative(path), "image_codec": codec, "frames": frames, "decode_fps": dec, "pass_fps": ext,
+            "pass_over_decode_time": d / e, "attributes_ms_per_frame_over_decode": 1000 / e - 1000 / d,
+            **size, "attribute_ms_per_frame": per_attribute}
+
+
+def against_png(per_codec: dict[str, dict]) -> dict[str, dict]:
+    """Each codec's best pass and decode time per frame, and its bytes per frame, over
+    PNG's from the same run (above 1: slower, or bigger, than PNG)."""
+    png = per_codec[PNG_CODEC]
+    out = {}
+    for codec, r in per_codec.items():
+        out[codec] = {"pass_time_over_png": max(png["pass_fps"]) / max(r["pass_fps"]),
+                      "decode_time_over_png": max(png["decode_fps"]) / max(r["decode_fps"]),
+                      "bytes_per_frame_over_png": r["bytes_per_frame"] / png["bytes_per_frame"]}
+        print(f"  {codec:9s} pass {max(r['pass_fps']):7.1f} frames/s, decode {max(r['decode_fps']):7.1f} frames/s, "
+              f"{r['bytes_per_frame'] / 1e3:6.1f} kB/frame; over PNG: pass time x{out[codec]['pass_time_over_png']:.2f}, "
+              f"decode time x{out[codec]['decode_time_over_png']:.2f}, bytes x{out[codec]['bytes_per_frame_over_png']:.2f}")
+    return out
 
 
 # ------------------------------------------------------------------------------ memory
@@ -151,13 +206,14 @@ def measure_memory(path: Path, attributes: list[str], trace: bool = False) -> di
     return json.loads(out.strip().splitlines()[-1])
 
 
-def generate(out: Path, preset: str, episodes: int, frames_per_episode: int, seed: int) -> Path:
+def generate(out: Path, preset: str, episodes: int, frames_per_episode: int, seed: int,
+             image_codec: str = PNG_CODEC) -> Path:
     cmd = [
         sys.executable, "-m", "generate.cli", "--quiet", "--preset", preset, "--seed", str(seed),
         "--episodes", str(episodes), "--frames-per-episode", str(frames_per_episode),
-        "--out", str(out), "--resume", "--workers", "2",
+        "--out", str(out), "--resume", "--workers", "2", "--image-codec", image_codec,
     ]  # fmt: skip
-    print(f"  generating {out.name}: {preset}, {episodes} x {frames_per_episode} frames", flush=True)
+    print(f"  generating {out.name}: {preset}, {episodes} x {frames_per_episode} frames, {image_codec}", flush=True)
     subprocess.run(cmd, check=True, cwd=ROOT)
     return out
 
@@ -193,7 +249,9 @@ def memory(short: Path, long: Path, attributes: list[str]) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
-        "--dataset", type=Path, help="dataset for the throughput part (default: the longer generated one)"
+        "--dataset", type=Path, nargs="+",
+        help="datasets for the throughput part, one per codec, PNG's among them (default: the longer generated "
+             "one, once per codec)"
     )
     parser.add_argument("--frames", type=int, default=600, help="frames for the throughput part")
     parser.add_argument("--attributes", nargs="+", default=PAPER)
@@ -220,8 +278,19 @@ def main() -> None:
         long = generate(
             args.work / f"{base}-{2 * args.episodes}ep", args.preset, 2 * args.episodes, args.frames_per_episode, 0
         )
-    speed = throughput(args.dataset or long, args.attributes, args.frames)
-    write_record(args.out, {"attributes": args.attributes, "throughput": speed,
+    datasets = args.dataset
+    if datasets is None:
+        datasets = [long] + [
+            generate(args.work / f"{long.name}-{codec}", args.preset, 2 * args.episodes, args.frames_per_episode, 0,
+                     codec)
+            for codec in IMAGE_CODECS if codec != PNG_CODEC
+        ]
+    per_codec = throughput(datasets, args.attributes, args.frames)
+    if PNG_CODEC not in per_codec:
+        parser.error("--dataset: expected a PNG dataset among them (the baseline of the codec ratios)")
+    print("image codecs against PNG (same run, best of each):")
+    write_record(args.out, {"attributes": args.attributes, "throughput": per_codec,
+                            "codecs_over_png": against_png(per_codec),
                             "memory": memory(short, long, args.attributes)})
 
 
