@@ -133,6 +133,21 @@ def test_report_only_names_the_code_that_built_the_tables(ablated, tmp_path):
     assert json.loads((copy / "run.json").read_text())["evaluation_code"] == "0123456789ab"
 
 
+def test_run_json_records_the_environment_the_rows_were_scored_under(ablated, tmp_path):
+    """run.json names the libraries and CPU that scored the rows; `--report-only` keeps the
+    scoring run's, not the rewriting machine's."""
+    from bodyx_eval.environment import environment
+    run = json.loads((ablated / "run.json").read_text())
+    assert run["environment"] == json.loads(json.dumps(environment()))
+    assert run["environment"]["libraries"]["numpy"] == np.__version__
+    copy = tmp_path / "copy"
+    shutil.copytree(ablated, copy)
+    run["environment"] = {"libraries": {"numpy": "0.0"}, "cpu": "elsewhere"}
+    (copy / "run.json").write_text(json.dumps(run))
+    assert main(["ablate", "--report-only", "--out", str(copy), "--figures", "none"]) == 0
+    assert json.loads((copy / "run.json").read_text())["environment"] == run["environment"]
+
+
 @pytest.mark.filterwarnings("ignore:A single label was found")   # MCC on all-world pure cells
 def test_csv_has_every_row_and_matches_the_cached_tables(ablated):
     frame = pd.read_csv(ablated / "ablation.csv", keep_default_na=True)
@@ -314,13 +329,13 @@ def test_paper_scale_data_finds_the_body_far_better_than_chance(tmp_path):
     is too small for that: with 120 frames a posture cell spans too much gaze jitter and too
     few world changes for any attribute to be invariant on the body (measured: AUROC < 0.6
     for every attribute). BODYX_PAPER_DATASET may name an existing dataset instead."""
-    from conftest import run_generate
+    from conftest import generate_dataset
 
     if "BODYX_PAPER_DATASET" in os.environ:
         dataset = Path(os.environ["BODYX_PAPER_DATASET"])
     else:
         dataset = tmp_path / "paper-8x250"
-        run_generate("--preset", "paper", "--out", str(dataset), "--episodes", "8",
+        generate_dataset("--preset", "paper", "--out", str(dataset), "--episodes", "8",
                      "--frames-per-episode", "250", "--workers", "2")
     out = tmp_path / "paper"
     assert main(["ablate", str(dataset), "--out", str(out), "--classifiers", "paper", "chance",

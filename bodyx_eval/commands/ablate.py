@@ -86,6 +86,10 @@ def run(args: argparse.Namespace) -> int:
         # the rows and tables are the scoring run's: run.json keeps the code that made them
         record = json.loads((args.out / "run.json").read_text(encoding="utf-8"))
         record.update(evaluation_code=made_by, report_only_code=scoring_code_version())
+        # the environment the rows were scored under, not the one that rewrote the report
+        record.pop("environment", None)
+        if made.get("environment"):
+            record["environment"] = made["environment"]
         if rescored:   # rows rescored from earlier tables: the record and the header keep saying so
             from bodyx_eval.report.rescore import mark_header
             record.update(rescored=rescored)

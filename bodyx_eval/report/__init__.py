@@ -15,6 +15,7 @@ from sklearn.exceptions import ConvergenceWarning
 from bodyx.progress import stage
 from bodyx_eval.ablation import AGGREGATE, AblationResult, AblationSettings, aggregate, settings_record
 from bodyx_eval.classifiers._base import DegenerateInputWarning
+from bodyx_eval.environment import environment
 from bodyx_eval.errors import BodyxError
 from bodyx_eval.report.claims import write_claims
 from bodyx_eval.report.claims_figure import write_claims_figures
@@ -50,7 +51,8 @@ def write_report(result: AblationResult, out: str | Path, figures: str = "first"
             write_csv_table(result, out / "ablation.csv"),
             write_markdown(result, tables, drawn, out / "ablation.md", summary),
             write_claims(result, out / "claims.md"),
-            write_text(out / "run.json", json.dumps(settings_record(result, out), indent=2, default=str) + "\n"),
+            write_text(out / "run.json", json.dumps({**settings_record(result, out), "environment": environment()},
+                                                    indent=2, default=str) + "\n"),
         ]
     return paths + summary + [p for ps in drawn.values() for p in ps]
 
