@@ -2,19 +2,17 @@
 
     .venv/bin/python scripts/screenshot_view.py /tmp/view-shot.rrd docs/view.png
 
-The committed docs/view-TAB.png, one per tab the recording has, are the README's view
-command (`datasets/paper-seed0` rendered by `bodyx-generate --preset paper --seed 0`, the
-committed `reports/paper`), opened on each tab with `--tab`, at 1920 x 1080:
+The committed docs/view-TAB.png, one per tab, are made from a fresh `make demo` (its
+`datasets/paper-seed0` and `reports/demo`) and a dense run on seed 0 into the demo's report,
+opened on each tab with `--tab`, at 1920 x 1080:
 
-    for tab in dataset evaluation; do
-      .venv/bin/bodyx-eval view datasets/paper-seed0 --results reports/paper --episodes 0,1 \
+    .venv/bin/bodyx-eval dense datasets/paper-seed0 --out reports/demo/dense
+    for tab in dataset evaluation dense; do
+      .venv/bin/bodyx-eval view datasets/paper-seed0 --results reports/demo --episodes 0,1 \
           --stride 5 --tab $tab --out /tmp/view-$tab.rrd
       .venv/bin/python scripts/screenshot_view.py /tmp/view-$tab.rrd docs/view-$tab.png \
           --size 1920x1080 --wait 90
     done
-
-(The dense tab needs the dense report's cell tables, which are not committed: with
-`reports/paper` alone the recording has no dense tab.)
 
 Serves the recording with rerun's own web viewer (`rerun FILE --serve-web`), opens it in
 headless Chromium (Debian package `chromium`; software GL through SwiftShader, so no GPU

@@ -13,6 +13,7 @@ from bodyx_eval.dense.report import AGREEMENT
 from bodyx_eval.report import figures
 from bodyx_eval.view import dense as view_dense
 from bodyx_eval.view import evaluation as view_evaluation
+from bodyx_eval.view import posture
 
 APART = 100.0   # RGB distance: two colours this far apart are not taken for one another
 
@@ -26,6 +27,8 @@ def test_judgement_colours_are_far_from_every_part_colour_and_from_each_other():
         assert _distance(judgement, part) >= APART, (judgement, part)
     for a, b in itertools.combinations(JUDGEMENT_COLOURS.values(), 2):
         assert _distance(a, b) >= APART, (a, b)
+    for other in (*JUDGEMENT_COLOURS.values(), *MASK_PART_COLOURS):   # the posture trail's marker
+        assert _distance(posture.CURRENT_COLOUR, other) >= APART, other
 
 
 def test_every_view_and_figure_draws_judgements_in_the_shared_palette():

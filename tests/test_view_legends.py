@@ -80,6 +80,7 @@ def grid_named(blueprint, name: str) -> str:
 
 
 # ------------------------------------------------------------------- one colour per part
+@pytest.mark.integration   # a whole command end to end
 def test_a_part_has_one_colour_and_one_name_in_masks_truth_and_figures(rrd_data, tiny_dataset, table):
     """The masks' AnnotationContext, the true body cells' classes, their legend and the
     report figures' truth colours agree part by part (by mask value, not by position)."""
@@ -178,7 +179,7 @@ def test_variance_views_name_the_measurement_model(blueprint, table):
 
 def test_the_posture_view_says_what_its_points_are(rrd_data, blueprint):
     (key,) = labels(rrd_data, "/posture/key")
-    assert "magenta" in key and str(posture.RECENT_FRAMES) in key
+    assert "white" in key and str(posture.RECENT_FRAMES) in key
     view, _ = view_of(blueprint, "posture")
     bounds = blueprint[f"{view}/VisualBounds2D"]["VisualBounds2D:range"]
     axes = positions(rrd_data, "/posture/axes")

@@ -22,7 +22,7 @@ from generate.errors import ConfigError
 
 @dataclass
 class EncodedFrame:
-    """One stereo frame, images already PNG-encoded (the dataset contract's columns)."""
+    """One stereo frame, images already encoded in the dataset's image codec (the dataset contract's columns)."""
 
     episode: int
     frame: int
