@@ -13,7 +13,7 @@ REFERENCE_SEEDS ?= 0 1 2 3 4 5 6 7 8 9
 CONTROL_SEEDS ?= 0 1 2
 REFERENCE_OUT ?= reports/paper
 
-.PHONY: demo reference sweeps test test-slow test-fuzz test-readme setup sysdeps bench clean
+.PHONY: demo reference sweeps test test-integration test-slow test-fuzz test-readme setup sysdeps bench clean
 
 setup: $(VENV)/.installed sysdeps
 
@@ -27,10 +27,12 @@ sysdeps:
 	  $$SUDO apt-get update -qq && $$SUDO apt-get install -y -qq $$missing >/dev/null; \
 	fi
 
-$(VENV)/.installed: pyproject.toml
+# pyproject.toml says what bodyx needs; constraints.txt pins the versions the committed
+# reports were computed with, so they reproduce exactly.
+$(VENV)/.installed: pyproject.toml constraints.txt
 	python3 -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e '.[test]'
+	$(PY) -m pip install -q -c constraints.txt -e '.[test]'
 	touch $@
 
 demo: setup
@@ -70,22 +72,31 @@ sweeps: setup
 	done
 	$(PY) -m bodyx_sweep.agreement reports/sweeps/resolution
 
+# Three tiers (tests/conftest.py says which tests go where), each with a per-test timeout
+# (pytest-timeout), so a hang fails its test instead of eating the CI budget.
+# test: the fast tier, real renders, stereo and fits on tiny data, in-process where the
+# test is not about the process boundary.
 test: setup
-	$(PY) -m pytest -q -m "not slow and not readme"
+	$(PY) -m pytest -q -m "not slow and not integration and not readme" --timeout=120
+
+# test-integration: the subprocess, kill, cluster, plugin-install and full-disk tests, and
+# whole commands against committed reports.
+test-integration: setup
+	$(PY) -m pytest -q -m "integration and not slow and not readme" --timeout=600
 
 test-slow: setup
-	$(PY) -m pytest -q -m "slow and not readme"
+	$(PY) -m pytest -q -m "slow and not readme" --timeout=1800
 
 # Every command line of the README on tiny data (tests/test_readme_commands.py): long, since
 # every README ablation scores all 47 attribute subsets with every classifier.
 test-readme: setup
-	$(PY) -m pytest -q -m readme
+	$(PY) -m pytest -q -m readme --timeout=3600
 
 # The hypothesis fuzz of every input kind (argv, config, spec, manifest, resume record) with
 # more examples than the fast suite draws (BODYX_FUZZ_EXAMPLES there: 25 by default).
 FUZZ_EXAMPLES ?= 100
 test-fuzz: setup
-	BODYX_FUZZ_EXAMPLES=$(FUZZ_EXAMPLES) $(PY) -m pytest -q -m "not slow" -k fuzz
+	BODYX_FUZZ_EXAMPLES=$(FUZZ_EXAMPLES) $(PY) -m pytest -q -m "not slow" -k fuzz --timeout=600
 
 bench: setup
 	$(PY) benchmarks/generate_overhead.py

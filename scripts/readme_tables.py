@@ -225,6 +225,22 @@ def job_costs(_: AblationResult | None = None) -> str:
     return "\n".join(lines)
 
 
+def test_tiers(_: AblationResult | None = None) -> str:
+    """The test tiers' wall times, as benchmarks/test_tiers.py recorded them."""
+    record = json.loads((ROOT / "reports" / "bench" / "test_tiers.json").read_text())
+    rows = [f"| `make {tier}` | {_duration(r['wall_s'])} | {_duration(r['cpu_s'])} | {r['load_avg_peak']:.1f} | "
+            f"{r['pytest']} |" for tier, r in record["tiers"].items()]
+    return "\n".join([
+        f"Measured by `benchmarks/test_tiers.py` (`reports/bench/test_tiers.json`, commit {record['commit'][:7]}"
+        f"{'' if record['clean'] else ', with uncommitted changes'}, {record['nproc']} cores; every tier "
+        f"`.ci/run` runs, {_duration(record['wall_s'])} in all):",
+        "",
+        "| tier | wall | CPU | peak load | pytest |",
+        "|---|---:|---:|---:|---|",
+        *rows,
+    ])
+
+
 BLOCKS = {"reference-sets": sets_table, "reference-verdicts": verdict_table,
           "reliability-benchmarks": reliability_benchmarks, "job-costs": job_costs}
 

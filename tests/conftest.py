@@ -30,12 +30,21 @@ def run_generate(*args: str, check: bool = True, **kw) -> subprocess.CompletedPr
     return proc
 
 
+def generate_dataset(*args: str) -> Path:
+    """Generate in this process (`bodyx-generate`'s own `main`, one worker, so no pool: the
+    same bytes as the command, without a fresh interpreter's start-up), for tests that need
+    a dataset, not the process boundary; returns the `--out` path."""
+    from generate.cli import main
+    code = main(["--quiet", *args])
+    if code != 0:
+        raise AssertionError(f"bodyx-generate {' '.join(args)} exited {code}")
+    return Path(args[list(args).index("--out") + 1])
+
+
 @pytest.fixture(scope="session")
 def tiny_dataset(tmp_path_factory) -> Path:
     """The `tiny` preset, seed 0: 3 episodes x 40 frames of 96x72 stereo (read-only: don't modify)."""
-    out = tmp_path_factory.mktemp("datasets") / "tiny"
-    run_generate("--preset", "tiny", "--seed", "0", "--out", str(out))
-    return out
+    return generate_dataset("--preset", "tiny", "--seed", "0", "--out", str(tmp_path_factory.mktemp("datasets") / "tiny"))
 
 
 @pytest.fixture

@@ -91,6 +91,7 @@ def test_settings_run_every_classifier_under_the_primary_normalization_only():
     assert all(c == ("paper", "gmm-map") for _, n, c in runs if n == "rank")
 
 
+@pytest.mark.integration   # a whole ablation (the ablated fixture)
 def test_ablate_writes_every_file(ablated, two_datasets):
     for name in ("ablation.csv", "ablation.md", "claims.md", "run.json"):
         assert (ablated / name).stat().st_size > 0
@@ -104,6 +105,7 @@ def test_ablate_writes_every_file(ablated, two_datasets):
         assert f"| {key} |" in claims
 
 
+@pytest.mark.integration   # a whole ablation (the ablated fixture)
 def test_report_only_rewrites_the_same_report_from_its_files(ablated, tmp_path):
     """`ablate --report-only` reads run.json, ablation.csv and the cached tables back and
     writes the same claims and tables, without the datasets (they are not given)."""
@@ -118,6 +120,7 @@ def test_report_only_rewrites_the_same_report_from_its_files(ablated, tmp_path):
     pd.testing.assert_frame_equal(before, after)
 
 
+@pytest.mark.integration   # a whole ablation (the ablated fixture)
 def test_report_only_names_the_code_that_built_the_tables(ablated, tmp_path):
     """A report rewritten by `--report-only` after the table code changed keeps naming the code
     that built its tables (run.json's `evaluation_code`), not the code that rewrote it."""
@@ -133,6 +136,7 @@ def test_report_only_names_the_code_that_built_the_tables(ablated, tmp_path):
     assert json.loads((copy / "run.json").read_text())["evaluation_code"] == "0123456789ab"
 
 
+@pytest.mark.integration   # a whole ablation (the ablated fixture)
 def test_run_json_records_the_environment_the_rows_were_scored_under(ablated, tmp_path):
     """run.json names the libraries and CPU that scored the rows; `--report-only` keeps the
     scoring run's, not the rewriting machine's."""
@@ -149,6 +153,7 @@ def test_run_json_records_the_environment_the_rows_were_scored_under(ablated, tm
 
 
 @pytest.mark.filterwarnings("ignore:A single label was found")   # MCC on all-world pure cells
+@pytest.mark.integration   # a whole ablation (the ablated fixture)
 def test_csv_has_every_row_and_matches_the_cached_tables(ablated):
     frame = pd.read_csv(ablated / "ablation.csv", keep_default_na=True)
     per_dataset = frame[frame["dataset"] != AGGREGATE]
@@ -190,6 +195,7 @@ def test_csv_has_every_row_and_matches_the_cached_tables(ablated):
     np.testing.assert_allclose(agg["balanced_accuracy_ci_low"], agg["balanced_accuracy_ci_high"])
 
 
+@pytest.mark.integration   # a whole ablation (the ablated fixture)
 def test_ceilings_are_marked_as_using_labels_and_compared_with(ablated):
     md = (ablated / "ablation.md").read_text()
     assert "lda-oracle †" in md and "forest-oracle †" in md and "uses the ground-truth labels" in md
@@ -234,6 +240,7 @@ def test_cache_key_ignores_wall_clock_totals_but_not_data_or_code(tiny_dataset, 
     assert cell_table_key(manifest, ["parquet"], build) != key   # an attribute / quantizer / truth changed
 
 
+@pytest.mark.integration   # a whole command end to end
 def test_a_stale_cache_is_rejected_and_rebuilt(tiny_dataset, tmp_path):
     out = tmp_path / "stale"
     plan = plan_dataset(tiny_dataset, out, SETTINGS)
@@ -249,6 +256,7 @@ def test_a_stale_cache_is_rejected_and_rebuilt(tiny_dataset, tmp_path):
     assert CellTable.load(plan.table_path).key == plan.key
 
 
+@pytest.mark.integration   # a whole command end to end
 def test_a_cache_is_used_only_while_the_shards_match_and_a_damaged_one_says_rebuild(tiny_dataset, tmp_path, capsys):
     data = Path(shutil.copytree(tiny_dataset, tmp_path / "tiny"))
     out = tmp_path / "r"
@@ -271,6 +279,7 @@ def test_a_cache_is_used_only_while_the_shards_match_and_a_damaged_one_says_rebu
     assert CellTable.load(cache).n_frames > 0             # rebuilt
 
 
+@pytest.mark.integration   # a whole ablation (the ablated fixture)
 def test_rerun_reuses_the_cached_table_and_gives_the_same_numbers(ablated, tiny_dataset, tmp_path, capsys):
     out = tmp_path / "again"
     shutil.copytree(ablated / "cache", out / "cache")   # as if an earlier run had stopped here
@@ -289,6 +298,7 @@ def test_rerun_reuses_the_cached_table_and_gives_the_same_numbers(ablated, tiny_
     assert "ablate" in capsys.readouterr().err               # the progress bar, on stderr
 
 
+@pytest.mark.integration   # a pool of two workers
 def test_one_frame_bar_counts_the_frames_of_every_worker(two_datasets, tmp_path, capsys):
     out = tmp_path / "bar"
     assert main(["ablate", *map(str, two_datasets), "--out", str(out), "--quantizer", TINY_GRID,

@@ -318,12 +318,38 @@ def _for_checks(name):
     return estimator.set_params(n_estimators=20) if "n_estimators" in estimator.get_params() else estimator
 
 
-@parametrize_with_checks([_for_checks(n) for n in classifier_names()],
-                         expected_failed_checks=_expected_failures)
-def test_sklearn_estimator_checks(estimator, check):
+def _family(name: str) -> str:
+    """A classifier's family: the bodyx base class it builds on (the mixtures, the other
+    unsupervised classifiers, scikit-learn's supervised ones), where the estimator API is."""
+    return type(make_classifier(name)).__mro__[1].__name__
+
+
+# The fast tier runs scikit-learn's full checks on the first classifier of each family; the
+# integration tier runs them on the others (same base class, so the same API code).
+_FIRST_OF_FAMILY = list({_family(n): n for n in reversed(classifier_names())}.values())
+_REST = [n for n in classifier_names() if n not in _FIRST_OF_FAMILY]
+
+
+def _run_check(check, estimator) -> None:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DegenerateInputWarning)
         check(estimator)
+
+
+def test_every_classifier_family_has_a_fast_estimator_check():
+    assert {_family(n) for n in _FIRST_OF_FAMILY} == {_family(n) for n in classifier_names()}
+    assert sorted(_FIRST_OF_FAMILY + _REST) == sorted(classifier_names())
+
+
+@parametrize_with_checks([_for_checks(n) for n in _FIRST_OF_FAMILY], expected_failed_checks=_expected_failures)
+def test_sklearn_estimator_checks(estimator, check):
+    _run_check(check, estimator)
+
+
+@pytest.mark.integration
+@parametrize_with_checks([_for_checks(n) for n in _REST], expected_failed_checks=_expected_failures)
+def test_sklearn_estimator_checks_rest_of_family(estimator, check):
+    _run_check(check, estimator)
 
 
 # ---- protocol ---------------------------------------------------------------------------

@@ -287,6 +287,7 @@ def test_fitting_on_a_sample_scores_every_row(dense):
     assert np.isfinite(sampled.score).all() and sampled.fold is not None
 
 
+@pytest.mark.integration   # a whole command end to end
 def test_cli_writes_the_report_and_refuses_bad_input_in_one_line(tiny_dataset, tmp_path):
     cmd = [sys.executable, "-m", "bodyx_eval.cli", "dense", str(tiny_dataset), "--out", str(tmp_path / "d"),
            "--quantizer", '{"name": "grid", "bins": 3}', "--classifiers", "paper", "chance", "--workers", "1"]

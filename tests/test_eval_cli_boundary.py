@@ -19,6 +19,8 @@ import rerun.chunk as rc
 
 from bodyx_eval.cli import main
 
+pytestmark = pytest.mark.integration   # the evaluator's process boundary: exit codes and one-line errors of subprocesses
+
 CLI = Path(sys.executable).with_name("bodyx-eval")
 BAD_NAME = os.fsdecode(b"bad\xff")   # a name whose bytes are not UTF-8 (held as a surrogate escape)
 

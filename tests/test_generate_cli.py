@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from bodyx.contract import dataset_schema_version
-from conftest import ROOT, edit_manifest, run_generate
+from conftest import ROOT, edit_manifest, generate_dataset, run_generate
 from generate.config import ConfigError, load_toml
 
 
@@ -33,6 +33,7 @@ def test_summary_and_manifest(tiny_dataset):
     assert not list(tiny_dataset.rglob("*.tmp"))
 
 
+@pytest.mark.integration   # a pool of two workers
 def test_same_seed_same_bytes_with_other_worker_count(tiny_dataset, tmp_path):
     out = tmp_path / "again"
     run_generate("--preset", "tiny", "--seed", "0", "--out", str(out), "--workers", "2")
@@ -40,7 +41,7 @@ def test_same_seed_same_bytes_with_other_worker_count(tiny_dataset, tmp_path):
     for asset in ("robot.urdf", "textures/robot_fine.png", "textures/robot_coarse.png", "meshes/forearm.obj"):
         assert (out / asset).read_bytes() == (tiny_dataset / asset).read_bytes(), asset
     other = tmp_path / "seed1"
-    run_generate("--preset", "tiny", "--seed", "1", "--out", str(other), "--episodes", "1")
+    generate_dataset("--preset", "tiny", "--seed", "1", "--out", str(other), "--episodes", "1")
     assert shard_hashes(other)["frames/episode-000000.parquet"] != shard_hashes(tiny_dataset)["frames/episode-000000.parquet"]
 
 
@@ -52,11 +53,12 @@ def test_one_episode_regenerated_alone(tiny_dataset, tmp_path):
     shutil.copytree(tiny_dataset, copy)
     (copy / "frames" / "episode-000001.parquet").unlink()
     keep = (copy / "frames" / "episode-000000.parquet").stat().st_mtime_ns
-    run_generate("--preset", "tiny", "--seed", "0", "--out", str(copy), "--resume")
+    generate_dataset("--preset", "tiny", "--seed", "0", "--out", str(copy), "--resume")
     assert shard_hashes(copy) == shard_hashes(tiny_dataset)
     assert (copy / "frames" / "episode-000000.parquet").stat().st_mtime_ns == keep
 
 
+@pytest.mark.integration   # a killed subprocess
 def test_resume_after_kill_mid_episode(tiny_dataset, tmp_path):
     out = tmp_path / "killed"
     cmd = [sys.executable, "-m", "generate.cli", "--quiet", "--preset", "tiny", "--seed", "0", "--out", str(out)]
@@ -152,7 +154,7 @@ def test_an_empty_or_non_utf8_out_is_one_line(out, tmp_path):
 def test_set_is_applied_after_the_flags(tmp_path):
     """`--set episodes=2 --episodes 1` makes 2 episodes: --set is applied last (README)."""
     out = tmp_path / "o"
-    run_generate("--preset", "tiny", "--out", str(out), "--set", "episodes=2", "--episodes", "1",
+    generate_dataset("--preset", "tiny", "--out", str(out), "--set", "episodes=2", "--episodes", "1",
                  "--frames-per-episode", "2", "--width", "32", "--height", "24", "--set", "world.n_objects=1")
     m = json.loads((out / "manifest.json").read_text())
     assert m["config"]["episodes"] == 2 and m["totals"]["episodes"] == 2
@@ -213,7 +215,7 @@ def test_paper_preset_body_at_centre_share(tmp_path):
 
     Small images (the share depends on geometry, not resolution) to keep it fast."""
     out = tmp_path / "paper-small"
-    run_generate("--preset", "paper", "--out", str(out), "--episodes", "1", "--frames-per-episode", "200",
+    generate_dataset("--preset", "paper", "--out", str(out), "--episodes", "1", "--frames-per-episode", "200",
                  "--width", "64", "--height", "48", "--set", "world.n_objects=5")
     share = json.loads((out / "manifest.json").read_text())["totals"]["body_at_centre_share"]
     assert 0.15 <= share <= 0.40, share
@@ -224,13 +226,13 @@ def test_moving_arm_and_static_world(tmp_path):
     import pyarrow.parquet as pq
 
     out = tmp_path / "arm"
-    run_generate("--preset", "moving-arm", "--out", str(out), "--episodes", "1", "--frames-per-episode", "6",
+    generate_dataset("--preset", "moving-arm", "--out", str(out), "--episodes", "1", "--frames-per-episode", "6",
                  "--width", "32", "--height", "24", "--set", "world.n_objects=2")
     joints = pq.read_table(out / "frames" / "episode-000000.parquet", columns=["joints"])["joints"].to_pylist()
     assert len({tuple(j[2:]) for j in joints}) == 6  # arm joints change every frame
 
     out = tmp_path / "static"
-    run_generate("--preset", "static", "--out", str(out), "--episodes", "2", "--frames-per-episode", "3",
+    generate_dataset("--preset", "static", "--out", str(out), "--episodes", "2", "--frames-per-episode", "3",
                  "--width", "32", "--height", "24", "--set", "world.n_objects=4")
     poses = [pq.read_table(out / "frames" / f"episode-{e:06d}.parquet", columns=["base_pose"])["base_pose"]
              .to_pylist()[0] for e in (0, 1)]

@@ -17,6 +17,8 @@ import pytest
 
 from conftest import ROOT, interruptible, run_generate
 
+pytestmark = pytest.mark.integration   # kills and full disks of the generator, in subprocesses
+
 # Long enough that a run which ignored the signal could not finish before the checks'
 # deadlines (tiny frames render at roughly 100-200 per second here).
 LONG = ("--preset", "tiny", "--seed", "0", "--set", "frames_per_episode=3000", "--workers", "2")

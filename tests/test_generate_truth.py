@@ -102,11 +102,11 @@ def _inside(points: np.ndarray, box, tol: float) -> np.ndarray:
 
 
 def test_masks_reproject_onto_robot_parts(tmp_path):
-    from conftest import run_generate
+    from conftest import generate_dataset
 
     out = tmp_path / "d"
     # Paper geometry at a modest size, no noise: every robot pixel must land on its part.
-    run_generate("--preset", "paper", "--out", str(out), "--episodes", "1", "--frames-per-episode", "12",
+    generate_dataset("--preset", "paper", "--out", str(out), "--episodes", "1", "--frames-per-episode", "12",
                  "--width", "160", "--height", "120", "--set", "world.n_objects=8")
     m = json.loads((out / "manifest.json").read_text())
     K = np.array(m["cameras"]["K"])

@@ -422,6 +422,7 @@ def both_formats(tmp_path_factory) -> Path:
     return _generate(tmp_path_factory.mktemp("mcap") / "tiny", "--format", "parquet,mcap")
 
 
+@pytest.mark.integration   # a whole command end to end
 def test_generator_lists_each_mcap_shard_with_its_checksum(both_formats):
     manifest = json.loads((both_formats / "manifest.json").read_text())
     mcap = [s for s in manifest["shards"] if s["format"] == "mcap"]
@@ -513,6 +514,7 @@ def _single_format_copy(dataset: Path, fmt: str, parent: Path) -> Path:
     return copy
 
 
+@pytest.mark.integration   # a whole command end to end
 def test_the_ablation_of_an_mcap_dataset_equals_the_parquet_one(both_formats, tmp_path):
     from bodyx_eval.ablation import AblationSettings, run_ablation
     from bodyx_eval.table_settings import CellTableSettings
@@ -538,6 +540,7 @@ def test_the_ablation_of_an_mcap_dataset_equals_the_parquet_one(both_formats, tm
         np.testing.assert_array_equal(getattr(table_a, name), getattr(table_b, name), err_msg=name)
 
 
+@pytest.mark.integration   # a whole command end to end
 def test_ablate_format_reads_that_format_and_caches_a_table_per_format(both_formats, tmp_path, capsys):
     """`--format` picks the shards; a cached table records its format and is reused only
     for that format (a table from the other format under its name is rebuilt)."""

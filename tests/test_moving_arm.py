@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import ROOT, run_generate
+from conftest import ROOT, generate_dataset
 
 README = ROOT / "README.md"
 
@@ -21,11 +21,12 @@ def eval_cli(*args: str) -> subprocess.CompletedProcess:
 @pytest.fixture(scope="module")
 def moving_arm(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("datasets") / "moving-arm"
-    run_generate("--preset", "tiny", "--seed", "0", "--set", "robot.arm_moves=true", "--set", "episodes=2",
+    generate_dataset("--preset", "tiny", "--seed", "0", "--set", "robot.arm_moves=true", "--set", "episodes=2",
                  "--set", "frames_per_episode=30", "--out", str(out))
     return out
 
 
+@pytest.mark.integration   # a whole command end to end
 def test_the_default_grid_keeps_no_cell_and_says_how_out(moving_arm, tmp_path):
     proc = eval_cli("ablate", str(moving_arm), "--out", str(tmp_path / "r"), "--classifiers", "paper",
                     "--figures", "none")
@@ -33,6 +34,7 @@ def test_the_default_grid_keeps_no_cell_and_says_how_out(moving_arm, tmp_path):
     assert "no posture cell has >= 5 visits" in proc.stderr and "Traceback" not in proc.stderr
 
 
+@pytest.mark.integration   # a whole command end to end
 def test_the_readme_commands_for_moving_arm_work(moving_arm, tmp_path):
     text = README.read_text(encoding="utf-8")
     for line in ("bodyx-eval ablate datasets/moving-arm --out reports/moving-arm --quantizer kmeans",
@@ -56,6 +58,7 @@ def test_the_readme_commands_for_moving_arm_work(moving_arm, tmp_path):
     assert "dense: moving-arm keeps only" in dense.stderr and "--min-visits" in dense.stderr
 
 
+@pytest.mark.integration   # a whole command end to end
 def test_min_visits_is_an_option_and_checked(moving_arm, tmp_path):
     proc = eval_cli("ablate", str(moving_arm), "--out", str(tmp_path / "r"), "--quantizer", "kmeans",
                     "--classifiers", "chance", "--failure-policy", "zero", "--normalization", "minmax",

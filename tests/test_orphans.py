@@ -29,6 +29,8 @@ import pytest
 
 from conftest import ROOT, run_generate
 
+pytestmark = pytest.mark.integration   # kills: no process outlives its parent
+
 # The brief's case: short enough to resume in a test, long enough (40 frames an episode,
 # two episodes a worker) that no run finishes before a kill 1.5 s after its first worker.
 START_UP = ("--preset", "tiny", "--seed", "0", "--episodes", "4", "--workers", "2")

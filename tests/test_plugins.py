@@ -13,10 +13,13 @@ import textwrap
 from pathlib import Path
 
 import pandas as pd
+import pytest
 
 from bodyx_eval.ablation import scoring_code_version
 from bodyx_eval.cells import CellTable
 from conftest import ROOT
+
+pytestmark = pytest.mark.integration   # plugins installed with pip into the environment
 
 TINY_GRID = '{"name": "grid", "bins": [4, 3]}'
 

@@ -19,6 +19,8 @@ from bodyx_eval import pool
 from bodyx_eval.errors import BodyxError
 from conftest import ROOT, interruptible
 
+pytestmark = pytest.mark.integration   # Ctrl-C of the evaluator's pool, in subprocesses
+
 GRID = '{"name": "grid", "bins": [4, 3]}'
 
 

@@ -78,6 +78,7 @@ def two_links_module(tiny_dataset, tmp_path_factory) -> list[Path]:
     return links
 
 
+@pytest.mark.integration   # a subprocess's progress lines
 def test_ablate_bars_reach_their_totals_and_scoring_has_its_own(ablated, tiny_dataset):
     out, proc = ablated
     totals = assert_every_bar_ends_at_its_total(proc.stderr, {"ablate read", "ablate score"})
@@ -99,6 +100,7 @@ def test_a_cached_ablate_still_shows_its_scoring(ablated, two_links_module):
     assert totals["ablate score"] == per_dataset_rows(out / "ablation.csv")
 
 
+@pytest.mark.integration   # a subprocess's progress lines
 def test_dense_bars_reach_their_totals(two_links_module, tmp_path):
     out = tmp_path / "dense"
     proc = cli("-m", "bodyx_eval.cli", "dense", *map(str, two_links_module), "--out", str(out), *SMALL,
@@ -110,6 +112,7 @@ def test_dense_bars_reach_their_totals(two_links_module, tmp_path):
     assert re.search(r"^dense: writing dense\.csv, dense\.md: done in [0-9.]+ s$", proc.stderr, re.MULTILINE)
 
 
+@pytest.mark.integration   # a subprocess's progress lines
 def test_sweep_prints_its_render_estimate_before_rendering(tmp_path):
     store = tmp_path / "store"
     plan = plan_sweep(load_spec(LATTICE_SPEC), store, resolve_renderer("auto"))

@@ -168,6 +168,7 @@ def test_an_encoded_image_is_checked_up_to_its_png_header(copy, case):
 
 
 @pytest.mark.parametrize("case", ["rgb_95x72", "rgb_jpeg", "mask_label_9"])
+@pytest.mark.integration   # a whole command end to end
 def test_ablate_refuses_a_bad_image_past_the_first_frame_in_one_line(copy, tmp_path, case):
     column, damage, said = DAMAGES[case]
     shard = replace_cell(copy, column, damage)

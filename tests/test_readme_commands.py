@@ -32,7 +32,7 @@ from pathlib import Path
 import pytest
 
 from bodyx.lifecycle import die_with_parent
-from conftest import ROOT, run_generate
+from conftest import ROOT, generate_dataset
 
 pytestmark = pytest.mark.integration
 
@@ -115,7 +115,7 @@ def sandbox(tmp_path_factory) -> Path:
     for name, seed, extra in (("paper-seed0", 0, []), ("paper-seed1", 1, []),
                               ("static-seed0", 0, ["--set", "world.static=true"]),
                               ("static-seed1", 1, ["--set", "world.static=true"])):
-        run_generate("--preset", "tiny", "--seed", str(seed), "--out", str(root / "datasets" / name), *CELLS, *extra)
+        generate_dataset("--preset", "tiny", "--seed", str(seed), "--out", str(root / "datasets" / name), *CELLS, *extra)
     (root / "sweeps").mkdir()
     shutil.copy(TINY_SPEC, root / "sweeps" / "tiny.toml")
     (root / "out").mkdir()

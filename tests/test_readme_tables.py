@@ -5,6 +5,8 @@ from __future__ import annotations
 import importlib.util
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -15,10 +17,12 @@ def _script():
     return module
 
 
+@pytest.mark.integration   # the committed report, re-judged
 def test_the_readme_reference_tables_match_the_committed_report():
     assert _script().main(["--check"]) == 0
 
 
+@pytest.mark.integration   # the committed report, re-judged
 def test_the_check_fails_when_a_number_is_edited(tmp_path, monkeypatch):
     script = _script()
     text = script.README.read_text(encoding="utf-8")

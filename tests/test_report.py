@@ -146,6 +146,7 @@ def story(tmp_path_factory) -> AblationResult:
     return synthetic_result(tmp_path_factory.mktemp("story"), control_seeds=(0, 1))
 
 
+@pytest.mark.integration   # a whole command end to end
 def test_rows_cover_every_subset_classifier_policy_and_normalization_once(tmp_path):
     result = synthetic_result(tmp_path, seeds=(0,))
     n_classifiers = len(result.settings.classifiers)
@@ -158,6 +159,7 @@ def test_rows_cover_every_subset_classifier_policy_and_normalization_once(tmp_pa
     assert len(result.aggregates) == len(result.rows)
 
 
+@pytest.mark.integration   # a whole command end to end
 def test_the_paper_story_is_measured(story):
     result = story
     d, lum = _agg(result, "disparity", "paper"), _agg(result, "luminance", "paper")
@@ -174,6 +176,7 @@ def test_the_paper_story_is_measured(story):
     assert d["n_datasets"] == 3 and d["n_pure"] == 3 * (d["n_cells"] // 3 - len(BOUNDARY))
 
 
+@pytest.mark.integration   # the synthetic story's whole ablation (the story fixture)
 def test_pure_cell_scores_leave_the_boundary_out(story):
     table = synthetic_table(0)
     ceiling = pure_perfect(table)
@@ -188,6 +191,7 @@ def test_pure_cell_scores_leave_the_boundary_out(story):
     assert row["recall_fine_pure"] <= 0.2
 
 
+@pytest.mark.integration   # the synthetic story's whole ablation (the story fixture)
 def test_claims_hold_when_the_data_tell_the_story(story):
     """Every v1 claim holds on the story. So does every v2 claim but C4: in the story,
     edge direction is invariant on 20 world cells, which the four-attribute mixture
@@ -221,6 +225,7 @@ def _with_primary(result: AblationResult) -> AblationResult:
     return AblationResult(settings, result.datasets, result.table_paths, rows, aggregate(rows), scenes=result.scenes)
 
 
+@pytest.mark.integration   # a whole command end to end
 def test_v3_holds_what_survives_holm_over_its_family_and_three_seeds_cannot(tmp_path):
     """v3 decides by exact sign-flip tests with Holm over every (claim, model) of the table:
     with 10 seeds that all meet a condition the smallest p is 1/1024 and survives the
@@ -254,11 +259,13 @@ def test_v3_holds_what_survives_holm_over_its_family_and_three_seeds_cannot(tmp_
     assert decide(fails, available_models(fails))[("v3", "C1", "sgbm-zero")].verdict == "does not hold"
 
 
+@pytest.mark.integration   # the synthetic story's whole ablation (the story fixture)
 def test_claims_without_the_primary_model_say_so(story):
     text = claims_markdown(story)
     assert f"The primary measurement model `{PRIMARY_MODEL}` was not in this run" in text
 
 
+@pytest.mark.integration   # a whole command end to end
 def test_claim_c1_fails_when_disparity_does_not_find_the_fine_part(tmp_path):
     result = synthetic_result(tmp_path, story=False, classifiers=("paper",))
     for claims in (CLAIMS_V1, CLAIMS_V2):
@@ -268,6 +275,7 @@ def test_claim_c1_fails_when_disparity_does_not_find_the_fine_part(tmp_path):
         assert judged[0].mean < 0.3 and judged[0].n == 3
 
 
+@pytest.mark.integration   # a whole command end to end
 def test_v2_c3_needs_complementarity_not_just_recall(tmp_path):
     """Disparity + luminance no better than disparity alone: v2's C3 must fail on its
     complementarity condition (here luminance carries no information at all)."""
@@ -294,6 +302,7 @@ def test_claim_needing_a_missing_attribute_is_undetermined(tmp_path):
     assert "not in this run" in claims_markdown(result)
 
 
+@pytest.mark.integration   # the synthetic story's whole ablation (the story fixture)
 def test_a_threshold_inside_the_interval_is_not_robust_and_outside_it_is(story):
     """Thresholds placed against the 95 % bootstrap interval of the seeds (at n = 3 it is
     their range, min to max, computed here by hand, not by judge): just inside either end is
@@ -320,6 +329,7 @@ def test_a_threshold_inside_the_interval_is_not_robust_and_outside_it_is(story):
     assert verdict([inside]) == "holds (not robust)"
 
 
+@pytest.mark.integration   # the synthetic story's whole ablation (the story fixture)
 def test_the_negative_control_shows_no_separation_and_the_story_does(story, tmp_path):
     out = tmp_path / "report"
     write_report(story, out, figures="none")
@@ -344,6 +354,7 @@ def test_mosaic_puts_each_patch_on_its_grid_cell():
     assert (image[0:PATCH, 15 * PATCH:16 * PATCH] == EMPTY_CELL).all()   # the dropped cell
 
 
+@pytest.mark.integration   # a whole command end to end
 def test_report_writes_every_file_and_they_read_back(story, tmp_path):
     result = story
     out = tmp_path / "report"
@@ -432,6 +443,7 @@ def test_a_run_without_paper_says_what_was_not_run_instead_of_verdicts(tmp_path)
     assert "n/a" not in md
 
 
+@pytest.mark.integration   # a whole command end to end
 def test_a_run_with_paper_but_no_control_or_second_policy_says_so(tmp_path):
     settings = AblationSettings(table=CellTableSettings(PAPER4), classifiers=("paper", "chance"),
                                 normalizations=("minmax",), failure_policies=("zero",))
@@ -453,6 +465,7 @@ def test_a_run_with_paper_but_no_control_or_second_policy_says_so(tmp_path):
     assert "With n = 2 dataset(s) no v3 claim can hold" in claims
 
 
+@pytest.mark.integration   # the synthetic story's whole ablation (the story fixture)
 def test_a_run_with_everything_has_no_not_run_lines(story):
     assert not_run(story) == {}
     md = markdown(story, story.tables(), {}, story.table_paths[0].parent / "r")

@@ -48,6 +48,7 @@ def test_out_cannot_be_written(command, tiny_dataset, tmp_path, capsys):
     assert "cannot write there" in line
 
 
+@pytest.mark.integration   # a full disk
 def test_a_full_disk_is_one_line_keeps_finished_caches_and_resumes(tiny_dataset, tmp_path):
     """A real write failure in the middle of `ablate` (RLIMIT_FSIZE: a file over 200 kB
     fails with EFBIG, as a full disk fails with ENOSPC; the cell table is ~20 kB, the CSV

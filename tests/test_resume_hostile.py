@@ -165,6 +165,7 @@ def _limit_file_size() -> None:
     resource.setrlimit(resource.RLIMIT_FSIZE, (1024, 1024))
 
 
+@pytest.mark.integration   # a failing disk
 def test_a_run_whose_first_write_failed_resumes_from_scratch(tiny_dataset, tmp_path, capsys):
     """`(ulimit -f 1; bodyx-generate ...)`: the first asset write fails before any resume
     record exists. Without --resume the directory is said to need it; with --resume the

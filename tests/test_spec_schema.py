@@ -29,7 +29,7 @@ from bodyx_sweep.spec import (EVALUATOR_AXES, EVALUATOR_FIXED, MAX_DATASETS, MAX
                               load_spec, parse_spec, varying_joints)
 from bodyx_sweep.variance_split import main as split_main
 from generate.config import build_config, valid_keys
-from tests.conftest import ROOT, run_generate
+from tests.conftest import ROOT, generate_dataset
 
 FUZZ_EXAMPLES = int(os.environ.get("BODYX_FUZZ_EXAMPLES", "25"))
 
@@ -197,10 +197,11 @@ def test_a_grid_of_the_right_dimension_is_accepted(tmp_path):
     {"robot.arm_moves": True},
     {"robot.postures": "lattice", "robot.lattice": [1, 3]},
 ])
+@pytest.mark.integration   # a whole command end to end
 def test_the_varying_joints_the_plan_expects_are_those_the_quantizer_finds(tmp_path, overrides):
     """The rule `check_plan` refuses a grid by, against a dataset rendered for real."""
     out = tmp_path / "d"
-    run_generate("--preset", "tiny", "--seed", "0", "--episodes", "1", "--set", "frames_per_episode=12",
+    generate_dataset("--preset", "tiny", "--seed", "0", "--episodes", "1", "--set", "frames_per_episode=12",
                  *(x for k, v in overrides.items()
                    for x in ("--set", f"{k}={v if isinstance(v, str) else json.dumps(v)}")), "--out", str(out))
     cfg = build_config("tiny", overrides={**overrides, "episodes": 1, "frames_per_episode": 12})

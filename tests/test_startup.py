@@ -77,7 +77,7 @@ def test_the_evaluator_parsers_names_are_the_evaluators():
     from bodyx_eval.classifiers import classifier_names
     from bodyx_eval.commands import choices
     from bodyx_eval.dense.evaluate import DENSE_CLASSIFIERS, DENSE_MATCHER
-    from bodyx_eval.readers import reader_formats
+    from bodyx_eval.readers import BUILTIN_FORMATS, reader_formats
     from bodyx_eval.table_settings import DEFAULT_CENTRE, DEFAULT_MIN_VISITS
     from bodyx_eval.variance import DEFAULT_MIN_VALID, FAILURE_POLICIES, NORMALIZATIONS
 
@@ -85,7 +85,9 @@ def test_the_evaluator_parsers_names_are_the_evaluators():
     assert choices.DEFAULT_ATTRIBUTES == tuple(DEFAULT_ATTRIBUTES)
     assert choices.BUILTIN_ATTRIBUTES == tuple(sorted(ATTRIBUTES)) and choices.attribute_names() == sorted(ATTRIBUTES)
     assert choices.BUILTIN_CLASSIFIERS == tuple(classifier_names()) and choices.classifier_names() == classifier_names()
-    assert choices.BUILTIN_READERS == tuple(reader_formats()) and choices.reader_formats() == reader_formats()
+    # the built-ins, not READERS' names: another test registers a reader in this process
+    assert choices.BUILTIN_READERS == tuple(sorted(BUILTIN_FORMATS)) == tuple(choices.reader_formats())
+    assert set(choices.BUILTIN_READERS) <= set(reader_formats())
     assert choices.MATCHERS == tuple(MATCHERS)
     assert (choices.DENSE_CLASSIFIERS, choices.DENSE_MATCHER) == (tuple(DENSE_CLASSIFIERS), DENSE_MATCHER)
     assert (choices.FAILURE_POLICIES, choices.NORMALIZATIONS) == (tuple(FAILURE_POLICIES), tuple(NORMALIZATIONS))
@@ -154,6 +156,7 @@ def spawned(cmdlines: list[list[str]]) -> list[list[str]]:
     return [c for c in cmdlines if any("multiprocessing" in part or "spawn_main" in part for part in c)]
 
 
+@pytest.mark.integration   # a pool of two workers, watched from outside
 def test_one_worker_renders_in_process_to_the_pools_bytes(tmp_path):
     here = run_watched(tmp_path / "w1", workers=1)
     pool = run_watched(tmp_path / "w2", workers=2)

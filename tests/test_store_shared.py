@@ -22,6 +22,8 @@ from generate.manifest import MANIFEST, PROGRESS
 from generate.run import OutputError, resolve_renderer
 from tests.conftest import ROOT
 
+pytestmark = pytest.mark.integration   # concurrent sweeps sharing a store, in subprocesses
+
 # One point, one seed: the two sweeps below share its one dataset and its one cell table.
 # ([evaluate] is the file's last table: the two lines below extend it)
 SPEC = (ROOT / "tests/data/tiny-lattice-sweep.toml").read_text() + """subsets = [["disparity"], ["luminance"]]

@@ -28,7 +28,7 @@ from bodyx_sweep.variance_split import main as main_split
 from bodyx_sweep.variance_split import aggregate, source, split_figure
 from generate.manifest import PROGRESS
 from generate.run import resolve_renderer
-from tests.conftest import ROOT, run_generate
+from tests.conftest import ROOT, generate_dataset
 
 SPEC = """
 preset = "tiny"
@@ -70,8 +70,10 @@ def spec_file(tmp_path_factory) -> Path:
 @pytest.fixture(scope="module")
 def serial(spec_file, tmp_path_factory) -> tuple[Path, Path]:
     """The reference: every task in one process, into a fresh store."""
-    root = tmp_path_factory.mktemp("serial")
-    ok(sweep(str(spec_file), "--out", str(root / "out"), "--datasets", str(root / "store"), "--serial"))
+    from bodyx_sweep.cli import main
+    root = tmp_path_factory.mktemp("serial")   # in this process: --serial starts no worker
+    assert main(["--quiet", str(spec_file), "--out", str(root / "out"), "--datasets", str(root / "store"),
+                 "--serial"]) == 0
     return root / "out", root / "store"
 
 
@@ -149,6 +151,7 @@ def test_spec_errors_name_the_point(tmp_path):
 
 
 # ------------------------------------------------------------------ outputs
+@pytest.mark.integration   # a whole sweep (the serial fixture)
 def test_serial_sweep_writes_every_output(serial):
     out, store = serial
     frame = rows(out)
@@ -167,6 +170,7 @@ def test_serial_sweep_writes_every_output(serial):
     assert len(datasets) == 2 * N_SEEDS and all(is_complete(d) for d in datasets)
 
 
+@pytest.mark.integration   # a whole sweep (the serial fixture)
 def test_jitter_zero_datasets_visit_only_lattice_centres(serial):
     _, store = serial
     for d in store.iterdir():
@@ -177,6 +181,7 @@ def test_jitter_zero_datasets_visit_only_lattice_centres(serial):
             assert len({round(j[0], 5) for j in joints}) <= 4 and len({round(j[1], 5) for j in joints}) <= 3
 
 
+@pytest.mark.integration   # a LocalCluster
 def test_local_cluster_of_two_workers_equals_serial(serial, spec_file, tmp_path):
     """A fresh store: generation, tables and scores all run on the cluster."""
     out, _ = serial
@@ -184,6 +189,7 @@ def test_local_cluster_of_two_workers_equals_serial(serial, spec_file, tmp_path)
     pd.testing.assert_frame_equal(rows(tmp_path / "out"), rows(out))
 
 
+@pytest.mark.integration   # a LocalCluster
 def test_a_rendered_datasets_results_come_before_the_next_render(tmp_path):
     """On Dask, a dataset's tables and scores run before its worker renders another: at
     no render's start are as many datasets rendered-but-unscored (or rendering) as there
@@ -209,12 +215,13 @@ def test_a_rendered_datasets_results_come_before_the_next_render(tmp_path):
         assert len(open_chains) < 2, (dataset, open_chains)
 
 
+@pytest.mark.integration   # a whole sweep (the serial fixture)
 def test_sweep_point_equals_the_clis_run_by_hand(serial, tmp_path):
     """bodyx-generate with the point's config and bodyx-eval ablate with its evaluator
     settings give the sweep's numbers."""
     out, _ = serial
     data = tmp_path / "by-hand"
-    run_generate("--preset", "tiny", "--seed", "1", "--out", str(data), "--set", "robot.postures=lattice",
+    generate_dataset("--preset", "tiny", "--seed", "1", "--out", str(data), "--set", "robot.postures=lattice",
                  "--set", "robot.lattice=[4, 3]", "--set", "frames_per_episode=40", "--set", "robot.gaze_jitter_px=6")
     assert eval_main(["ablate", str(data), "--out", str(tmp_path / "report"), "--attributes", "disparity", "luminance",
                       "chroma", "edge", "--classifiers", "paper", "lda-oracle", "chance", "--failure-policy", "exclude",
@@ -232,6 +239,7 @@ def test_sweep_point_equals_the_clis_run_by_hand(serial, tmp_path):
     pd.testing.assert_frame_equal(a, b, check_dtype=False)
 
 
+@pytest.mark.integration   # a whole sweep (the serial fixture)
 def test_adopted_dataset_is_not_rendered_again(serial, tmp_path, spec_file):
     _, store = serial
     source = next(d for d in store.iterdir() if d.name.startswith("tiny-seed0"))
@@ -247,6 +255,7 @@ def test_adopted_dataset_is_not_rendered_again(serial, tmp_path, spec_file):
 
 
 # ------------------------------------------------------------------ resume
+@pytest.mark.integration   # a killed subprocess
 def test_killed_sweep_resumes_and_redoes_only_what_is_missing(serial, spec_file, tmp_path):
     out_ref, _ = serial
     store, out = tmp_path / "store", tmp_path / "out"
@@ -287,6 +296,7 @@ def test_killed_sweep_resumes_and_redoes_only_what_is_missing(serial, spec_file,
 
 
 # ------------------------------------------------------------------ a real cluster
+@pytest.mark.integration   # dask scheduler and worker processes
 def test_existing_scheduler_and_worker_processes(serial, spec_file, tmp_path):
     """`dask scheduler` and `dask worker` as real processes on 127.0.0.1, as the README
     tells a user to start them; the sweep runs on them with --scheduler."""
@@ -345,6 +355,7 @@ def test_two_points_agree_only_if_every_interval_overlaps():
     assert not compare(_points(undefined), "preset", "a", "b")["overlap"].iloc[-1]
 
 
+@pytest.mark.integration   # a whole sweep (the serial fixture)
 def test_agreement_report_of_a_real_sweep(serial, tmp_path):
     out, _ = serial
     copy = tmp_path / "sweep"
@@ -361,6 +372,7 @@ def test_agreement_report_of_a_real_sweep(serial, tmp_path):
     assert main_agreement([str(copy), "--axis", "robot.gaze_jitter_px", "--a", "0", "--b", "9"]) == 2
 
 
+@pytest.mark.integration   # a whole sweep (the serial fixture)
 def test_variance_split_of_a_real_sweep(serial, spec_file, tmp_path, capsys):
     """Without gaze jitter every visit to a lattice cell within one episode sees the same
     image up to sensor noise, so nearly all of a cell's variance lies between episodes;

@@ -13,7 +13,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from bodyx_eval.dataset import Dataset
-from conftest import run_generate
+from conftest import generate_dataset
 from generate.config import PRESETS, WorldConfig, build_config
 from generate.robot import PART_COARSE, PART_FINE
 from generate.world import sample_world
@@ -25,7 +25,7 @@ COLS = ["left_rgb", "left_mask", "left_depth", "joints", "base_pose"]
 
 
 def generate(out: Path, *args: str) -> Path:
-    run_generate(*args, "--out", str(out))
+    generate_dataset(*args, "--out", str(out))
     return out
 
 

@@ -18,6 +18,8 @@ from bodyx_sweep.store import episodes_rendered
 from generate.manifest import PROGRESS
 from tests.conftest import ROOT, interruptible
 
+pytestmark = pytest.mark.integration   # Ctrl-C of a sweep and its cluster, in subprocesses
+
 SPEC = (ROOT / "tests/data/tiny-lattice-sweep.toml").read_text()
 
 

@@ -113,6 +113,7 @@ class ScoresInMemory:
             self.held.discard(key)
 
 
+@pytest.mark.integration   # a LocalCluster
 def test_the_driver_fetches_each_result_once_and_releases_it(tmp_path):
     """One worker renders the two datasets one after the other; the second's render takes
     seconds, and by its end the first dataset's scores must be released: the cluster never

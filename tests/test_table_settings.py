@@ -152,6 +152,7 @@ BAD = [
 
 @pytest.mark.parametrize("command, value, expected",
                          [("ablate", v, e) for v, e in BAD] + [("dense", v, e) for v, e in BAD[::3]])
+@pytest.mark.integration   # the process boundary of every command
 def test_a_bad_attribute_params_is_one_line_and_writes_nothing(tiny_dataset, tmp_path, command, value, expected):
     out = tmp_path / "r"
     proc = subprocess.run([sys.executable, "-m", "bodyx_eval.cli", command, str(tiny_dataset), "--out", str(out),

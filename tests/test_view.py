@@ -113,6 +113,7 @@ def rrd_data(recording) -> dict[str, dict[str, list]]:
     return read_rrd(recording)
 
 
+@pytest.mark.integration   # the rerun CLI in a subprocess
 def test_rerun_verifies_the_recording(recording):
     done = subprocess.run([str(RERUN), "rrd", "verify", str(recording)], capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
@@ -456,10 +457,10 @@ def test_a_missing_results_folder_is_one_line_and_no_file(tiny_dataset, tmp_path
 def other_seed(tiny_dataset, tmp_path_factory) -> Path:
     """The tiny preset with another seed, in a folder of the same name as the tiny dataset's:
     only its identity tells it from the dataset the report was made of."""
-    from conftest import run_generate
+    from conftest import generate_dataset
 
     out = tmp_path_factory.mktemp("seed1") / tiny_dataset.name
-    run_generate("--preset", "tiny", "--seed", "1", "--out", str(out))
+    generate_dataset("--preset", "tiny", "--seed", "1", "--out", str(out))
     return out
 
 
@@ -472,6 +473,7 @@ def test_a_copy_in_another_folder_finds_its_results_by_identity(tiny_dataset, re
     assert any(e.startswith("/evaluation/variance/") for e in read_rrd(out))
 
 
+@pytest.mark.integration   # a whole command end to end
 def test_another_seed_under_the_same_folder_name_is_refused(other_seed, report_dir, tmp_path, capsys):
     line = _fails([str(other_seed), "--out", str(tmp_path / "x.rrd"), "--results", str(report_dir)], capsys)
     assert f"{report_dir / 'run.json'}: no results for dataset '{other_seed.name}'" in line

@@ -121,6 +121,7 @@ def test_the_3d_body_title_names_its_colours(recording):
     assert "URDF surface (grey)" in dv.BODY_TITLE and len(set(dv.SURFACE_COLOUR)) == 1
 
 
+@pytest.mark.integration   # a whole command end to end
 def test_a_copy_finds_its_dense_results_and_another_seed_does_not(tiny_dataset, other_seed, dense_dir, tmp_path):
     moved = Path(shutil.copytree(tiny_dataset, tmp_path / "moved"))
     lines: list[str] = []
@@ -144,6 +145,7 @@ def without_dense_tables(report_dir, dense_dir, tmp_path_factory) -> Path:
     return out
 
 
+@pytest.mark.integration   # a whole command end to end
 def test_without_the_dense_tables_the_recording_has_the_evaluation_tab(tiny_dataset, without_dense_tables, tmp_path,
                                                                         capsys):
     out = tmp_path / "clone.rrd"
