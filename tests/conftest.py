@@ -21,6 +21,17 @@ def interruptible() -> None:
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
+def ctrl_c(proc: subprocess.Popen, timeout: float, what: str) -> tuple[str, str]:
+    """A terminal's Ctrl-C (SIGINT to the whole process group `proc` leads), then its output;
+    the group SIGKILLed and the test failed if it has not stopped within `timeout` s."""
+    os.killpg(proc.pid, signal.SIGINT)
+    try:
+        return proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        pytest.fail(f"Ctrl-C did not stop {what} within {timeout:g} s")
+
+
 def run_generate(*args: str, check: bool = True, **kw) -> subprocess.CompletedProcess:
     """Run the generator CLI as a user would (a subprocess of this interpreter)."""
     cmd = [sys.executable, "-m", "generate.cli", "--quiet", *args]

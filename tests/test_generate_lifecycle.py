@@ -15,7 +15,7 @@ from pathlib import Path
 import psutil
 import pytest
 
-from conftest import ROOT, interruptible, run_generate
+from conftest import ROOT, ctrl_c, interruptible, run_generate
 
 pytestmark = pytest.mark.integration   # kills and full disks of the generator, in subprocesses
 
@@ -72,12 +72,7 @@ def test_ctrl_c_stops_the_run_with_130_and_no_traceback(tmp_path):
     out = tmp_path / "interrupted"
     proc = start(out)
     family = wait_rendering(proc, out)
-    os.killpg(proc.pid, signal.SIGINT)   # what a terminal's Ctrl-C sends: the whole group
-    try:
-        _, stderr = proc.communicate(timeout=20)
-    except subprocess.TimeoutExpired:
-        os.killpg(proc.pid, signal.SIGKILL)
-        pytest.fail("Ctrl-C did not stop the generator within 20 s")
+    _, stderr = ctrl_c(proc, 20, "the generator")
     assert proc.returncode == 130, stderr
     assert "Traceback" not in stderr and "KeyboardInterrupt" not in stderr, stderr
     assert "interrupted; run again with --resume" in stderr

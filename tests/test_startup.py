@@ -7,7 +7,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
 import subprocess
 import sys
 import threading
@@ -17,7 +16,7 @@ from pathlib import Path
 import psutil
 import pytest
 
-from conftest import ROOT, interruptible
+from conftest import ROOT, ctrl_c, interruptible
 
 HEAVY = ("open3d", "rerun", "dask", "distributed", "pybullet", "matplotlib", "sklearn", "pandas", "pyarrow",
          "cv2", "pydantic", "scipy", "numpy")
@@ -179,12 +178,7 @@ def test_ctrl_c_of_an_in_process_run_is_130_one_line_and_resumable(tmp_path):
         assert proc.poll() is None and time.time() < deadline, proc.stderr.read()
         time.sleep(0.05)
     family = psutil.Process(proc.pid).children(recursive=True)
-    os.killpg(proc.pid, signal.SIGINT)   # a terminal's Ctrl-C: the whole group, the encoder too
-    try:
-        stdout, stderr = proc.communicate(timeout=30)
-    except subprocess.TimeoutExpired:
-        os.killpg(proc.pid, signal.SIGKILL)
-        pytest.fail("Ctrl-C did not stop an in-process run within 30 s")
+    stdout, stderr = ctrl_c(proc, 30, "an in-process run")   # the whole group, the encoder too
     assert proc.returncode == 130, stderr
     assert "Traceback" not in stderr and "KeyboardInterrupt" not in stderr, stderr
     assert stderr.strip().splitlines()[-1] == "bodyx-generate: interrupted; run again with --resume to finish"

@@ -179,7 +179,7 @@ def test_variance_views_name_the_measurement_model(blueprint, table):
 
 def test_the_posture_view_says_what_its_points_are(rrd_data, blueprint):
     (key,) = labels(rrd_data, "/posture/key")
-    assert "white" in key and str(posture.RECENT_FRAMES) in key
+    assert "black" in key and str(posture.RECENT_FRAMES) in key
     view, _ = view_of(blueprint, "posture")
     bounds = blueprint[f"{view}/VisualBounds2D"]["VisualBounds2D:range"]
     axes = positions(rrd_data, "/posture/axes")

@@ -37,7 +37,7 @@ ROOT = "posture"
 GRID, AXES, CURRENT, RECENT = f"{ROOT}/grid", f"{ROOT}/axes", f"{ROOT}/current", f"{ROOT}/recent"
 KEY = f"{ROOT}/key"
 RECENT_FRAMES = 6  # how many earlier postures of the episode stay visible
-CURRENT_COLOUR = (255, 255, 255)  # white: no part's, no judgement's and no variance map's colour
+CURRENT_COLOUR = (0, 0, 0)  # black: no part's or judgement's colour, and it stands out on the grey grid
 FADED_COLOUR = (120, 120, 120)  # what the recent postures fade towards
 GRID_COLOUR = (110, 110, 110)
 # Cells of room for the captions: rerun draws a label just below its anchor. Above the grid:
@@ -123,7 +123,7 @@ def _caption(grid: PostureGrid, axis: int) -> str:
 
 def key_text() -> str:
     """The one line that says what the points are."""
-    return f"white: the posture now · fading: its last {RECENT_FRAMES} in the episode"
+    return f"black: the posture now · fading: its last {RECENT_FRAMES} in the episode"
 
 
 class PostureTrack:
