@@ -119,6 +119,8 @@ REFERENCE_DATASETS = (("paper", 10), ("static", 3))   # `make reference`: REFERE
 def _duration(seconds: float) -> str:
     if seconds < 90:
         return f"{seconds:.0f} s"
+    if seconds < 600:
+        return f"{seconds / 60:.1f} min"
     return f"{seconds / 60:.0f} min" if seconds < 5400 else f"{seconds / 3600:.1f} h"
 
 
@@ -225,6 +227,9 @@ def job_costs(_: AblationResult | None = None) -> str:
     return "\n".join(lines)
 
 
+TIER_TARGETS = {"test": 180, "all": 1200}   # seconds on 2 cores: the fast tier, and .ci/run's tiers together
+
+
 def test_tiers(_: AblationResult | None = None) -> str:
     """The test tiers' wall times, as benchmarks/test_tiers.py recorded them."""
     record = json.loads((ROOT / "reports" / "bench" / "test_tiers.json").read_text())
@@ -238,11 +243,17 @@ def test_tiers(_: AblationResult | None = None) -> str:
         "| tier | wall | CPU | peak load | pytest |",
         "|---|---:|---:|---:|---|",
         *rows,
+        "",
+        f"Targets: the fast tier within {_duration(TIER_TARGETS['test'])} "
+        f"({'met' if record['tiers']['test']['wall_s'] <= TIER_TARGETS['test'] else 'not met'}), every tier together "
+        f"within {_duration(TIER_TARGETS['all'])} "
+        f"({'met' if record['wall_s'] <= TIER_TARGETS['all'] else 'not met'}).",
     ])
 
 
 BLOCKS = {"reference-sets": sets_table, "reference-verdicts": verdict_table,
-          "reliability-benchmarks": reliability_benchmarks, "job-costs": job_costs}
+          "reliability-benchmarks": reliability_benchmarks, "job-costs": job_costs,
+          "test-tiers": test_tiers}
 
 
 def render(text: str, result: AblationResult) -> str:
