@@ -73,16 +73,20 @@ sweeps: setup
 	$(PY) -m bodyx_sweep.agreement reports/sweeps/resolution
 
 # Three tiers (tests/conftest.py says which tests go where), each with a per-test timeout
-# (pytest-timeout), so a hang fails its test instead of eating the CI budget.
+# (pytest-timeout), so a hang fails its test instead of eating the CI budget. The fast and
+# integration tiers run on every core (pytest-xdist), a test file to a worker, so a file's
+# module fixtures are built once; the session's tiny dataset is shared by the workers.
+TEST_WORKERS ?= $(shell nproc)
+XDIST  := -n $(TEST_WORKERS) --dist loadfile
 # test: the fast tier, real renders, stereo and fits on tiny data, in-process where the
 # test is not about the process boundary.
 test: setup
-	$(PY) -m pytest -q -m "not slow and not integration and not readme" --timeout=120
+	$(PY) -m pytest -q $(XDIST) -m "not slow and not integration and not readme" --timeout=120
 
 # test-integration: the subprocess, kill, cluster, plugin-install and full-disk tests, and
 # whole commands against committed reports.
 test-integration: setup
-	$(PY) -m pytest -q -m "integration and not slow and not readme" --timeout=600
+	$(PY) -m pytest -q $(XDIST) -m "integration and not slow and not readme" --timeout=600
 
 test-slow: setup
 	$(PY) -m pytest -q -m "slow and not readme" --timeout=1800

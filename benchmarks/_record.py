@@ -10,6 +10,7 @@ from __future__ import annotations
 import datetime
 import json
 import os
+import subprocess
 import sys
 from pathlib import Path
 from typing import Any
@@ -37,9 +38,19 @@ def relative(path: Path | str) -> str:
     return str(path.relative_to(ROOT)) if path.is_relative_to(ROOT) else str(path)
 
 
+def code_version() -> dict[str, Any]:
+    """The commit measured, and whether tracked files differed from it (then the numbers are
+    not that commit's alone)."""
+    def git(*args: str) -> str:
+        return subprocess.run(["git", *args], cwd=ROOT, capture_output=True, text=True).stdout.strip()
+    return {"commit": git("rev-parse", "HEAD"), "clean": not git("status", "--porcelain", "--untracked-files=no")}
+
+
 def write_record(out: Path, results: dict[str, Any]) -> Path:
-    """Write `results` with the command line, a UTC timestamp and nproc to `out`, atomically."""
+    """Write `results` with the code's commit, the command line, a UTC timestamp and nproc to
+    `out`, atomically."""
     record = {
+        **code_version(),
         **results,
         "command": " ".join(["python", relative(sys.argv[0]), *sys.argv[1:]]),
         "utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),

@@ -1,12 +1,14 @@
 """Shared fixtures: small datasets generated for real with the bodyx-generate CLI."""
 from __future__ import annotations
 
+import fcntl
 import json
 import os
 import shutil
 import signal
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -52,10 +54,41 @@ def generate_dataset(*args: str) -> Path:
     return Path(args[list(args).index("--out") + 1])
 
 
+def run_root(tmp_path_factory) -> Path:
+    """A directory every process of this test run shares: pytest's base temporary directory,
+    or with pytest-xdist (`make test` runs `-n`) the parent of the workers' own ones."""
+    base = tmp_path_factory.getbasetemp()
+    return base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base
+
+
+def built_once(tmp_path_factory, name: str, build: Callable[[Path], object]) -> Path:
+    """`build(path)` once per test run, whichever xdist worker asks first: the others wait on
+    a lock, then read the same files, so what is built must be read-only to its tests (and a
+    module fixture imported by several test files is built once, not once a file). A `.done`
+    marker says it is whole, so what a worker left half-built is built again."""
+    root = run_root(tmp_path_factory) / "built-once"
+    root.mkdir(exist_ok=True)
+    out, done = root / name, root / f"{name}.done"
+    with open(root / f"{name}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not done.exists():
+            if out.is_dir():
+                shutil.rmtree(out)
+            out.unlink(missing_ok=True)
+            build(out)
+            done.touch()
+    return out
+
+
+def shared_dataset(tmp_path_factory, name: str, *args: str) -> Path:
+    """`generate_dataset(*args)` into a directory `name`, once per test run (`built_once`)."""
+    return built_once(tmp_path_factory, name, lambda out: generate_dataset(*args, "--out", str(out)))
+
+
 @pytest.fixture(scope="session")
 def tiny_dataset(tmp_path_factory) -> Path:
     """The `tiny` preset, seed 0: 3 episodes x 40 frames of 96x72 stereo (read-only: don't modify)."""
-    return generate_dataset("--preset", "tiny", "--seed", "0", "--out", str(tmp_path_factory.mktemp("datasets") / "tiny"))
+    return shared_dataset(tmp_path_factory, "tiny", "--preset", "tiny", "--seed", "0")
 
 
 @pytest.fixture

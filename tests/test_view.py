@@ -28,6 +28,7 @@ from bodyx_eval.report.figures import EMPTY_CELL, mosaic
 from bodyx_eval.table_settings import CellTableSettings
 from bodyx_eval.view import build_recording, frames, posture
 from bodyx_eval.view import evaluation as ev
+from conftest import built_once
 
 RERUN = Path(sys.executable).with_name("rerun")
 CAMERA_ENTITIES = ("/world/left_camera", "/world/right_camera")
@@ -93,19 +94,18 @@ def rgba(packed: int) -> tuple[int, int, int, int]:
 @pytest.fixture(scope="module")
 def report_dir(tiny_dataset, tmp_path_factory) -> Path:
     """A real ablation report of the tiny dataset (paper classifier, a 4 x 3 grid)."""
-    out = tmp_path_factory.mktemp("report") / "tiny-report"
     settings = AblationSettings(table=CellTableSettings(DEFAULT_ATTRIBUTES, quantizer={"name": "grid", "bins": [4, 3]}),
                                 classifiers=("paper",))
-    write_report(run_ablation([tiny_dataset], out, settings, workers=1), out, figures="none")
-    return out
+    return built_once(tmp_path_factory, "tiny-report", lambda out: write_report(
+        run_ablation([tiny_dataset], out, settings, workers=1), out, figures="none"))
 
 
 @pytest.fixture(scope="module")
 def recording(tiny_dataset, report_dir, tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("rrd") / "tiny.rrd"
-    counts = build_recording(tiny_dataset, out, results=report_dir, progress=False)
-    assert counts["frames"] == Dataset.open(tiny_dataset).n_frames
-    return out
+    def build(out: Path) -> None:
+        counts = build_recording(tiny_dataset, out, results=report_dir, progress=False)
+        assert counts["frames"] == Dataset.open(tiny_dataset).n_frames
+    return built_once(tmp_path_factory, "tiny.rrd", build)
 
 
 @pytest.fixture(scope="module")
