@@ -9,12 +9,11 @@ named `<case>_over_bare_python` (above 1 means slower than a bare interpreter).
     python benchmarks/startup.py [--repeats 5] [--generate-repeats 3]
 
 Cases: `bodyx-generate --help` and `--seed x`; `bodyx-eval --help`, each sub-command's
-`--help` and one refused argument of each; a tiny generation (the `tiny` preset cut to one
-episode of 6 frames, and the whole preset: 3 x 40 frames) with `--workers 1` and
-`--workers 2`; and `import generate.run` alone, the start-up a spawned pool worker pays
-before its first episode (what a forkserver with those modules preloaded would save each
-worker after the first). Commands run as `python -m <module>` from this checkout, so the numbers are
-this tree's code. The record goes to reports/bench/startup.json.
+`--help` and one refused argument of each; `bodyx-sweep --help` and `--workers 0`; a tiny
+generation (the `tiny` preset cut to one episode of 6 frames, and the whole preset) with
+`--workers 1` and `--workers 2`; and `import generate.run` alone, the start-up a spawned pool
+worker pays before its first episode. Commands run as `python -m <module>` from this
+checkout, so the numbers are this tree's code. The record goes to reports/bench/startup.json.
 """
 from __future__ import annotations
 
@@ -30,6 +29,7 @@ from _record import ROOT, default_out, write_record
 
 GENERATE = [sys.executable, "-m", "generate.cli"]
 EVAL = [sys.executable, "-m", "bodyx_eval.cli"]
+SWEEP = [sys.executable, "-m", "bodyx_sweep.cli"]
 
 # case name -> (command, expected exit code)
 CLI_CASES: dict[str, tuple[list[str], int]] = {
@@ -44,6 +44,8 @@ CLI_CASES: dict[str, tuple[list[str], int]] = {
     "eval_dense_bad_patch": ([*EVAL, "dense", "d", "--out", "r", "--patch", "0"], 2),
     "eval_view_help": ([*EVAL, "view", "--help"], 0),
     "eval_view_bad_stride": ([*EVAL, "view", "d", "--stride", "0"], 2),
+    "sweep_help": ([*SWEEP, "--help"], 0),
+    "sweep_bad_workers": ([*SWEEP, "sweeps/resolution.toml", "--out", "r", "--workers", "0"], 2),
     # what a spawned pool worker pays before its first episode: the generator's imports
     "worker_imports": ([sys.executable, "-c", "import generate.run"], 0),
 }

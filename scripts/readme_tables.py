@@ -21,7 +21,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "scripts"))
 
+from bench_rows import speed_benchmarks  # noqa: E402
 from bodyx_eval.ablation import PAPER_SETS, AblationResult, subset_label  # noqa: E402
 from bodyx_eval.report import read_report  # noqa: E402
 from bodyx_eval.report.claims import (  # noqa: E402
@@ -253,7 +255,7 @@ def test_tiers(_: AblationResult | None = None) -> str:
 
 BLOCKS = {"reference-sets": sets_table, "reference-verdicts": verdict_table,
           "reliability-benchmarks": reliability_benchmarks, "job-costs": job_costs,
-          "test-tiers": test_tiers}
+          "test-tiers": test_tiers, "speed-benchmarks": speed_benchmarks}
 
 
 def render(text: str, result: AblationResult) -> str:

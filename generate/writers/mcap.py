@@ -43,7 +43,6 @@ from google.protobuf.timestamp_pb2 import Timestamp
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
 from mcap_protobuf.schema import register_schema
-from scipy.spatial.transform import Rotation
 
 from bodyx.contract import (
     CALIBRATION_TOPICS,
@@ -160,6 +159,8 @@ class McapShardWriter(ShardWriter):
 
     def _transforms(self, frame: EncodedFrame, stamp: Timestamp) -> FrameTransforms:
         """Parent-relative transforms from the world poses, one per link of the tree."""
+        from scipy.spatial.transform import Rotation   # here: `writers()` imports this module for every format
+
         poses = {name: np.asarray(T, dtype=np.float64).reshape(4, 4) for name, T in frame.link_poses.items()}
         poses[WORLD_FRAME] = np.eye(4)
         transforms = []
