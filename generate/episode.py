@@ -31,12 +31,25 @@ def encoder() -> ProcessPoolExecutor:
     PyBullet client exists, so the child inherits no live renderer. It is forked with
     Ctrl-C blocked, so that Ctrl-C stays the run's to handle also when the episode renders
     in the command's own process (generate.run, one worker)."""
-    pool = ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("fork"), initializer=die_with_parent,
+    pool = ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("fork"), initializer=_encoder_init,
                                initargs=(os.getpid(),))   # its parent: this worker
     with children_ignore_interrupts():   # the fork happens in submit
         warm = pool.submit(int)
     warm.result()
     return pool
+
+
+ENCODER_NICENESS = 19
+
+
+def _encoder_init(parent_pid: int) -> None:
+    """The encoder dies with its worker, and yields the cores to the renderer: llvmpipe
+    splits each frame over a thread per core and the frame ends with its slowest thread,
+    so an encoder preempting one stalls the whole render. At the lowest priority it runs in
+    the renderer's gaps; it cannot starve, since the renderer waits for it once
+    `PIPELINE` frames are pending."""
+    die_with_parent(parent_pid)
+    os.nice(ENCODER_NICENESS)
 
 
 @dataclass
