@@ -126,13 +126,17 @@ def sweep_overhead() -> str:
     fed = r["median_ratio_dask_fed_ideal"]
     cores = statistics.median(x["cores_per_task"] for x in rounds)
     each = ", ".join(f"{x['ratio_dask_fed_ideal']:.2f}" for x in rounds)
+    # the cluster's start and close, as a share of the fed ideal (dask wall / its ratio)
+    fixed = statistics.median((x["cluster_start_s"] + x["cluster_close_s"]) * x["ratio_dask_fed_ideal"] / x["dask_wall_s"]
+                              for x in rounds)
     return (f"| sweep overhead: a sweep of {first['generate_tasks']} datasets ({first['tasks']} tasks: "
             f"{first['generate_tasks']} generate, {first['table_tasks']} table, {first['score_tasks']} score) through "
             f"a `LocalCluster` of {r['workers']} workers, its start-up included, against the same tasks called "
             f"serially, fresh stores, {len(rounds)} rounds; {_made(r)} | a serial task keeps {cores:.2f} cores busy, "
             f"so the CPU feeds min({r['workers']}, {r['nproc']} / {cores:.2f}) workers; Dask wall over that fed ideal "
             f"×{fed:.2f} (rounds {each}; "
-            f"×{r['median_ratio_dask_fed_ideal_without_startup']:.2f} without the start-up): target ≤ "
+            f"×{r['median_ratio_dask_fed_ideal_without_startup']:.2f} without the start-up; the cluster's start and "
+            f"close alone are {fixed:.2f} of the fed ideal): target ≤ "
             f"{TARGETS['sweep_fed_ideal']:.2f} {_met(fed <= TARGETS['sweep_fed_ideal'])}. Against perfect "
             f"scaling (serial sum / workers) ×{r['median_ratio_dask_over_serial_per_worker']:.2f} (a speed-up of "
             f"×{r['median_speedup_over_serial']:.2f} over serial); the cluster's start "
