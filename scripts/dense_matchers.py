@@ -1,8 +1,15 @@
 """The IoU cost of the dense pass's stereo matchers: `bodyx-eval dense` reports on the same
 datasets, one per matcher, side by side, each against full-resolution SGBM.
 
-    python scripts/dense_matchers.py --runs sgbm=/tmp/dm/sgbm sgbm-half=/tmp/dm/sgbm-half bm=/tmp/dm/bm \
-        --out reports/dense-matchers
+    for m in sgbm sgbm-half bm; do
+        bodyx-eval dense datasets/paper-seed0 datasets/paper-seed1 datasets/paper-seed2 \
+            --out reports/dense-matchers/$m --matcher $m --classifiers paper --no-figures
+    done
+    python scripts/dense_matchers.py --out reports/dense-matchers \
+        --runs sgbm=reports/dense-matchers/sgbm sgbm-half=reports/dense-matchers/sgbm-half bm=reports/dense-matchers/bm
+
+(each run's cached tables, its cache/, are git-ignored; its dense.md, dense.csv, dense.json
+and body3d.csv are committed beside the comparison.)
 
 Reads each run's dense.csv (its per-dataset rows) and writes matchers.csv (one row per
 matcher, attribute subset, method and metric) and matchers.md. The classifier is the
