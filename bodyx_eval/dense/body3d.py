@@ -40,10 +40,9 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import open3d as o3d
 
 from bodyx.files import atomic_path
 from bodyx_eval.attributes import CentreRegion, get_attribute
@@ -53,6 +52,9 @@ from bodyx_eval.dense.masks import cell_masks
 from bodyx_eval.dense.table import DenseTable
 from bodyx_eval.errors import BodyxError
 from bodyx_eval.verify import urdf_problems
+
+if TYPE_CHECKING:
+    import open3d as o3d
 
 FUSED_FRAMES = 240        # frames fused, spread evenly over the dataset
 VOXEL_M = 0.01            # the fusion's voxel
@@ -132,6 +134,7 @@ def robot_surface(ds: Dataset, joints: np.ndarray, density: float = SURFACE_DENS
         raise BodyxError(problems[0])
     import pybullet as p   # here, not at the top: importing it prints a banner on stderr, which
                            # every command that imports this module would show before its one line
+    import open3d as o3d   # here and in _cloud: a slow import that only fusing needs
     cid = p.connect(p.DIRECT)
     try:
         robot = p.loadURDF(str(urdf), useFixedBase=True, physicsClientId=cid)
@@ -275,6 +278,8 @@ def _seen_part(surface: np.ndarray, depth_m: np.ndarray, mask: np.ndarray, K: np
 
 
 def _cloud(points: np.ndarray, colours: np.ndarray | None = None) -> o3d.geometry.PointCloud:
+    import open3d as o3d
+
     cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points.astype(np.float64)))
     if colours is not None:
         cloud.colors = o3d.utility.Vector3dVector(colours.astype(np.float64) / 255.0)

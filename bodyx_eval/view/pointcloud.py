@@ -7,7 +7,6 @@ recording of thousands of frames stays small enough to scrub through.
 from __future__ import annotations
 
 import numpy as np
-import open3d as o3d
 
 
 def depth_cloud(
@@ -25,6 +24,8 @@ def depth_cloud(
     Every `stride`-th pixel is kept before the voxel grid: the voxel step dominates the
     cost and a 5 cm voxel keeps about as many points either way.
     """
+    import open3d as o3d   # here: a slow import that only the 3-D view needs
+
     depth_mm = np.ascontiguousarray(depth_mm[::stride, ::stride])
     rgb = np.ascontiguousarray(rgb[::stride, ::stride])
     height, width = depth_mm.shape
