@@ -17,7 +17,7 @@ from bodyx.errors import InputError
 from bodyx_sweep.runner import plan_sweep
 from bodyx_sweep.spec import load_spec
 from bodyx_sweep.store import LOCKS, StoreLock, dataset_path, is_complete
-from generate.lifecycle import DatasetLock
+from generate.lifecycle import LOCK, DatasetLock
 from generate.manifest import MANIFEST, PROGRESS
 from generate.run import OutputError, resolve_renderer
 from tests.conftest import ROOT
@@ -64,6 +64,19 @@ def the_dataset(spec: Path, store: Path) -> Path:
     return dataset_path(store, gen.config(seed, plan.renderer))
 
 
+def files(dataset: Path) -> dict[str, tuple[int, int]]:
+    """(inode, mtime) of each file of the dataset but the generator's lock, which it removes
+    after writing the manifest: a listing may fall between the two."""
+    out = {}
+    for path in dataset.iterdir():
+        if path.name != LOCK:
+            try:
+                out[path.name] = (path.stat().st_ino, path.stat().st_mtime_ns)
+            except FileNotFoundError:   # a temporary file renamed away while listing
+                continue
+    return out
+
+
 def test_two_sweeps_started_together_render_the_shared_dataset_once(spec, tmp_path):
     """Both finish with exit 0 and equal rows; the dataset is rendered once: its manifest
     (and every file beside it) is the very file, same inode and mtime, from the moment it
@@ -75,11 +88,11 @@ def test_two_sweeps_started_together_render_the_shared_dataset_once(spec, tmp_pa
     first: dict[str, tuple[int, int]] | None = None
     while serial.poll() is None or cluster.poll() is None:
         if first is None and is_complete(dataset):
-            first = {p.name: (p.stat().st_ino, p.stat().st_mtime_ns) for p in dataset.iterdir()}
+            first = files(dataset)
         time.sleep(0.02)
     errors = [finish(serial), finish(cluster)]
     assert first is not None and MANIFEST in first
-    assert {p.name: (p.stat().st_ino, p.stat().st_mtime_ns) for p in dataset.iterdir()} == first
+    assert files(dataset) == first
     assert sum(WAITING in e for e in errors) == 1, errors
     assert not any("Traceback" in e for e in errors), errors
     pd.testing.assert_frame_equal(pd.read_csv(tmp_path / "a" / "sweep.csv"), pd.read_csv(tmp_path / "b" / "sweep.csv"))
