@@ -72,7 +72,7 @@ sweeps: setup
 	done
 	$(PY) -m bodyx_sweep.agreement reports/sweeps/resolution
 
-# Three tiers (tests/conftest.py says which tests go where), each with a per-test timeout
+# Three tiers (a test's pytest marks, listed in pyproject.toml, say which), each with a per-test timeout
 # (pytest-timeout), so a hang fails its test instead of eating the CI budget. The fast and
 # integration tiers run on every core (pytest-xdist), a test file to a worker, so a file's
 # module fixtures are built once; the session's tiny dataset is shared by the workers.
