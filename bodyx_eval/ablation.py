@@ -204,6 +204,15 @@ def dataset_label(table_or_path: CellTable | str | Path) -> str:
 
 
 # ------------------------------------------------------------------ one table, all rows
+def require_two_cells(dataset: Path | str, cells: int) -> None:
+    """Refuse a table of fewer than 2 kept posture cells (a 1 x 1 grid, or min_visits above
+    every cell's visits) in one line: no classifier can tell body from world on one cell."""
+    if cells < 2:
+        raise BodyxError(f"{dataset}: only {cells} posture cell(s) kept; telling body from world "
+                         f"needs at least 2 (a grid of more than one cell; where cells have too few visits, a "
+                         f"coarser grid or a lower min_visits)")
+
+
 def judge(name: str, z: np.ndarray, is_body: np.ndarray, cell_coords: np.ndarray, seed: int,
           max_fit: int | None = None, params: dict | None = None) -> CellScores:
     """Scores of `name` on every row (a posture cell, or a dense key). Rows without a
@@ -214,10 +223,10 @@ def judge(name: str, z: np.ndarray, is_body: np.ndarray, cell_coords: np.ndarray
     that every fold's AUROC sees its share of them."""
     q = len(z)
     judged = ~np.isnan(z).any(axis=1)
+    if judged.sum() < 2:   # one posture cell (a 1 x 1 grid) or all but one without a value: nothing to tell apart
+        return CellScores(np.full(q, np.nan), "fewer than 2 posture cells have a value for every attribute")
     if judged.all():
         return score_cells(name, z, is_body, cell_coords, random_state=seed, max_fit=max_fit, params=params)
-    if judged.sum() < 2:
-        return CellScores(np.full(q, np.nan), "fewer than 2 posture cells have a value for every attribute")
     inner = score_cells(name, z[judged], is_body[judged], cell_coords[judged], random_state=seed, max_fit=max_fit,
                         params=params)
     score = np.full(q, -np.inf)
@@ -266,9 +275,7 @@ def evaluate_table(table: CellTable, settings: AblationSettings, scene: str = ""
     Supervised ceilings (`uses_labels`) are also fitted and scored out of fold on the pure
     cells alone (`<metric>_pure_fit` for PURE_FIT_METRICS; NaN for unsupervised
     classifiers)."""
-    if table.q < 2:
-        raise BodyxError(f"{table.dataset}: only {table.q} posture cell(s) kept; telling body from world "
-                         f"needs at least 2 (use a coarser quantizer or lower min_visits)")
+    require_two_cells(table.dataset, table.q)
     seed = settings.seed
     texture = texture_of_cells(table.dominant_part, table.parts)
     pure = pure_cells(table.body_share)

@@ -169,3 +169,16 @@ def test_ablate_refuses_a_bad_quantizer_in_one_line(tiny_dataset, tmp_path):
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     assert proc.stderr.strip().count("\n") == 0 and "bins" in proc.stderr
     assert not (tmp_path / "r").exists()
+
+
+@pytest.mark.parametrize("command", ["ablate", "dense"])
+def test_a_grid_of_one_cell_is_refused_in_one_line(tiny_dataset, tmp_path, command, capsys):
+    """One posture cell leaves nothing to tell apart: both commands say so, exit 2, no traceback."""
+    from bodyx_eval.cli import main
+
+    code = main([command, str(tiny_dataset), "--out", str(tmp_path / "r"), "--classifiers", "paper",
+                 "--quantizer", '{"name":"grid","bins":[1,1]}'])
+    err = capsys.readouterr().err
+    assert code == 2 and "Traceback" not in err
+    lines = [line for line in err.strip().splitlines() if "error" in line]
+    assert len(lines) == 1 and "only 1 posture cell(s) kept" in lines[0], err

@@ -26,6 +26,7 @@ from bodyx_eval.ablation import (
     load_cached,
     load_or_build_table,
     plan_table,
+    require_two_cells,
     scoring_code_version,
 )
 from bodyx_eval.cells import PostureCells, cell_table_key, code_version
@@ -135,6 +136,7 @@ def _dense_task(plan: DensePlan, settings: DenseSettings, on_frames: Callable[[i
     if rows is not None and body is not None:
         return rows, body
     dense = load_or_build_dense(plan, settings, on_frames)
+    require_two_cells(plan.centre.dataset, dense.n_cells)
     if rows is None:
         centre = load_or_build_table(plan.centre, centre_settings(settings), on_frames)
         rows = dense_rows(dense, centre, settings, scene=plan.centre.scene, on_rows=on_rows)
