@@ -18,12 +18,11 @@ from __future__ import annotations
 
 import argparse
 import re
-import subprocess
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _record import ROOT, default_out, write_record  # noqa: E402
+from _record import ROOT, code_version, default_out, write_record  # noqa: E402
 from job_costs import recipe, run_step  # noqa: E402
 
 
@@ -60,9 +59,7 @@ def main(argv: list[str] | None = None) -> int:
         for tier, lines in commands.items():
             print(f"{tier}: " + " && ".join(lines))
         return 0
-    dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT,
-                           capture_output=True, text=True, check=True).stdout.strip()
-    if dirty and not args.allow_dirty:
+    if not code_version()["clean"] and not args.allow_dirty:
         raise SystemExit("test_tiers: the working tree has changes: commit them (the record names a commit), "
                          "or pass --allow-dirty")
     results = {}
@@ -77,8 +74,7 @@ def main(argv: list[str] | None = None) -> int:
         }
         print(f"test_tiers: {tier}: {results[tier]['wall_s']:.0f} s ({results[tier]['pytest']})",
               file=sys.stderr, flush=True)
-    commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
-    write_record(args.out, {"commit": commit, "clean": not dirty, "tiers": results,
+    write_record(args.out, {"tiers": results,   # write_record adds the commit and whether the tree was clean
                             "wall_s": round(sum(r["wall_s"] for r in results.values()), 1)})
     return 0
 
